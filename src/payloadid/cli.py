@@ -1,0 +1,131 @@
+"""Command-line interface. Thin: each command parses options and calls the library.
+
+Every user-facing problem is a PayloadIDError, printed as one sentence with exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from payloadid.errors import PayloadIDError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Identify the payload a robot carries.")
+console = Console(width=140)
+
+
+@app.command()
+def robots():
+    """List the robot catalog."""
+    from payloadid.robots import get_robot, robot_names
+
+    table = Table(title="payloadid robot catalog")
+    for col in ("name", "robot", "dof", "rated payload", "log rate", "moving mass", "gear ratios", "approximate"):
+        table.add_column(col, no_wrap=True)
+    for n in robot_names():
+        s = get_robot(n)
+        gears = "/".join(f"{j.gear_ratio:g}" for j in s.joints)
+        table.add_row(n, s.title, str(s.dof), f"{s.rated_payload:g} kg", f"{s.sample_rate:g} Hz",
+                      f"{sum(l.mass for l in s.links):.1f} kg", gears, "yes" if s.approximate else "no")
+    console.print(table)
+
+
+def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter):
+    from payloadid.dynamics import Dynamics
+    from payloadid.excitation import ExcitationConfig, design_excitation
+    from payloadid.robots import resolve_robot
+
+    spec = resolve_robot(robot)
+    cfg = ExcitationConfig(harmonics=harmonics, duration=duration, periods=periods, span=span,
+                           velocity_scale=velocity_scale, seed=seed, criterion=criterion, maxiter=maxiter)
+    dyn = Dynamics(spec)
+    t0 = time.perf_counter()
+    res = design_excitation(dyn, cfg)
+    return spec, dyn, res, time.perf_counter() - t0
+
+
+@app.command()
+def excite(
+    robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF file"),
+    harmonics: int = typer.Option(5, help="Fourier harmonics K"),
+    duration: float = typer.Option(19.2, help="seconds"),
+    periods: int = typer.Option(2, help="whole periods in the duration"),
+    span: float = typer.Option(1.2, help="largest joint excursion from the home pose, rad"),
+    velocity_scale: float = typer.Option(0.8, help="fraction of the velocity limits to use, (0, 1]"),
+    seed: int = typer.Option(0),
+    criterion: str = typer.Option("payload", help="payload | base: which regressor to condition"),
+    maxiter: int = typer.Option(150),
+    csv: Optional[Path] = typer.Option(None, help="write (t, q, qd, qdd) here"),
+    rate: Optional[float] = typer.Option(None, help="CSV sample rate, Hz (default: the robot's)"),
+    urscript: Optional[Path] = typer.Option(None, help="write a URScript program here"),
+    mode: str = typer.Option("servoj", help="URScript mode: servoj | movej"),
+    save: Optional[Path] = typer.Option(None, help="write the Fourier coefficients as JSON"),
+):
+    """Design an optimal Fourier excitation and export it."""
+    from payloadid.excitation import check_limits, write_csv, write_urscript
+
+    if mode not in ("servoj", "movej"):
+        raise PayloadIDError(f"--mode must be 'servoj' or 'movej', got {mode!r}.")
+    spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter)
+    problems = check_limits(spec, res.trajectory)
+    console.print(f"{spec.title}: condition number {res.cond_initial:.1f} (initial) -> {res.cond:.2f} (optimised), "
+                  f"{res.iterations} iterations, {secs:.1f} s; limits at 1 kHz: {'ok' if not problems else problems}")
+    if csv:
+        write_csv(csv, spec, res.trajectory, rate or spec.sample_rate)
+        console.print(f"wrote {csv}")
+    if urscript:
+        write_urscript(urscript, spec, res.trajectory, mode)
+        console.print(f"wrote {urscript}")
+    if save:
+        save.write_text(json.dumps({"robot": spec.name, **res.trajectory.to_dict()}, indent=1))
+        console.print(f"wrote {save}")
+
+
+@app.command()
+def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF file"),
+         maxiter: int = typer.Option(60, help="optimiser iterations (the full design uses 150)")):
+    """The main job on a built-in default: design an excitation and report what it can identify."""
+    from payloadid.dynamics import base_parameters, full_regressor, stack
+
+    spec, dyn, res, secs = _design(robot, 5, 19.2, 2, 1.2, 0.8, 0, "payload", maxiter)
+    t, q, qd, qdd = res.trajectory.sample(spec.sample_rate)
+    wp = stack(dyn.payload_regressor(q, qd, qdd))
+    bp = base_parameters(dyn)
+    wb = bp.reduce(stack(full_regressor(dyn, q, qd, qdd)))
+    console.print(f"[bold]{spec.title}[/bold] ({'approximate' if spec.approximate else 'published'} figures)")
+    console.print(f"excitation: K={res.trajectory.harmonics} harmonics, {len(t)} samples at {spec.sample_rate:g} Hz "
+                  f"({res.trajectory.duration:g} s), designed in {secs:.1f} s")
+    console.print(f"payload regressor: condition number {res.cond_initial:.1f} (initial guess) -> {res.cond:.2f} "
+                  f"(optimised), rank {np.linalg.matrix_rank(wp)} of 10")
+    console.print(f"base parameters: {bp.rank} of {bp.n_params} (links + rotor inertia), rank on this trajectory "
+                  f"{np.linalg.matrix_rank(wb)}, condition number {np.linalg.cond(wb):.3g}")
+
+
+def main(argv=None):
+    try:
+        app(args=argv, standalone_mode=False)
+    except PayloadIDError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except (typer.Abort, KeyboardInterrupt):
+        print("aborted", file=sys.stderr)
+        sys.exit(130)
+    except Exception as e:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(e, click.exceptions.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,183 @@
+"""Excitation design: Fourier coefficients optimised for the regressor's condition number.
+
+Constraints: joint position, velocity and acceleration limits (a grid during the search, then
+checked at 1 kHz and enforced by scaling the amplitudes), and zero velocity and acceleration
+at the start and end (a whole number of periods, with sum_k k a_ik = 0 and sum_k k^2 b_ik = 0
+imposed exactly by solving for the first harmonic).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from payloadid.dynamics.base import BaseParameters, base_parameters
+from payloadid.dynamics.model import Dynamics, stack
+from payloadid.errors import PayloadIDError
+from payloadid.excitation.fourier import FourierTrajectory
+
+
+@dataclass(frozen=True)
+class ExcitationConfig:
+    harmonics: int = 5  # K (seed 1: 5)
+    duration: float = 19.2  # s (seed 2: 2400 samples at 125 Hz)
+    periods: int = 2  # whole periods in the duration
+    span: float = 1.2  # rad, largest excursion of a joint from its centre
+    velocity_scale: float = 0.8  # fraction of the robot's velocity limit used
+    acceleration_scale: float = 1.0  # fraction of the robot's acceleration limit used
+    criterion: str = "payload"  # "payload" or "base": which regressor's condition number
+    grid: int = 120  # samples per evaluation of the condition number
+    maxiter: int = 150
+    seed: int = 0
+    center: tuple | None = None  # joint centre; default the robot's home pose
+
+    def __post_init__(self):
+        if self.harmonics < 2:
+            raise PayloadIDError(f"harmonics must be at least 2 (got {self.harmonics}) to meet the start/stop conditions.")
+        if not self.duration > 0 or self.periods < 1:
+            raise PayloadIDError("duration must be positive and periods at least 1.")
+        if not 0 < self.span:
+            raise PayloadIDError(f"span must be positive, got {self.span}.")
+        for k in ("velocity_scale", "acceleration_scale"):
+            v = getattr(self, k)
+            if not 0 < v <= 1:
+                raise PayloadIDError(f"{k} = {v} is outside the robot's limits: it must lie in (0, 1].")
+        if self.criterion not in ("payload", "base"):
+            raise PayloadIDError(f"criterion must be 'payload' or 'base', got {self.criterion!r}.")
+
+
+@dataclass
+class ExcitationResult:
+    trajectory: FourierTrajectory
+    initial: FourierTrajectory
+    cond: float
+    cond_initial: float
+    iterations: int
+
+
+class _Problem:
+    def __init__(self, dyn: Dynamics, cfg: ExcitationConfig):
+        self.dyn, self.cfg = dyn, cfg
+        spec = dyn.spec
+        lim = spec.limits()
+        n, k = spec.dof, cfg.harmonics
+        self.n, self.k = n, k
+        center = np.asarray(cfg.center if cfg.center is not None else spec.home, float)
+        if center.shape != (n,):
+            raise PayloadIDError(f"center must have {n} joint values, got {center.shape[0]}.")
+        bad = [spec.joints[i].name for i in range(n) if not lim["lower"][i] < center[i] < lim["upper"][i]]
+        if bad:
+            raise PayloadIDError(f"the requested centre lies outside the position limits of {', '.join(bad)}.")
+        self.center = center
+        self.lo = np.maximum(lim["lower"], center - cfg.span)
+        self.hi = np.minimum(lim["upper"], center + cfg.span)
+        self.vmax = lim["velocity"] * cfg.velocity_scale
+        self.amax = lim["acceleration"] * cfg.acceleration_scale
+        self.period = cfg.duration / cfg.periods
+        self.t_grid = np.linspace(0, self.period, cfg.grid, endpoint=False)
+        self.t_check = np.linspace(0, self.period, 400, endpoint=False)
+        self.kk = np.arange(1, k + 1)
+        self.base: BaseParameters | None = base_parameters(dyn, with_armature=True) if cfg.criterion == "base" else None
+
+    # x = [q0 (n), a[:,1:] (n*(k-1)), b[:,1:] (n*(k-1))]
+    def unpack(self, x) -> FourierTrajectory:
+        n, k = self.n, self.k
+        q0 = x[:n]
+        a_free = x[n:n + n * (k - 1)].reshape(n, k - 1)
+        b_free = x[n + n * (k - 1):].reshape(n, k - 1)
+        kk = self.kk[1:]
+        a1 = -(a_free @ kk)  # qd(0) = w * sum_k k a_k = 0
+        b1 = -(b_free @ kk**2)  # qdd(0) = -w^2 sum_k k^2 b_k = 0
+        a = np.hstack([a1[:, None], a_free])
+        b = np.hstack([b1[:, None], b_free])
+        return FourierTrajectory(q0.copy(), a, b, self.period, self.cfg.duration)
+
+    def pack(self, traj: FourierTrajectory) -> np.ndarray:
+        return np.concatenate([traj.q0, traj.a[:, 1:].ravel(), traj.b[:, 1:].ravel()])
+
+    def margins(self, traj: FourierTrajectory, t) -> np.ndarray:
+        """Per joint: [hi - max q, min q - lo, vmax - max|qd|, amax - max|qdd|], relative; >= 0 is feasible."""
+        q, qd, qdd = traj.evaluate(t)
+        span = self.hi - self.lo
+        return np.concatenate([
+            (self.hi - q.max(0)) / span, (q.min(0) - self.lo) / span,
+            1 - np.abs(qd).max(0) / self.vmax, 1 - np.abs(qdd).max(0) / self.amax,
+        ])
+
+    def cond(self, traj: FourierTrajectory, t=None) -> float:
+        q, qd, qdd = traj.evaluate(self.t_grid if t is None else t)
+        if self.base is None:
+            w = stack(self.dyn.payload_regressor(q, qd, qdd))
+        else:
+            from payloadid.dynamics.base import full_regressor
+
+            w = self.base.reduce(stack(full_regressor(self.dyn, q, qd, qdd)))
+        s = np.linalg.svd(w, compute_uv=False)
+        return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
+
+    def make_feasible(self, traj: FourierTrajectory, t) -> FourierTrajectory:
+        """Scale amplitudes about q0 (clipped into the box) until every limit holds on t."""
+        q0 = np.clip(traj.q0, self.lo + 1e-3 * (self.hi - self.lo), self.hi - 1e-3 * (self.hi - self.lo))
+        traj = FourierTrajectory(q0, traj.a, traj.b, traj.period, traj.duration)
+        q, qd, qdd = traj.evaluate(t)
+        dev = q - q0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_hi = np.where(dev.max(0) > 0, (self.hi - q0) / dev.max(0), np.inf)
+            s_lo = np.where(dev.min(0) < 0, (self.lo - q0) / dev.min(0), np.inf)
+            s_v = self.vmax / np.abs(qd).max(0)
+            s_a = self.amax / np.abs(qdd).max(0)
+        s = float(np.min(np.concatenate([s_hi, s_lo, s_v, s_a])))
+        return traj.scaled(min(1.0, 0.999 * s))
+
+
+def initial_guess(dyn: Dynamics, cfg: ExcitationConfig) -> FourierTrajectory:
+    """The seeded random start of the search, scaled to respect every limit."""
+    p = _Problem(dyn, cfg)
+    return _initial(p)
+
+
+def _initial(p: _Problem) -> FourierTrajectory:
+    rng = np.random.default_rng(p.cfg.seed)
+    x = np.concatenate([p.center, rng.normal(size=2 * p.n * (p.k - 1)) * 0.1])
+    return p.make_feasible(p.unpack(x), p.t_check)
+
+
+def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None) -> ExcitationResult:
+    """Optimise the Fourier coefficients for the condition number under the limits."""
+    cfg = cfg or ExcitationConfig()
+    p = _Problem(dyn, cfg)
+    init = _initial(p)
+    x0 = p.pack(init)
+
+    def objective(x):
+        c = p.cond(p.unpack(x))
+        return np.log(c) if np.isfinite(c) else 1e3
+
+    cons = [{"type": "ineq", "fun": lambda x: p.margins(p.unpack(x), p.t_grid)}]
+    bounds = [(lo, hi) for lo, hi in zip(p.lo, p.hi)] + [(None, None)] * (len(x0) - p.n)
+    res = scipy.optimize.minimize(objective, x0, method="SLSQP", constraints=cons, bounds=bounds,
+                                  options={"maxiter": cfg.maxiter, "ftol": 1e-6})
+    best = p.unpack(res.x)
+    t_khz = np.arange(0, p.period, 1e-3)  # limits are verified at 1 kHz
+    best = p.make_feasible(best, t_khz)
+    cond_best, cond_init = p.cond(best), p.cond(init)
+    if cond_best > cond_init:  # never hand back something worse than the start
+        best, cond_best = init, cond_init
+    return ExcitationResult(best, init, cond_best, cond_init, int(res.nit))
+
+
+def check_limits(spec, traj: FourierTrajectory, rate: float = 1000.0, tol: float = 1e-9) -> list[str]:
+    """Sentences naming every joint limit the trajectory breaks at rate Hz (empty if none)."""
+    lim = spec.limits()
+    _, q, qd, qdd = traj.sample(rate)
+    out = []
+    for i, j in enumerate(spec.joints):
+        if q[:, i].min() < lim["lower"][i] - tol or q[:, i].max() > lim["upper"][i] + tol:
+            out.append(f"{j.name} leaves its position range [{lim['lower'][i]:.4g}, {lim['upper'][i]:.4g}] rad.")
+        if np.abs(qd[:, i]).max() > lim["velocity"][i] + tol:
+            out.append(f"{j.name} exceeds its velocity limit {lim['velocity'][i]:.4g} rad/s.")
+        if np.abs(qdd[:, i]).max() > lim["acceleration"][i] + tol:
+            out.append(f"{j.name} exceeds its acceleration limit {lim['acceleration'][i]:.4g} rad/s^2.")
+    return out

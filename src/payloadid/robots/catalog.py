@@ -1,0 +1,236 @@
+"""The built-in robots, written from published figures.
+
+Each factory cites where its numbers come from. Where a vendor publishes masses and
+dimensions but no inertias, link inertias are estimated as solid cylinders along the link
+and the spec is marked approximate. DH theta offsets put each arm's zero where its
+vendor puts it as far as the datasheets show (FANUC, Yaskawa, EFORT: upper arm vertical and
+forearm horizontal at zero; KUKA: A2 = -90, A3 = +90 for that pose); wrist sign conventions
+are not checked against the controllers.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from payloadid.errors import PayloadIDError
+from payloadid.robots.spec import Joint, Link, RobotSpec, dh_placements, solid_cylinder_link
+
+_REGISTRY: dict[str, Callable[[], RobotSpec]] = {}
+_CACHE: dict[str, RobotSpec] = {}
+
+PI = math.pi
+DEG = PI / 180
+
+
+def register_robot(name: str):
+    def deco(fn):
+        _REGISTRY[name] = fn
+        return fn
+
+    return deco
+
+
+def robot_names() -> list[str]:
+    return list(_REGISTRY)
+
+
+def get_robot(name: str) -> RobotSpec:
+    """The catalog robot called name (case-insensitive)."""
+    key = name.strip().lower()
+    if key not in _REGISTRY:
+        raise PayloadIDError(f"unknown robot '{name}'; known robots: {', '.join(_REGISTRY)}.")
+    if key not in _CACHE:
+        _CACHE[key] = _REGISTRY[key]()
+    return _CACHE[key]
+
+
+def _dh_robot(
+    *, name, title, vendor, d, a, alpha, offset=None, masses, radii, coms_dh=None, lower, upper,
+    velocity, acceleration, effort, gear, kt, eff, armature, damping=None, rated_payload, sample_rate,
+    approximate, sources, notes="", joint_names=None, home=(),
+) -> RobotSpec:
+    """A spec from a standard DH table; links are solid-cylinder estimates around the published COMs."""
+    placements, flange, mats = dh_placements(d, a, alpha, offset)
+    n = len(d)
+    joint_names = joint_names or [f"joint_{i + 1}" for i in range(n)]
+    damping = damping or [0.0] * n
+    links, joints = [], []
+    for i in range(n):
+        rot, t = mats[i][:3, :3], mats[i][:3, 3]
+        com = None if coms_dh is None else rot @ np.asarray(coms_dh[i]) + t
+        # Segment from this joint's axis (body origin) to the next DH frame's origin.
+        links.append(solid_cylinder_link(f"link_{i + 1}", masses[i], (0, 0, 0), t, radii[i], com=com))
+        joints.append(
+            Joint(
+                name=joint_names[i], xyz=placements[i][0], rpy=placements[i][1], lower=lower[i], upper=upper[i],
+                velocity=velocity[i], acceleration=acceleration[i], effort=effort[i], gear_ratio=gear[i],
+                torque_constant=kt[i], efficiency=eff[i], armature=armature[i], damping=damping[i],
+            )
+        )
+    return RobotSpec(
+        name=name, title=title, vendor=vendor, joints=tuple(joints), links=tuple(links), flange_xyz=flange[0],
+        flange_rpy=flange[1], rated_payload=rated_payload, sample_rate=sample_rate, approximate=approximate,
+        sources=sources, notes=notes, home=tuple(home),
+    )
+
+
+UR_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
+
+
+@register_robot("ur5")
+def ur5() -> RobotSpec:
+    return _dh_robot(
+        name="ur5", title="Universal Robots UR5 (CB3)", vendor="Universal Robots",
+        d=[0.089159, 0, 0, 0.10915, 0.09465, 0.0823],
+        a=[0, -0.425, -0.39225, 0, 0, 0],
+        alpha=[PI / 2, 0, 0, PI / 2, -PI / 2, 0],
+        masses=[3.7, 8.393, 2.275, 1.219, 1.219, 0.1879],
+        coms_dh=[(0, -0.02561, 0.00193), (0.2125, 0, 0.11336), (0.15, 0, 0.0265),
+                 (0, -0.0018, 0.01634), (0, 0.0018, 0.01634), (0, 0, -0.001159)],
+        radii=[0.06, 0.054, 0.04, 0.035, 0.035, 0.032],
+        lower=[-2 * PI] * 6, upper=[2 * PI] * 6,
+        velocity=[PI] * 6,
+        acceleration=[8.0] * 6,
+        effort=[150, 150, 150, 28, 28, 28],
+        gear=[101] * 6, kt=[0.125, 0.125, 0.125, 0.0922, 0.0922, 0.0922], eff=[0.9] * 6,
+        armature=[0.15, 0.15, 0.15, 0.04, 0.04, 0.04],
+        rated_payload=5.0, sample_rate=125.0, approximate=True, joint_names=UR_JOINTS,
+        home=(0, -PI / 2, 0, -PI / 2, 0, 0),
+        sources=(
+            "DH table, link masses and centres of mass: Universal Robots, 'DH parameters for calculations of "
+            "kinematics and dynamics' (UR5). Limits: UR5 technical specifications (+-360 deg, 180 deg/s). "
+            "Gear ratio 101 (harmonic drives). Inertias, torque constants, efficiency and rotor inertia: "
+            "estimates (no published figures)."
+        ),
+        notes="Acceleration limit 8 rad/s^2 is the excitation designer's choice, not a vendor figure.",
+    )
+
+
+@register_robot("ur10e")
+def ur10e() -> RobotSpec:
+    # Joint origins, axes, masses, COMs and inertias as in the UR10e description shipped with
+    # the real recordings (ur_e_description, autogenerated from ur10e_robot.urdf.xacro).
+    h = PI / 2
+    j = [
+        ("shoulder_pan_joint", (0, 0, 0.181), (0, 0, 0), (0, 0, 1), -2 * PI, 2 * PI, 120 * DEG, 330),
+        ("shoulder_lift_joint", (0, 0.176, 0), (0, h, 0), (0, 1, 0), -2 * PI, 2 * PI, 120 * DEG, 330),
+        ("elbow_joint", (0, -0.137, 0.613), (0, 0, 0), (0, 1, 0), -PI, PI, 180 * DEG, 150),
+        ("wrist_1_joint", (0, 0, 0.571), (0, h, 0), (0, 1, 0), -2 * PI, 2 * PI, 180 * DEG, 56),
+        ("wrist_2_joint", (0, 0.135, 0), (0, 0, 0), (0, 0, 1), -2 * PI, 2 * PI, 180 * DEG, 56),
+        ("wrist_3_joint", (0, 0, 0.12), (0, 0, 0), (0, 1, 0), -2 * PI, 2 * PI, 180 * DEG, 56),
+    ]
+    # wrist_3's published inertial frame is rotated by rpy (pi/2, 0, 0): ixx=iyy=1.443e-4,
+    # izz=2.045e-4 there, so izz moves to the body's y axis.
+    links = [
+        Link("shoulder_link", 7.778, (0, 0, 0), (0.0314743125769, 0.0314743125769, 0.021875625, 0, 0, 0)),
+        Link("upper_arm_link", 12.93, (0, 0, 0.3065), (0.42307374077, 0.42307374077, 0.036365625, 0, 0, 0)),
+        Link("forearm_link", 3.87, (0, 0, 0.2855), (0.110590365764, 0.110590365764, 0.010884375, 0, 0, 0)),
+        Link("wrist_1_link", 1.96, (0, 0.135, 0), (0.0051082479567, 0.0051082479567, 0.0055125, 0, 0, 0)),
+        Link("wrist_2_link", 1.96, (0, 0, 0.12), (0.0051082479567, 0.0051082479567, 0.0055125, 0, 0, 0)),
+        Link("wrist_3_link", 0.202, (0, 0.092, 0), (0.000144345775595, 0.000204525, 0.000144345775595, 0, 0, 0)),
+    ]
+    kt = [0.11, 0.11, 0.11, 0.1, 0.1, 0.1]
+    joints = tuple(
+        Joint(name=n, xyz=xyz, rpy=rpy, axis=ax, lower=lo, upper=up, velocity=v, acceleration=6.0, effort=e,
+              gear_ratio=101, torque_constant=kt[i], efficiency=0.9,
+              armature=[0.3, 0.3, 0.15, 0.05, 0.05, 0.05][i])
+        for i, (n, xyz, rpy, ax, lo, up, v, e) in enumerate(j)
+    )
+    return RobotSpec(
+        name="ur10e", title="Universal Robots UR10e", vendor="Universal Robots", joints=joints, links=tuple(links),
+        flange_xyz=(0, 0.117, 0), flange_rpy=(-h, 0, 0), rated_payload=12.5, sample_rate=500.0,
+        approximate=False, home=(0, -PI / 2, 0, -PI / 2, 0, 0),
+        sources=(
+            "Kinematics, masses, COMs and inertias: the UR10e description published with the real UR10e logs "
+            "(ur_e_description). Speeds: UR10e technical specifications (base/shoulder 120 deg/s, others "
+            "180 deg/s); rated torques 330/330/150/56/56/56 N.m. Gear ratio 101. Torque constants, efficiency "
+            "and rotor inertia: estimates; calibrate with a reference mass on a real arm."
+        ),
+        notes="Flange is UR's tool0 (all-zero TCP). Elbow limited to +-180 deg as in the description.",
+    )
+
+
+@register_robot("kuka_kr20")
+def kuka_kr20() -> RobotSpec:
+    return _dh_robot(
+        name="kuka_kr20", title="KUKA KR 20 R1810-2", vendor="KUKA",
+        d=[0.520, 0, 0, 0.860, 0, 0.153], a=[0.160, 0.780, 0.150, 0, 0, 0],
+        alpha=[-PI / 2, 0, -PI / 2, PI / 2, -PI / 2, 0], offset=[0, 0, -PI / 2, 0, 0, 0],
+        home=(0, -PI / 2, PI / 2, 0, 0, 0),
+        masses=[80, 50, 40, 15, 6, 1.0], radii=[0.20, 0.12, 0.12, 0.08, 0.06, 0.05],
+        lower=[-185 * DEG, -185 * DEG, -137 * DEG, -350 * DEG, -125 * DEG, -350 * DEG],
+        upper=[185 * DEG, 65 * DEG, 163 * DEG, 350 * DEG, 125 * DEG, 350 * DEG],
+        velocity=[v * DEG for v in (200, 175, 190, 430, 430, 630)], acceleration=[4.0, 4.0, 4.0, 8.0, 8.0, 8.0],
+        effort=[1600, 1600, 700, 130, 130, 70], gear=[160, 160, 140, 90, 90, 70], kt=[0.9, 0.9, 0.6, 0.3, 0.3, 0.2],
+        eff=[0.85] * 6, armature=[12, 12, 6, 0.4, 0.4, 0.1],
+        rated_payload=20.0, sample_rate=250.0, approximate=True,
+        sources=(
+            "Reach 1813 mm, axis ranges and speeds: KUKA KR 20 R1810-2 datasheet; link lengths read from the "
+            "datasheet's dimension drawing; link masses split from the 250 kg robot mass; inertias, drives and "
+            "rotor inertia: estimates."
+        ),
+    )
+
+
+@register_robot("fanuc_lrmate200id")
+def fanuc_lrmate200id() -> RobotSpec:
+    return _dh_robot(
+        name="fanuc_lrmate200id", title="FANUC LR Mate 200iD", vendor="FANUC",
+        d=[0.330, 0, 0, 0.335, 0, 0.080], a=[0.050, 0.330, 0.035, 0, 0, 0],
+        alpha=[-PI / 2, 0, -PI / 2, PI / 2, -PI / 2, 0], offset=[0, -PI / 2, 0, 0, 0, 0],
+        masses=[7.0, 6.0, 3.0, 2.0, 0.8, 0.2], radii=[0.08, 0.05, 0.05, 0.04, 0.035, 0.03],
+        lower=[-170 * DEG, -100 * DEG, -70 * DEG, -190 * DEG, -125 * DEG, -360 * DEG],
+        upper=[170 * DEG, 145 * DEG, 205 * DEG, 190 * DEG, 125 * DEG, 360 * DEG],
+        velocity=[v * DEG for v in (450, 380, 520, 550, 545, 1000)], acceleration=[10.0] * 6,
+        effort=[120, 120, 60, 16, 16, 8], gear=[120, 120, 100, 80, 80, 50], kt=[0.3, 0.3, 0.25, 0.1, 0.1, 0.08],
+        eff=[0.85] * 6, armature=[0.5, 0.5, 0.3, 0.05, 0.05, 0.02],
+        rated_payload=7.0, sample_rate=250.0, approximate=True,
+        sources=(
+            "Reach 717 mm, axis ranges and speeds: FANUC LR Mate 200iD datasheet; link lengths from its "
+            "dimension drawing; masses split from the 25 kg robot mass; inertias and drives: estimates."
+        ),
+    )
+
+
+@register_robot("yaskawa_gp7")
+def yaskawa_gp7() -> RobotSpec:
+    return _dh_robot(
+        name="yaskawa_gp7", title="Yaskawa Motoman GP7", vendor="Yaskawa",
+        d=[0.330, 0, 0, 0.440, 0, 0.080], a=[0.040, 0.445, 0.040, 0, 0, 0],
+        alpha=[-PI / 2, 0, -PI / 2, PI / 2, -PI / 2, 0], offset=[0, -PI / 2, 0, 0, 0, 0],
+        masses=[9.0, 8.0, 5.0, 2.5, 1.0, 0.3], radii=[0.09, 0.055, 0.055, 0.045, 0.04, 0.03],
+        lower=[-170 * DEG, -65 * DEG, -70 * DEG, -190 * DEG, -135 * DEG, -360 * DEG],
+        upper=[170 * DEG, 145 * DEG, 190 * DEG, 190 * DEG, 135 * DEG, 360 * DEG],
+        velocity=[v * DEG for v in (375, 315, 410, 550, 550, 1000)], acceleration=[10.0] * 6,
+        effort=[150, 150, 70, 17, 17, 9], gear=[120, 120, 100, 80, 80, 50], kt=[0.35, 0.35, 0.28, 0.11, 0.11, 0.09],
+        eff=[0.85] * 6, armature=[0.6, 0.6, 0.35, 0.06, 0.06, 0.02],
+        rated_payload=7.0, sample_rate=250.0, approximate=True,
+        sources=(
+            "Reach 927 mm, axis ranges and speeds: Yaskawa Motoman GP7 datasheet; link lengths from its "
+            "dimension drawing; masses split from the 34 kg robot mass; inertias and drives: estimates."
+        ),
+    )
+
+
+@register_robot("efort_qh165")
+def efort_qh165() -> RobotSpec:
+    return _dh_robot(
+        name="efort_qh165", title="EFORT QH165", vendor="EFORT",
+        d=[0.675, 0, 0, 1.220, 0, 0.240], a=[0.350, 1.150, 0.250, 0, 0, 0],
+        alpha=[-PI / 2, 0, -PI / 2, PI / 2, -PI / 2, 0], offset=[0, -PI / 2, 0, 0, 0, 0],
+        masses=[280, 180, 150, 40, 20, 5], radii=[0.35, 0.2, 0.2, 0.12, 0.1, 0.08],
+        lower=[-180 * DEG, -80 * DEG, -80 * DEG, -360 * DEG, -125 * DEG, -360 * DEG],
+        upper=[180 * DEG, 140 * DEG, 190 * DEG, 360 * DEG, 125 * DEG, 360 * DEG],
+        velocity=[v * DEG for v in (105, 107, 114, 179, 172, 219)], acceleration=[2.0, 2.0, 2.0, 4.0, 4.0, 4.0],
+        effort=[8000, 8000, 4000, 900, 900, 450], gear=[210] * 6, kt=[0.92, 0.92, 0.92, 0.6, 0.6, 0.6],
+        eff=[0.8] * 6, armature=[60, 60, 40, 8, 8, 4],
+        rated_payload=165.0, sample_rate=120.0, approximate=True,
+        sources=(
+            "Drive (seed 1, Table 1): Panasonic A5 servo, rated torque 23.875 N.m, reduction 210, "
+            "efficiency 80 %; 120 Hz logging as in seed 1. Torque constant 0.92 N.m/A: Panasonic A5 5 kW "
+            "class (23.9 N.m at 25.9 A). Link lengths, masses, speeds: typical 165 kg-class arm, estimates."
+        ),
+    )
