@@ -109,6 +109,43 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
                   f"{np.linalg.matrix_rank(wb)}, condition number {np.linalg.cond(wb):.3g}")
 
 
+@app.command()
+def simulate(
+    protocol: str = typer.Argument(..., help="protocol name (see --list) "),
+    out: Path = typer.Option(Path("data/sim"), help="output folder"),
+    seed: int = typer.Option(0),
+    config: Optional[Path] = typer.Option(None, help="JSON file of twin settings (TwinConfig fields)"),
+    full: bool = typer.Option(False, help="the seeds' full sizes instead of the small defaults"),
+    workers: int = typer.Option(0, help="processes (0: all cores)"),
+    limit: Optional[int] = typer.Option(None, help="only the first N recordings"),
+):
+    """Make a dataset of twin recordings from a named protocol."""
+    from rich.progress import Progress
+
+    from payloadid.sim import PROTOCOLS, load_config, protocol_runs
+    from payloadid.sim import simulate as run_sim
+
+    if protocol not in PROTOCOLS:
+        raise PayloadIDError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}.")
+    proto = PROTOCOLS[protocol]
+    cfg = load_config(config) if config else None
+    n = len(protocol_runs(proto, full)[:limit])
+    with Progress(console=console) as bar:
+        task = bar.add_task(f"{protocol}: {n} recordings", total=n)
+        rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
+                       progress=lambda: bar.advance(task))
+    console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
+
+
+@app.command()
+def inspect(file: Path = typer.Argument(...), format: Optional[str] = typer.Option(None, help="override detection")):
+    """Print what was read from a recording: rate, duration, signals, gaps, problems."""
+    from payloadid.recording import describe, read_recording
+
+    for line in describe(read_recording(file, format=format)):
+        print(line)
+
+
 def main(argv=None):
     try:
         app(args=argv, standalone_mode=False)

@@ -1,0 +1,78 @@
+"""Twin settings. Every effect can be switched off; defaults and where they come from:
+
+- links: each link's mass, centre of mass and inertia perturbed by `perturbation` (3 %
+  relative; COM shifted by 3 % of 0.1 m), a typical spread between CAD and identified values.
+- controller: nominal-model feedforward (the controller does not know the payload) plus PD
+  with natural frequency 60 rad/s and damping 1, updated at 500 Hz (UR e-series servo rate;
+  at 250 Hz this stiffness oscillates); MuJoCo integrates with RK4 at >= 500 Hz.
+- drive: torque = current x Kt x gear x efficiency; true Kt differs from nominal by
+  `gain_error` (2 %, typical torque-constant tolerance); efficiency the spec's (0.90 on UR) when
+  the motor drives and 0.95 when it brakes (torque per ampere differs by the direction of
+  power flow through the gear);
+  current limited to 2.5x the rated torque's current.
+- friction: Coulomb 1.5 % and Stribeck 0.5 % of rated torque (Stribeck velocity 0.05
+  rad/s), viscous 0.5 % of rated torque per rad/s, plus a load term 2 % of the joint load
+  torque (harmonic drives); friction falls 0.4 %/K as joints warm from 25 C towards 40 C
+  over repeated runs (time constant 5 runs).
+- sensors: current noise 0.02 A (std) and 1 mA quantisation, 19-bit encoders, timestamp
+  jitter 0.1 ms, 0.2 % of samples dropped (seed 1 blames network fluctuation).
+Figures not from a datasheet are engineering estimates for these classes of drives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+from payloadid.errors import PayloadIDError
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    perfect_tracking: bool = False
+    perturbation: float = 0.03
+    control_rate: float = 500.0
+    pd_frequency: float = 60.0
+    pd_damping: float = 1.0
+    gain_error: float = 0.02
+    efficiency_motoring: float | None = None  # None: the spec's efficiency
+    efficiency_braking: float = 0.95
+    current_limit_factor: float = 2.5
+    friction: bool = True
+    coulomb: float = 0.015
+    stribeck: float = 0.005
+    stribeck_velocity: float = 0.05
+    viscous: float = 0.005
+    load_friction: float = 0.02
+    temperature_drift: bool = True
+    temp_coefficient: float = 0.004
+    temp_ambient: float = 25.0
+    temp_rise: float = 15.0
+    temp_runs: float = 5.0
+    current_noise: float = 0.02
+    current_quantum: float = 0.001
+    encoder_bits: int = 19
+    timing_jitter: float = 1e-4
+    drop_rate: float = 0.002
+
+    def __post_init__(self):
+        for k in ("perturbation", "gain_error", "coulomb", "stribeck", "viscous", "load_friction", "current_noise",
+                  "current_quantum", "timing_jitter", "drop_rate", "temp_rise"):
+            if getattr(self, k) < 0:
+                raise PayloadIDError(f"twin setting {k} must not be negative, got {getattr(self, k)}.")
+        if not self.control_rate > 0 or not self.pd_frequency > 0:
+            raise PayloadIDError("twin control_rate and pd_frequency must be positive.")
+        if not 0 <= self.drop_rate < 0.5:
+            raise PayloadIDError(f"twin drop_rate must lie in [0, 0.5), got {self.drop_rate}.")
+
+    @classmethod
+    def ideal(cls) -> "TwinConfig":
+        """Every effect off and perfect tracking: the exact reference for identification tests."""
+        return cls(perfect_tracking=True, perturbation=0.0, gain_error=0.0, efficiency_braking=1.0,
+                   efficiency_motoring=1.0, friction=False, temperature_drift=False, current_noise=0.0,
+                   current_quantum=0.0, encoder_bits=0, timing_jitter=0.0, drop_rate=0.0)
+
+    def with_(self, **kw) -> "TwinConfig":
+        return replace(self, **kw)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,177 @@
+"""The digital twin: MuJoCo forward dynamics of a 'true' robot carrying a known payload.
+
+The true robot is the nominal description with perturbed links; the controller knows only
+the nominal model. Nothing here calls payloadid.dynamics: torques come from MuJoCo, so the
+identifier (Pinocchio) is checked against an independent engine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+
+from payloadid.excitation.fourier import FourierTrajectory
+from payloadid.recording.record import Recording
+from payloadid.robots.spec import Link, RobotSpec
+from payloadid.sim.config import TwinConfig
+
+
+def payload_link(mass: float, com=(0.0, 0.0, 0.05), radius: float = 0.04, height: float = 0.1) -> Link:
+    """A solid cylinder about the flange z axis, COM at com (flange frame)."""
+    ixx = mass * (3 * radius**2 + height**2) / 12
+    izz = mass * radius**2 / 2
+    return Link("payload", float(mass), tuple(float(c) for c in com), (ixx, ixx, izz, 0.0, 0.0, 0.0))
+
+
+def perturbed_spec(spec: RobotSpec, rel: float, seed: int) -> RobotSpec:
+    """The 'true' robot: every link's mass, COM and inertia perturbed (seeded)."""
+    if rel <= 0:
+        return spec
+    rng = np.random.default_rng([seed, 7919])
+    links = []
+    for l in spec.links:
+        s_m, s_i = 1 + rel * rng.standard_normal(2).clip(-3, 3)
+        com = np.array(l.com) + rel * 0.1 * rng.standard_normal(3)
+        links.append(Link(l.name, l.mass * s_m, tuple(com), tuple(np.array(l.inertia) * s_i)))
+    return spec.with_links(links)
+
+
+def _mj(spec: RobotSpec, payload: Link | None, dt: float):
+    m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
+    return m, mujoco.MjData(m)
+
+
+def _inverse(m, d, q, qd, qdd) -> np.ndarray:
+    out = np.empty_like(q)
+    for k in range(q.shape[0]):
+        d.qpos[:], d.qvel[:], d.qacc[:] = q[k], qd[k], qdd[k]
+        mujoco.mj_inverse(m, d)
+        out[k] = d.qfrc_inverse
+    return out
+
+
+class Twin:
+    """One true robot (spec perturbed with seed) that can run excitations with payloads."""
+
+    def __init__(self, spec: RobotSpec, cfg: TwinConfig | None = None, seed: int = 0):
+        self.spec, self.cfg, self.seed = spec, cfg or TwinConfig(), seed
+        self.true_spec = perturbed_spec(spec, self.cfg.perturbation, seed)
+        rng = np.random.default_rng([seed, 104729])
+        n = spec.dof
+        self.k_nominal = spec.torque_per_amp()
+        kt = np.array([j.torque_constant * j.gear_ratio for j in spec.joints])
+        self.kt_true = kt * (1 + self.cfg.gain_error * rng.standard_normal(n).clip(-3, 3))
+        eff = np.array([j.efficiency for j in spec.joints])
+        self.eta_motoring = eff if self.cfg.efficiency_motoring is None else np.full(n, self.cfg.efficiency_motoring)
+        self.eta_braking = np.full(n, self.cfg.efficiency_braking)
+        self.rated = spec.limits()["effort"]
+        self.current_limit = self.cfg.current_limit_factor * self.rated / self.k_nominal
+        self.dt = 1.0 / self.cfg.control_rate
+        self.substeps = int(np.ceil(self.dt / 0.002 - 1e-9))  # RK4 at >= 500 Hz
+        self.nominal_m, self.nominal_d = _mj(spec, None, self.dt / self.substeps)
+        # PD gains from the nominal mass matrix at the home pose
+        d = self.nominal_d
+        d.qpos[:] = spec.home
+        mujoco.mj_forward(self.nominal_m, d)
+        mm = np.zeros((n, n))
+        mujoco.mj_fullM(self.nominal_m, d, mm)
+        w, z = self.cfg.pd_frequency, self.cfg.pd_damping
+        self.kp, self.kd = np.diag(mm) * w**2, np.diag(mm) * 2 * z * w
+
+    def temperature(self, run: int) -> float:
+        if not self.cfg.temperature_drift:
+            return self.cfg.temp_ambient
+        return self.cfg.temp_ambient + self.cfg.temp_rise * (1 - np.exp(-run / self.cfg.temp_runs))
+
+    def friction(self, qd: np.ndarray, load: np.ndarray, temp: float, coulomb: bool = True) -> np.ndarray:
+        """Joint friction torque. coulomb=False leaves out the Coulomb and viscous parts, which
+        the forward simulation hands to MuJoCo (frictionloss, damping) so they stay stable."""
+        c = self.cfg
+        if not c.friction:
+            return np.zeros_like(qd)
+        scale = self.friction_scale(temp)
+        s = np.tanh(qd / 0.01) if coulomb else np.tanh(qd / 0.05)
+        fc = self.rated * c.stribeck * np.exp(-(qd / c.stribeck_velocity) ** 2) + c.load_friction * np.abs(load)
+        if coulomb:
+            return scale * ((fc + self.rated * c.coulomb) * s + self.rated * c.viscous * qd)
+        return scale * fc * s
+
+    def friction_scale(self, temp: float) -> float:
+        return 1 - self.cfg.temp_coefficient * (temp - self.cfg.temp_ambient)
+
+    def _torque(self, i, qd):
+        return i * self.kt_true * np.where(i * qd >= 0, self.eta_motoring, self.eta_braking)
+
+    def run(self, traj: FourierTrajectory, payload: Link | None, run: int = 0, rate: float | None = None,
+            scenario: str = "custom") -> Recording:
+        c, spec = self.cfg, self.spec
+        rate = rate or spec.sample_rate
+        rng = np.random.default_rng([self.seed, run, 15485863])
+        steps_per_log = max(1, int(round(self.cfg.control_rate / rate)))
+        n_log = int(round(traj.duration * rate))
+        t_ctrl = np.arange(n_log * steps_per_log) * self.dt
+        qt, qdt, qddt = traj.evaluate(t_ctrl)
+        tau_nom = _inverse(self.nominal_m, self.nominal_d, qt, qdt, qddt)  # what the controller knows
+        temp = self.temperature(run)
+        true_m, true_d = _mj(self.true_spec, payload, self.dt / self.substeps)
+        n = spec.dof
+        log_idx = np.arange(n_log) * steps_per_log
+        if c.perfect_tracking:
+            tau_rigid = _inverse(true_m, true_d, qt[log_idx], qdt[log_idx], qddt[log_idx])
+            tau = tau_rigid + self.friction(qdt[log_idx], tau_rigid, temp)
+            i_act = self._current_for(tau, qdt[log_idx])
+            q_log, qd_log, i_cmd = qt[log_idx], qdt[log_idx], i_act
+        else:
+            q_log, qd_log, i_cmd = (np.empty((n_log, n)) for _ in range(3))
+            d = true_d
+            if c.friction:  # implicit Coulomb (constraint solver) and viscous damping
+                true_m.dof_frictionloss[:] = self.friction_scale(temp) * self.rated * c.coulomb
+                true_m.dof_damping[:] = self.friction_scale(temp) * self.rated * c.viscous
+            d.qpos[:], d.qvel[:] = qt[0], qdt[0]
+            mujoco.mj_forward(true_m, d)
+            kp, kd, k_nom, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.k_nominal, self.current_limit
+            i_ff = tau_nom / k_nom
+            fric = self.cfg.friction
+            for s in range(len(t_ctrl)):
+                q, qd = d.qpos.copy(), d.qvel.copy()
+                i = np.clip(i_ff[s] + kp * (qt[s] - q) + kd * (qdt[s] - qd), -ilim, ilim)
+                tau_m = self._torque(i, qd)
+                d.qfrc_applied[:] = tau_m - self.friction(qd, tau_m, temp, coulomb=False) if fric else tau_m
+                if s % steps_per_log == 0:
+                    k = s // steps_per_log
+                    q_log[k], qd_log[k], i_cmd[k] = q, qd, i
+                mujoco.mj_step(true_m, d, self.substeps)
+            i_act = i_cmd
+        current = i_act + (c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0)
+        if c.current_quantum:
+            current = np.round(current / c.current_quantum) * c.current_quantum
+        if c.encoder_bits:
+            qq = 2 * np.pi / 2**c.encoder_bits
+            q_log = np.round(q_log / qq) * qq
+        t = np.arange(n_log) / rate
+        if c.timing_jitter:
+            t = t + np.clip(c.timing_jitter * rng.standard_normal(n_log), -0.4 / rate, 0.4 / rate)
+        keep = rng.random(n_log) >= c.drop_rate if c.drop_rate else np.ones(n_log, bool)
+        keep[0] = True
+        tn = tau_nom[log_idx]
+        sig = {
+            "q": q_log, "qd": qd_log, "current": current, "control_current": i_cmd,
+            "q_target": qt[log_idx], "qd_target": qdt[log_idx], "qdd_target": qddt[log_idx],
+            "current_target": tn / self.k_nominal, "torque_target": tn,
+        }
+        meta = {
+            "robot": spec.name, "sample_rate": rate, "scenario": scenario, "seed": self.seed, "run": run,
+            "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
+                                                     "inertia": list(payload.inertia)},
+            "trajectory": traj.to_dict(), "temperature_c": temp, "twin": c.to_dict(),
+            "true_links": [{"mass": l.mass, "com": list(l.com), "inertia": list(l.inertia)} for l in self.true_spec.links],
+            "true_torque_per_amp": (self.kt_true * self.eta_motoring).tolist(),
+        }
+        return Recording(t[keep], {k: v[keep] for k, v in sig.items()}, meta)
+
+    def _current_for(self, tau, qd):
+        """Current that produces joint torque tau through the true drive (perfect-tracking mode)."""
+        i = tau / (self.kt_true * self.eta_motoring)
+        braking = i * qd < 0
+        i[braking] = (tau / (self.kt_true * self.eta_braking))[braking]
+        return i

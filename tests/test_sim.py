@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+
+from payloadid.dynamics import Dynamics, to_vector
+from payloadid.excitation import ExcitationConfig, design_excitation
+from payloadid.robots import get_robot
+from payloadid.sim import PROTOCOLS, Twin, TwinConfig, payload_link, protocol_runs, simulate
+
+PAYLOAD = payload_link(2.0, com=(0.01, -0.02, 0.06))
+
+
+@pytest.fixture(scope="module")
+def ur5_traj():
+    spec = get_robot("ur5")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=10)).trajectory
+    return spec, traj
+
+
+def joint_torque(twin, rec):
+    return rec["current"] * twin.kt_true * twin.eta_motoring
+
+
+def test_ideal_twin_equals_pinocchio_with_the_true_parameters(ur5_traj):
+    spec, traj = ur5_traj
+    twin = Twin(spec, TwinConfig.ideal().with_(perturbation=0.05), seed=4)  # true robot differs from nominal
+    rec = twin.run(traj, PAYLOAD)
+    assert np.array_equal(rec["q"], rec["q_target"])
+    truth = Dynamics(twin.true_spec, payload=PAYLOAD)  # the true parameters handed to Pinocchio
+    tau = truth.rnea(rec["q"], rec["qd"], rec["qdd_target"])
+    assert np.abs(joint_torque(twin, rec) - tau).max() < 1e-8
+    nominal = Dynamics(spec).rnea(rec["q"], rec["qd"], rec["qdd_target"])
+    assert np.abs(rec["torque_target"] - nominal).max() < 1e-8  # controller's model: nominal, no payload
+    assert np.abs(joint_torque(twin, rec) - nominal).max() > 1.0  # the payload and perturbation show
+
+
+def test_default_effects_move_torques_by_their_budget(ur5_traj):
+    spec, traj = ur5_traj
+    cfg = TwinConfig()
+    twin = Twin(spec, cfg, seed=4)
+    rec = twin.run(traj, PAYLOAD)
+    truth = Dynamics(twin.true_spec, payload=PAYLOAD)
+    # tracking error exists but stays small
+    err = np.abs(rec["q"] - rec["q_target"]).max()
+    assert 1e-4 < err < 0.1
+    # residual against rigid-body torques at the actual state is friction + noise + drive
+    qdd = np.gradient(rec["qd"], rec.t, axis=0)
+    resid = rec["control_current"] * twin.kt_true * twin.eta_motoring - truth.rnea(rec["q"], rec["qd"], qdd)
+    rated = spec.limits()["effort"]
+    fric_scale = rated * (cfg.coulomb + cfg.stribeck)
+    rms = np.sqrt((resid**2).mean(0))
+    assert np.all(rms > 0.3 * fric_scale) and np.all(rms < 5 * fric_scale + 0.1 * rated)
+    # the measured current differs from the commanded by the sensor noise (std 0.02 A, 1 mA steps)
+    noise = rec["current"] - rec["control_current"]
+    assert abs(noise.std() - cfg.current_noise) < 0.1 * cfg.current_noise
+    # dropped samples and jitter
+    assert rec.n_samples < int(round(traj.duration * spec.sample_rate))
+    assert np.all(np.diff(rec.t) > 0)
+
+
+def test_payload_changes_currents_as_the_payload_regressor_predicts(ur5_traj):
+    spec, traj = ur5_traj
+    cfg = TwinConfig.ideal().with_(perturbation=0.03, current_noise=0.02)
+    twin = Twin(spec, cfg, seed=2)
+    a, b = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    k_true = twin.kt_true * twin.eta_motoring  # ideal drive: one efficiency both ways
+    dtau = (b["current"] - a["current"]) * k_true
+    y = Dynamics(spec).payload_regressor(a["q_target"], a["qd_target"], a["qdd_target"])
+    pred = np.einsum("nij,j->ni", y, to_vector(PAYLOAD.mass, PAYLOAD.com, PAYLOAD.inertia_matrix()))
+    resid = dtau - pred
+    budget = np.sqrt(2) * cfg.current_noise * k_true  # two noisy currents
+    assert np.all(resid.std(0) < 1.3 * budget)
+    # and with every default effect on, the prediction still explains most of the change
+    twin = Twin(spec, TwinConfig(), seed=2)
+    a, b = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=0)
+    n = min(a.n_samples, b.n_samples)
+    ia, ib = np.interp(b.t, a.t, a["current"][:, 1]), b["current"][:, 1]
+    yb = Dynamics(spec).payload_regressor(b["q_target"], b["qd_target"], b["qdd_target"])[:, 1]
+    pb = yb @ to_vector(PAYLOAD.mass, PAYLOAD.com, PAYLOAD.inertia_matrix())
+    assert np.corrcoef((ib - ia) * twin.k_nominal[1], pb)[0, 1] > 0.9
+
+
+def test_same_seed_gives_byte_identical_recordings(ur5_traj, tmp_path):
+    spec, traj = ur5_traj
+    files = []
+    for k, seed in enumerate([7, 7, 8]):
+        rec = Twin(spec, TwinConfig(), seed=seed).run(traj, PAYLOAD, run=1)
+        files.append(tmp_path / f"{k}.parquet")
+        rec.write_parquet(files[-1])
+    assert files[0].read_bytes() == files[1].read_bytes()
+    assert files[0].read_bytes() != files[2].read_bytes()
+
+
+def test_protocol_sizes():
+    assert len(protocol_runs(PROTOCOLS["seed2-ur5"], full=True)) == 9 * 50
+    assert len(protocol_runs(PROTOCOLS["seed2-ur5-unseen"])) == 81
+    multi = protocol_runs(PROTOCOLS["seed1-multirobot"])
+    assert {r["robot"] for r in multi} == {"kuka_kr20", "fanuc_lrmate200id", "yaskawa_gp7"}
+    assert max(r["mass"] for r in multi if r["robot"] == "kuka_kr20") == 20.0
+
+
+def test_simulate_writes_a_dataset(tmp_path):
+    from payloadid.recording import Dataset
+
+    rows = simulate(PROTOCOLS["seed2-ur5"], tmp_path, seed=1, limit=3, workers=2)
+    ds = Dataset(tmp_path)
+    assert len(ds) == 3 == len(rows) and ds.meta["protocol"] == "seed2-ur5"
+    rec = ds.load(ds.index.file[0])
+    assert rec.meta["robot"] == "ur5" and rec.missing == []
