@@ -129,17 +129,26 @@ class Twin:
                 true_m.dof_damping[:] = self.friction_scale(temp) * self.rated * c.viscous
             d.qpos[:], d.qvel[:] = qt[0], qdt[0]
             mujoco.mj_forward(true_m, d)
-            kp, kd, k_nom, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.k_nominal, self.current_limit
-            i_ff = tau_nom / k_nom
-            fric = self.cfg.friction
+            kp, kd, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.current_limit
+            i_ff = tau_nom / self.k_nominal
+            k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
+            fs = self.friction_scale(temp)
+            stri, inv_vs, lf = fs * self.rated * c.stribeck, 1.0 / c.stribeck_velocity, fs * c.load_friction
+            fric = c.friction
+            tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
+            qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
+            # hot loop: 6-element numpy ops only (same model as friction() with coulomb=False)
             for s in range(len(t_ctrl)):
-                q, qd = d.qpos.copy(), d.qvel.copy()
-                i = np.clip(i_ff[s] + kp * (qt[s] - q) + kd * (qdt[s] - qd), -ilim, ilim)
-                tau_m = self._torque(i, qd)
-                d.qfrc_applied[:] = tau_m - self.friction(qd, tau_m, temp, coulomb=False) if fric else tau_m
+                i = clip(i_ff[s] + kp * (qt[s] - qpos) + kd * (qdt[s] - qvel), -ilim, ilim)
+                tau_m = i * where(i * qvel >= 0, k_mot, k_brk)
+                if fric:
+                    x = qvel * inv_vs
+                    qfrc[:] = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * tanh(qvel * 20.0)
+                else:
+                    qfrc[:] = tau_m
                 if s % steps_per_log == 0:
                     k = s // steps_per_log
-                    q_log[k], qd_log[k], i_cmd[k] = q, qd, i
+                    q_log[k], qd_log[k], i_cmd[k] = qpos, qvel, i
                 mujoco.mj_step(true_m, d, self.substeps)
             i_act = i_cmd
         current = i_act + (c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0)

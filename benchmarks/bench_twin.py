@@ -1,0 +1,29 @@
+"""Twin speed as a multiple of real time, one core, all effects on.
+
+Run: .venv/bin/python benchmarks/bench_twin.py
+"""
+
+import time
+
+from payloadid.dynamics import Dynamics
+from payloadid.excitation import ExcitationConfig, design_excitation
+from payloadid.robots import get_robot
+from payloadid.sim import Twin, TwinConfig, payload_link
+
+
+def main():
+    for name in ("ur5", "efort_qh165"):
+        spec = get_robot(name)
+        traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=10)).trajectory
+        for label, cfg in (("all effects on", TwinConfig()), ("ideal (perfect tracking)", TwinConfig.ideal())):
+            twin = Twin(spec, cfg, seed=0)
+            best = float("inf")
+            for r in range(3):
+                t0 = time.perf_counter()
+                twin.run(traj, payload_link(2.0), run=r)
+                best = min(best, time.perf_counter() - t0)
+            print(f"{name}, {label}: {traj.duration:.1f} s simulated in {best:.3f} s = {traj.duration / best:.0f}x real time")
+
+
+if __name__ == "__main__":
+    main()
