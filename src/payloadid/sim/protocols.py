@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -67,8 +67,6 @@ def protocol_runs(proto: Protocol, full: bool = False) -> list[dict]:
 
 
 def _worker(args):
-    from payloadid.dynamics.model import Dynamics
-    from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.excitation.fourier import FourierTrajectory
     from payloadid.recording.dataset import index_row
     from payloadid.robots import get_robot

@@ -83,24 +83,18 @@ class Twin:
             return self.cfg.temp_ambient
         return self.cfg.temp_ambient + self.cfg.temp_rise * (1 - np.exp(-run / self.cfg.temp_runs))
 
-    def friction(self, qd: np.ndarray, load: np.ndarray, temp: float, coulomb: bool = True) -> np.ndarray:
-        """Joint friction torque. coulomb=False leaves out the Coulomb and viscous parts, which
-        the forward simulation hands to MuJoCo (frictionloss, damping) so they stay stable."""
+    def friction(self, qd: np.ndarray, load: np.ndarray, temp: float) -> np.ndarray:
+        """Joint friction torque along a known motion (perfect-tracking mode). The forward
+        simulation hands Coulomb and viscous friction to MuJoCo (frictionloss, damping) so
+        they stay stable, and applies the Stribeck and load terms in its control loop."""
         c = self.cfg
         if not c.friction:
             return np.zeros_like(qd)
-        scale = self.friction_scale(temp)
-        s = np.tanh(qd / 0.01) if coulomb else np.tanh(qd / 0.05)
-        fc = self.rated * c.stribeck * np.exp(-(qd / c.stribeck_velocity) ** 2) + c.load_friction * np.abs(load)
-        if coulomb:
-            return scale * ((fc + self.rated * c.coulomb) * s + self.rated * c.viscous * qd)
-        return scale * fc * s
+        fc = self.rated * (c.coulomb + c.stribeck * np.exp(-(qd / c.stribeck_velocity) ** 2)) + c.load_friction * np.abs(load)
+        return self.friction_scale(temp) * (fc * np.tanh(qd / 0.01) + self.rated * c.viscous * qd)
 
     def friction_scale(self, temp: float) -> float:
         return 1 - self.cfg.temp_coefficient * (temp - self.cfg.temp_ambient)
-
-    def _torque(self, i, qd):
-        return i * self.kt_true * np.where(i * qd >= 0, self.eta_motoring, self.eta_braking)
 
     def run(self, traj: FourierTrajectory, payload: Link | None, run: int = 0, rate: float | None = None,
             scenario: str = "custom") -> Recording:
@@ -137,7 +131,7 @@ class Twin:
             fric = c.friction
             tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
             qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
-            # hot loop: 6-element numpy ops only (same model as friction() with coulomb=False)
+            # hot loop: 6-element numpy ops only; Stribeck and load friction (Coulomb and viscous are MuJoCo's)
             for s in range(len(t_ctrl)):
                 i = clip(i_ff[s] + kp * (qt[s] - qpos) + kd * (qdt[s] - qvel), -ilim, ilim)
                 tau_m = i * where(i * qvel >= 0, k_mot, k_brk)
