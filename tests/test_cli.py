@@ -87,3 +87,73 @@ def test_readme_main_command_from_a_fresh_clone(tmp_path):
     r = subprocess.run(["bash", "-c", "bash scripts/setup.sh && .venv/bin/python -m pytest -q tests/test_robots.py"],
                        cwd=clone, capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stdout[-2000:]
+
+
+@pytest.fixture(scope="module")
+def pair_files(tmp_path_factory):
+    """Twin runs on disk: unloaded, 1 kg reference, 2 kg 'unknown', and another trajectory."""
+    from payloadid.dynamics import Dynamics
+    from payloadid.excitation import ExcitationConfig, design_excitation
+    from payloadid.recording import write_rtde_csv
+    from payloadid.robots import get_robot
+    from payloadid.sim import Twin, TwinConfig, payload_link
+
+    d = tmp_path_factory.mktemp("pair")
+    spec = get_robot("ur5")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5)).trajectory
+    other = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, seed=7)).trajectory
+    twin = Twin(spec, TwinConfig.ideal().with_(gain_error=0.04, current_noise=0.02), seed=5)
+    twin.run(traj, None, run=0).write_parquet(d / "u.parquet")
+    twin.run(traj, payload_link(1.0), run=1).write_parquet(d / "ref.parquet")
+    write_rtde_csv(twin.run(traj, payload_link(2.0, (0.0, 0.02, 0.07)), run=2), d / "l.csv")
+    twin.run(other, payload_link(2.0), run=3).write_parquet(d / "other.parquet")
+    return d
+
+
+def test_calibrate_then_identify(pair_files, tmp_path):
+    d = pair_files
+    cal = tmp_path / "cal.json"
+    r = run("calibrate", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "ref.parquet"),
+            "--mass", "1.0", "--out", str(cal))
+    assert r.returncode == 0, r.stderr
+    c = json.loads(cal.read_text())
+    assert c["robot"] == "ur5" and len(c["scales"]) == 6 and c["schema_version"] == 1
+    assert len(c["data_sha256"]["loaded"]) == 64
+    r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
+            "--calibration", str(cal), "--json", "--emit", "urscript")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert abs(out["mass_kg"] - 2.0) < 0.01 and out["mass_std_kg"] > 0
+    # the calibration's own uncertainty is part of the reported standard error
+    assert len(out["com_m"]) == 3 and abs(out["com_m"][2] - 0.07) < 4 * out["com_std_m"][2] < 0.01
+    assert out["method"] == "ts" and out["robot"] == "ur5" and isinstance(out["warnings"], list)
+    assert out["inertia_kgm2"] is None or len(out["inertia_kgm2"]) == 6
+    assert out["emit"].startswith("set_target_payload(")
+    for method in ("gp", "pd"):
+        r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
+                "--calibration", str(cal), "--method", method, "--emit", "kuka")
+        assert r.returncode == 0, r.stderr
+        assert "mass" in r.stdout and "LOAD_DATA[1]={M " in r.stdout
+
+
+def test_identify_bad_input(pair_files, tmp_path):
+    d = pair_files
+    other_cal = tmp_path / "kr20.json"
+    other_cal.write_text(json.dumps({"robot": "kuka_kr20", "scales": [1.0] * 6, "scale_std": [0.0] * 6,
+                                     "per_joint": [True] * 6, "common_scale": 1.0, "common_scale_std": 0.0,
+                                     "reference_mass": 1.0}))
+    cases = [
+        (["--unloaded", str(d / "l.csv"), "--loaded", str(d / "u.parquet")], "not heavier than the unloaded"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "other.parquet")], "not runs of the same trajectory"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--calibration", str(other_cal)],
+         "made for robot 'kuka_kr20', not 'ur5'"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--method", "xx"], "unknown --method"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "missing.csv")], "does not exist"),
+    ]
+    for args, needle in cases:
+        r = run("identify", "--robot", "ur5", *args)
+        assert r.returncode == 2, (args, r.stderr)
+        assert needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    r = run("identify", "--robot", "ur10e", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"))
+    assert r.returncode == 2 and "recorded on robot 'ur5', not 'ur10e'" in r.stderr

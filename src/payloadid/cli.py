@@ -109,6 +109,121 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
                   f"{np.linalg.matrix_rank(wb)}, condition number {np.linalg.cond(wb):.3g}")
 
 
+def _read_pair(robot: str, unloaded: Path, loaded: Path, format: Optional[str]):
+    from payloadid.recording import read_recording
+    from payloadid.robots import resolve_robot
+
+    spec = resolve_robot(robot)
+    recs = []
+    for path in (unloaded, loaded):
+        rec = read_recording(path, format=format)
+        made_on = rec.meta.get("robot")
+        if made_on and made_on != spec.name:
+            raise PayloadIDError(f"{path} was recorded on robot {made_on!r}, not {spec.name!r}.")
+        if rec.dof != spec.dof:
+            raise PayloadIDError(f"{path} has {rec.dof} joints; robot {spec.name} has {spec.dof}.")
+        recs.append(rec)
+    return spec, recs[0], recs[1]
+
+
+def _signal_config(filter: str, cutoff: float, trim: float):
+    from payloadid.signal import SignalConfig
+
+    return SignalConfig(filter=filter, cutoff=cutoff, trim=trim)
+
+
+@app.command()
+def calibrate(
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    unloaded: Path = typer.Option(..., help="run without the reference mass"),
+    loaded: Path = typer.Option(..., help="the same trajectory carrying the reference mass"),
+    mass: float = typer.Option(..., help="reference mass, kg"),
+    out: Path = typer.Option(..., help="calibration file to write (JSON)"),
+    format: Optional[str] = typer.Option(None, help="reader format for both files (default: detected)"),
+    filter: str = typer.Option("butterworth", help="butterworth | moving_average | rloess | none"),
+    cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
+    trim: float = typer.Option(0.5, help="seconds dropped at each end"),
+    per_joint_tol: float = typer.Option(0.02, help="keep a joint's own scale when its relative std is below this"),
+):
+    """Estimate the current-to-torque gain correction from a known reference mass."""
+    from payloadid.identification import calibrate as run_calibration
+    from payloadid.identification.calibration import file_sha256
+
+    spec, u, lo = _read_pair(robot, unloaded, loaded, format)
+    hashes = {"unloaded": file_sha256(unloaded), "loaded": file_sha256(loaded)}
+    cal = run_calibration(spec, u, lo, mass, _signal_config(filter, cutoff, trim), per_joint_tol=per_joint_tol,
+                          sources=hashes)
+    cal.write(out)
+    table = Table(title=f"gain calibration, {spec.name}, reference {mass:g} kg")
+    for col in ("joint", "nominal N.m/A", "scale", "std", "own scale", "calibrated N.m/A"):
+        table.add_column(col)
+    for j in range(spec.dof):
+        table.add_row(str(j + 1), f"{cal.nominal_torque_per_amp[j]:.4f}", f"{cal.scales[j]:.4f}",
+                      f"{cal.scale_std[j]:.4f}", "yes" if cal.per_joint[j] else "common", f"{cal.gains[j]:.4f}")
+    console.print(table)
+    for n in cal.notes:
+        console.print(n)
+    console.print(f"wrote {out}")
+
+
+@app.command()
+def identify(
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    unloaded: Path = typer.Option(..., help="run without the payload"),
+    loaded: Path = typer.Option(..., help="the same trajectory carrying the payload"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration file from payloadid calibrate"),
+    method: str = typer.Option("ts", help="ts | gp | pd"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    emit: Optional[str] = typer.Option(None, help="urscript | kuka | abb: print the controller's payload line"),
+    format: Optional[str] = typer.Option(None, help="reader format for both files (default: detected)"),
+    inertia: str = typer.Option("auto", help="auto | full | mass_com"),
+    filter: str = typer.Option("butterworth", help="butterworth | moving_average | rloess | none"),
+    cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
+    trim: float = typer.Option(0.5, help="seconds dropped at each end"),
+):
+    """Identify the payload from an unloaded and a loaded run of one trajectory."""
+    from payloadid.identification import METHODS, Calibration
+    from payloadid.vendors import EMITTERS, emit as emit_line
+
+    if method not in METHODS:
+        raise PayloadIDError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}.")
+    if emit is not None and emit not in EMITTERS:
+        raise PayloadIDError(f"unknown --emit {emit!r}; choose one of {', '.join(EMITTERS)}.")
+    spec, u, lo = _read_pair(robot, unloaded, loaded, format)
+    cal = None
+    if calibration is not None:
+        cal = Calibration.read(calibration)
+        cal.check_robot(spec.name, str(calibration))
+    est = METHODS[method](spec, inertia=inertia, signal=_signal_config(filter, cutoff, trim), calibration=cal)
+    t0 = time.perf_counter()
+    est.fit(lo, u)
+    secs = time.perf_counter() - t0
+    res = est.result()
+    res["fit_time_s"] = secs
+    if emit:
+        res["emit"] = emit_line(emit, est.mass_, est.com_, est.inertia_)
+    if as_json:
+        print(json.dumps(res))
+        return
+    table = Table(title=f"payload of {spec.name} by {method.upper()} ({secs * 1e3:.0f} ms)")
+    for col in ("quantity", "value", "std", "unit"):
+        table.add_column(col)
+    table.add_row("mass", f"{est.mass_:.4f}", f"{est.mass_std_:.4f}", "kg")
+    for k, n in enumerate("xyz"):
+        table.add_row(f"COM {n}", f"{est.com_[k] * 1e3:.2f}", f"{est.com_std_[k] * 1e3:.2f}", "mm")
+    names = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
+    if est.inertia_ is not None:
+        for k, n in enumerate(names):
+            table.add_row(n, f"{est.inertia_[k]:.5f}", f"{est.inertia_std_[k]:.5f}", "kg m2 (about COM)")
+    else:
+        table.add_row("inertia", "not identified", "", "")
+    console.print(table)
+    for w in est.warnings_:
+        console.print(f"warning: {w}")
+    if emit:
+        print(res["emit"])
+
+
 @app.command()
 def simulate(
     protocol: str = typer.Argument(..., help="protocol name (see --list) "),

@@ -35,7 +35,7 @@ class TwinConfig:
     pd_damping: float = 1.0
     gain_error: float = 0.02
     efficiency_motoring: float | None = None  # None: the spec's efficiency
-    efficiency_braking: float = 0.95
+    efficiency_braking: float | None = 0.95  # None: the spec's efficiency
     current_limit_factor: float = 2.5
     friction: bool = True
     coulomb: float = 0.015
@@ -67,8 +67,8 @@ class TwinConfig:
     @classmethod
     def ideal(cls) -> "TwinConfig":
         """Every effect off and perfect tracking: the exact reference for identification tests."""
-        return cls(perfect_tracking=True, perturbation=0.0, gain_error=0.0, efficiency_braking=1.0,
-                   efficiency_motoring=1.0, friction=False, temperature_drift=False, current_noise=0.0,
+        return cls(perfect_tracking=True, perturbation=0.0, gain_error=0.0, efficiency_braking=None,
+                   efficiency_motoring=None, friction=False, temperature_drift=False, current_noise=0.0,
                    current_quantum=0.0, encoder_bits=0, timing_jitter=0.0, drop_rate=0.0)
 
     def with_(self, **kw) -> "TwinConfig":

@@ -63,7 +63,7 @@ class Twin:
         self.kt_true = kt * (1 + self.cfg.gain_error * rng.standard_normal(n).clip(-3, 3))
         eff = np.array([j.efficiency for j in spec.joints])
         self.eta_motoring = eff if self.cfg.efficiency_motoring is None else np.full(n, self.cfg.efficiency_motoring)
-        self.eta_braking = np.full(n, self.cfg.efficiency_braking)
+        self.eta_braking = eff if self.cfg.efficiency_braking is None else np.full(n, self.cfg.efficiency_braking)
         self.rated = spec.limits()["effort"]
         self.current_limit = self.cfg.current_limit_factor * self.rated / self.k_nominal
         self.dt = 1.0 / self.cfg.control_rate

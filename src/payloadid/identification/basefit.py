@@ -1,0 +1,74 @@
+"""Whole-robot base-parameter identification on one run, and the step from a change of
+base parameters to the payload that caused it (shared by GP and PD)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from payloadid.identification.design import base_design, payload_to_base, rigid_rows
+from payloadid.identification.solve import (
+    FULL, MASS_COM, Fit, _lstsq, choose_columns, equilibrated_cond, finish, inertia_resolved,
+)
+from payloadid.robots.spec import RobotSpec
+from payloadid.signal.prepare import Motion
+
+
+@dataclass
+class BaseFit:
+    beta: np.ndarray  # (r,) base parameters [links | armature | friction]
+    cov: np.ndarray  # (r, r)
+    residual_std: np.ndarray  # per joint, N.m
+    cond: float  # equilibrated condition number of the base regressor
+
+
+def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls") -> BaseFit:
+    w, bp = base_design(spec, m)
+    tau = m.torque(gains).reshape(-1)
+    nv = m.q.shape[1]
+    n = m.q.shape[0]
+    joint = np.tile(np.arange(nv), n)
+    x, inv, res = _lstsq(w, tau, np.ones_like(tau))
+    dof = max(len(tau) - w.shape[1], 1)
+    var = np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * len(tau) / dof, 1e-30)
+    if weighting == "wls":
+        wt = 1.0 / var[joint]
+        x, inv, res = _lstsq(w, tau, wt)
+        cov = inv * float(np.sum(res**2 * wt) / dof)
+    else:
+        cov = inv * float(np.sum(res**2) / dof)
+    return BaseFit(x, cov, np.sqrt(var), equilibrated_cond(w))
+
+
+def payload_from_delta(spec: RobotSpec, delta: np.ndarray, cov: np.ndarray, *, inertia: str = "auto",
+                       physical: bool = True, cond_limit: float = 300.0, residual_std=None) -> Fit:
+    """Payload parameters from a change of base parameters: generalised least squares on
+    the rows that a payload can change (friction rows excluded), delta = M theta."""
+    rows = rigid_rows(spec)
+    mm = payload_to_base(spec)[rows]
+    d, c = delta[rows], cov[np.ix_(rows, rows)]
+    # whitening by the symmetric inverse square root (tolerates a near-singular covariance)
+    ev, vec = np.linalg.eigh(0.5 * (c + c.T))
+    keep = ev > ev.max() * 1e-14
+    wh = (vec[:, keep] / np.sqrt(ev[keep])).T
+    a_full, b = wh @ mm, wh @ d
+    cond_full = equilibrated_cond(a_full)
+    warnings: list[str] = []
+
+    def solve(cols):
+        x, inv, res = _lstsq(a_full[:, cols], b, np.ones_like(b))
+        chi2 = float(res @ res / max(len(b) - len(cols), 1))
+        return x, inv * max(1.0, chi2), chi2  # inflate when the change is not payload-shaped
+
+    cols = choose_columns(cond_full, inertia, cond_limit, warnings)
+    x, cov_t, chi2 = solve(cols)
+    if inertia == "auto" and cols is FULL and not inertia_resolved(x, cov_t, warnings):
+        cols = MASS_COM
+        x, cov_t, chi2 = solve(cols)
+    if chi2 > 4.0 and np.sqrt(cov_t[0, 0]) > 0.005 * abs(x[0]):
+        warnings.append(f"the change of base parameters is not explained by a payload alone (chi-square per degree "
+                        f"of freedom {chi2:.1f}); the arm's own model changed between the runs.")
+    params, full_cov, shift = finish(x, cov_t, cols, physical, warnings)
+    rs = np.zeros(0) if residual_std is None else np.asarray(residual_std)
+    return Fit(params, full_cov, list(cols), cond_full, np.zeros(0), rs, len(b), shift, warnings)

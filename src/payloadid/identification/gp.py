@@ -1,0 +1,60 @@
+"""GP, the global-parameter solution (seed 1): identify every base parameter of the arm
+(plus armature and friction) on the loaded run; the payload is the change from a reference
+model, the nominal description unless a better one is given."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification.base import PayloadEstimator
+from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
+from payloadid.identification.design import as_spec, base_for, reference_vector
+from payloadid.identification.ts import recording_warnings, resolve_gains
+from payloadid.recording.record import Recording
+from payloadid.robots.spec import RobotSpec
+from payloadid.signal.prepare import SignalConfig, prepare
+
+
+class GlobalParameters(PayloadEstimator):
+    method = "gp"
+
+    def __init__(self, robot="ur5", reference=None, weighting: str = "wls", inertia: str = "auto",
+                 physical: bool = True, signal: SignalConfig | None = None, gains=None, calibration=None,
+                 cond_limit: float = 300.0):
+        """reference: None (the nominal description), a RobotSpec with better link parameters,
+        or a BaseFit identified earlier on the unloaded arm."""
+        self.robot, self.reference, self.weighting, self.inertia = robot, reference, weighting, inertia
+        self.physical, self.signal, self.gains, self.calibration = physical, signal, gains, calibration
+        self.cond_limit = cond_limit
+
+    def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
+        """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
+        t0 = time.perf_counter()
+        spec = as_spec(self.robot)
+        warnings = recording_warnings(loaded)
+        gains = resolve_gains(spec, self.gains, self.calibration, warnings)
+        lo = prepare(loaded, self.signal)
+        fit_l = identify_base(spec, lo, gains, self.weighting)
+        ref = self.reference
+        if isinstance(ref, BaseFit):
+            beta_ref, cov_ref = ref.beta, ref.cov
+        elif ref is None or isinstance(ref, RobotSpec):
+            if isinstance(ref, RobotSpec) and ref.dof != spec.dof:
+                raise PayloadIDError(f"reference robot {ref.name} has {ref.dof} joints, {spec.name} has {spec.dof}.")
+            beta_ref = base_for(spec).from_standard(reference_vector(spec, ref))
+            cov_ref = np.zeros_like(fit_l.cov)
+            if ref is None:
+                warnings.append("GP compares the loaded arm with the nominal description, so any error of the "
+                                "nominal link parameters shows up in the payload.")
+        else:
+            raise PayloadIDError("GP reference must be None, a RobotSpec or a BaseFit.")
+        fit = payload_from_delta(spec, fit_l.beta - beta_ref, fit_l.cov + cov_ref, inertia=self.inertia,
+                                 physical=self.physical, cond_limit=self.cond_limit,
+                                 residual_std=fit_l.residual_std)
+        self.gains_, self.base_fit_ = gains, fit_l
+        self._store(fit, spec.name, warnings)
+        self.fit_time_s_ = time.perf_counter() - t0
+        return self

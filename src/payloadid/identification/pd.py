@@ -1,0 +1,41 @@
+"""PD, the parameter-difference solution (seed 1): identify the arm's base parameters on
+the unloaded and on the loaded run separately; the payload is their difference, mapped
+back through the regrouping of the last link's parameters."""
+
+from __future__ import annotations
+
+import time
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification.base import PayloadEstimator
+from payloadid.identification.basefit import identify_base, payload_from_delta
+from payloadid.identification.design import as_spec
+from payloadid.identification.ts import recording_warnings, resolve_gains
+from payloadid.recording.record import Recording
+from payloadid.signal.prepare import SignalConfig, prepare
+
+
+class ParameterDifference(PayloadEstimator):
+    method = "pd"
+
+    def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
+                 signal: SignalConfig | None = None, gains=None, calibration=None, cond_limit: float = 300.0):
+        self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
+        self.signal, self.gains, self.calibration, self.cond_limit = signal, gains, calibration, cond_limit
+
+    def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
+        if unloaded is None:
+            raise PayloadIDError("the parameter-difference solution needs an unloaded run.")
+        t0 = time.perf_counter()
+        spec = as_spec(self.robot)
+        warnings = recording_warnings(unloaded, loaded)
+        gains = resolve_gains(spec, self.gains, self.calibration, warnings)
+        fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting)
+        fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting)
+        fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,
+                                 physical=self.physical, cond_limit=self.cond_limit,
+                                 residual_std=fl.residual_std)
+        self.gains_, self.base_fits_ = gains, (fu, fl)
+        self._store(fit, spec.name, warnings)
+        self.fit_time_s_ = time.perf_counter() - t0
+        return self

@@ -1,0 +1,159 @@
+"""The least-squares core shared by the estimators.
+
+Columns are [payload (10) | nuisance (friction, offsets)]. The payload block is either
+full (mass, first moments, inertia) or mass and first moments only, chosen from the
+conditioning of the column-equilibrated regressor: when the excitation cannot separate
+the inertia from the rest, the inertia columns are dropped and reported as unidentified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from payloadid.dynamics.params import NAMES
+from payloadid.identification.physical import nearest_physical
+
+MASS_COM = [0, 1, 2, 3]
+FULL = list(range(10))
+
+
+@dataclass
+class Fit:
+    params: np.ndarray  # (10,) payload parameters, NaN where not identified
+    cov: np.ndarray  # (10, 10), NaN rows/columns where not identified
+    identified: list[int]  # indices of params that were estimated
+    cond_full: float  # condition number of the equilibrated full regressor
+    nuisance: np.ndarray  # friction / offset estimates
+    residual_std: np.ndarray  # per joint, N.m
+    n_rows: int
+    physical_shift: float = 0.0  # Mahalanobis distance moved to reach a physical body
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def full(self) -> bool:
+        return len(self.identified) == 10
+
+
+def equilibrated_cond(a: np.ndarray) -> float:
+    """Condition number of a with its columns scaled to unit norm (unit-free); columns that
+    are identically zero (e.g. friction of a joint that never moves) are left out."""
+    g = a.T @ a
+    d = np.sqrt(np.diag(g))
+    live = d > 1e-12 * d.max()
+    g, d = g[np.ix_(live, live)], d[live]
+    ev = np.linalg.eigvalsh(g / np.outer(d, d))
+    return float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
+
+
+def _lstsq(a, b, w):
+    """Weighted least squares by the column-scaled normal equations (the designs here are
+    well conditioned after scaling); returns x, (A^T W A)^-1, residuals."""
+    aw = a * w[:, None]
+    g = aw.T @ a
+    d = np.sqrt(np.diag(g))
+    d[d == 0] = 1.0
+    inv = np.linalg.pinv(g / np.outer(d, d), hermitian=True) / np.outer(d, d)
+    x = inv @ (aw.T @ b)
+    return x, inv, b - a @ x
+
+
+WALD_99 = 16.81  # chi-square, 6 degrees of freedom, 99 %
+
+
+def choose_columns(cond_full: float, inertia: str, cond_limit: float, warnings: list[str]) -> list[int]:
+    """'auto': the inertia only when the equilibrated full regressor is well conditioned."""
+    if inertia == "full":
+        return FULL
+    if inertia == "mass_com":
+        return MASS_COM
+    if cond_full > cond_limit:
+        warnings.append(f"the excitation does not separate the payload inertia (condition number {cond_full:.0f} "
+                        f"> {cond_limit:g}); only mass and centre of mass are identified.")
+        return MASS_COM
+    return FULL
+
+
+def inertia_resolved(theta: np.ndarray, cov: np.ndarray, warnings: list[str]) -> bool:
+    """Wald test: is the 6-vector of inertia parameters distinguishable from zero at 99 %?
+    When not, the data cannot resolve the inertia even though the regressor could, and
+    fitting it only adds noise to the mass and centre of mass."""
+    ti, ci = theta[4:10], cov[4:10, 4:10]
+    stat = float(ti @ np.linalg.pinv(ci) @ ti)
+    if stat < WALD_99:
+        warnings.append(f"the inertia is below what this data resolves (Wald statistic {stat:.1f} < {WALD_99} at "
+                        "99 %); only mass and centre of mass are reported.")
+        return False
+    return True
+
+
+def finish(theta, cov_t, cols, physical: bool, warnings: list[str]):
+    """Physical projection (full payload only) and the 10-wide arrays with NaN where unknown."""
+    shift = 0.0
+    if physical and len(cols) == 10 and theta[0] > 0:
+        theta, shift = nearest_physical(theta, np.linalg.pinv(cov_t))
+        if shift > 2.0:
+            warnings.append(f"the least-squares payload was not a physical rigid body; the nearest physical one is "
+                            f"{shift:.1f} standard deviations away, so the inertia is unreliable.")
+    params = np.full(10, np.nan)
+    params[cols] = theta
+    full_cov = np.full((10, 10), np.nan)
+    full_cov[np.ix_(cols, cols)] = cov_t
+    return params, full_cov, shift
+
+
+def _per_joint_var(res, joint, nv, scale):
+    return np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * scale, 1e-30)
+
+
+def solve_payload(y_pay: np.ndarray, y_nuis: np.ndarray, b: np.ndarray, *, inertia: str = "auto",
+                  weighting: str = "wls", physical: bool = True, cond_limit: float = 300.0,
+                  b_uncertainty=()) -> Fit:
+    """y_pay (N, nv, 10), y_nuis (N, nv, k), b (N, nv): solve b = y_pay theta + y_nuis phi.
+
+    weighting 'ols' weights every row alike (its covariance is the sandwich form with each
+    joint's residual variance); 'wls' re-solves with weights 1 / sigma_j^2 from the OLS
+    residuals, the efficient estimate when joints differ in noise.
+    b_uncertainty: (db (N, nv), variance) pairs, independent errors of the right-hand side
+    such as calibrated gain scales (b + e * db, e of that variance); their effect on the
+    estimate is added to its covariance.
+    """
+    n, nv, _ = y_pay.shape
+    k = y_nuis.shape[-1]
+    a_full = np.concatenate([y_pay, y_nuis], axis=-1).reshape(n * nv, 10 + k)
+    rhs = b.reshape(-1)
+    joint = np.tile(np.arange(nv), n)
+    cond_full = equilibrated_cond(a_full)
+    warnings: list[str] = []
+
+    def solve(cols):
+        a = a_full[:, cols + list(range(10, 10 + k))]
+        dof = max(n * nv - a.shape[1], 1)
+        x, inv, res = _lstsq(a, rhs, np.ones(n * nv))
+        var_j = _per_joint_var(res, joint, nv, n * nv / dof)
+        if weighting == "wls":
+            w = 1.0 / var_j[joint]
+            x, inv, res = _lstsq(a, rhs, w)
+            var_j = _per_joint_var(res, joint, nv, n * nv / dof)
+            cov = inv * float(np.sum(res**2 * w) / dof)
+        else:  # sandwich covariance: OLS weights all joints alike, their noise is not alike
+            w = np.ones(n * nv)
+            cov = inv @ ((a * var_j[joint][:, None]).T @ a) @ inv
+        for db, var in b_uncertainty:
+            dx = inv @ ((a * w[:, None]).T @ db.reshape(-1))
+            cov = cov + var * np.outer(dx, dx)
+        return x, cov, var_j
+
+    cols = choose_columns(cond_full, inertia, cond_limit, warnings)
+    x, cov, var_j = solve(cols)
+    if inertia == "auto" and cols is FULL and not inertia_resolved(x, cov, warnings):
+        cols = MASS_COM
+        x, cov, var_j = solve(cols)
+    m = len(cols)
+    params, full_cov, shift = finish(x[:m], cov[:m, :m], cols, physical, warnings)
+    return Fit(params, full_cov, list(cols), cond_full, x[m:], np.sqrt(var_j), n * nv, shift, warnings)
+
+
+__all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "choose_columns", "equilibrated_cond", "finish", "inertia_resolved",
+           "solve_payload"]

@@ -1,0 +1,89 @@
+"""Uniform clocks, trimming, and time alignment of two runs of the same trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from payloadid.errors import PayloadIDError
+from payloadid.recording.record import Recording
+
+
+def resample(rec: Recording, rate: float | None = None, t0: float | None = None, n: int | None = None,
+             signals=None) -> Recording:
+    """Linear interpolation onto t0 + k / rate (drops and jitter go away). Default: the
+    recording's median rate from its first sample to its last."""
+    rate = rate or rec.rate
+    if not np.isfinite(rate) or rate <= 0:
+        raise PayloadIDError(f"{rec.meta.get('source', 'recording')}: cannot resample with too few samples.")
+    t0 = rec.t[0] if t0 is None else t0
+    if n is None:
+        n = int(np.floor((rec.t[-1] - t0) * rate + 1e-9)) + 1
+    t = t0 + np.arange(n) / rate
+    idx = np.clip(np.searchsorted(rec.t, t, side="right") - 1, 0, rec.n_samples - 2)
+    w = np.clip((t - rec.t[idx]) / (rec.t[idx + 1] - rec.t[idx]), 0.0, 1.0)[:, None]
+    names = rec.signals if signals is None else signals
+    sig = {k: rec.signals[k][idx] * (1 - w) + rec.signals[k][idx + 1] * w for k in names}
+    meta = dict(rec.meta, sample_rate=rate)
+    return Recording(t, sig, meta, list(rec.problems))
+
+
+def trim(rec: Recording, start: float, end: float | None = None) -> Recording:
+    """Drop `start` seconds at the beginning and `end` (default: start) at the end."""
+    end = start if end is None else end
+    keep = (rec.t >= rec.t[0] + start) & (rec.t <= rec.t[-1] - end)
+    if keep.sum() < 10:
+        raise PayloadIDError(f"{rec.meta.get('source', 'recording')}: trimming {start:g} s and {end:g} s leaves "
+                             f"{int(keep.sum())} samples.")
+    return Recording(rec.t[keep], {k: v[keep] for k, v in rec.signals.items()}, dict(rec.meta), list(rec.problems))
+
+
+def find_lag(a: np.ndarray, b: np.ndarray) -> float:
+    """Lag L (samples, fractional) such that b[k + L] matches a[k], by cross-correlation of
+    the mean-removed signals (N, nv) summed over joints, refined by a parabola."""
+    a = a - a.mean(0)
+    b = b - b.mean(0)
+    n = a.shape[0] + b.shape[0] - 1
+    nfft = 1 << (n - 1).bit_length()
+    fa, fb = np.fft.rfft(a, nfft, axis=0), np.fft.rfft(b, nfft, axis=0)
+    xc = np.fft.irfft(np.conj(fa) * fb, nfft, axis=0).sum(axis=1)  # xc[L] = sum_k a[k] b[k+L]
+    lags = np.arange(nfft)
+    lags[lags >= nfft // 2] -= nfft
+    # unnormalised: a periodic excitation also matches one period off, with half the overlap
+    overlap = np.minimum(a.shape[0], b.shape[0] - lags) - np.maximum(0, -lags)
+    ok = overlap > 0.5 * min(a.shape[0], b.shape[0])
+    score = np.where(ok, xc, -np.inf)
+    k = int(np.argmax(score))
+    # sub-sample refinement on the overlap-normalised correlation (unbiased by the overlap's slope)
+    y0, y1, y2 = (xc[(k + d) % nfft] / max(overlap[(k + d) % nfft], 1) for d in (-1, 0, 1))
+    frac = 0.0
+    if (y0 - 2 * y1 + y2) < 0:
+        frac = float(np.clip(0.5 * (y0 - y2) / (y0 - 2 * y1 + y2), -0.5, 0.5))
+    return float(lags[k] + frac)
+
+
+def align_pair(unloaded: Recording, loaded: Recording, rate: float | None = None,
+               max_rms: float = 0.01, signals=None) -> tuple[Recording, Recording, dict]:
+    """Both runs on one uniform clock over their common part, the loaded run shifted onto
+    the unloaded one. Raises when the positions still differ by more than max_rms (rad RMS)."""
+    src_u, src_l = unloaded.meta.get("source", "unloaded run"), loaded.meta.get("source", "loaded run")
+    if unloaded.dof != loaded.dof:
+        raise PayloadIDError(f"{src_u} has {unloaded.dof} joints and {src_l} has {loaded.dof}.")
+    rate = rate or unloaded.rate
+    u = resample(unloaded, rate, signals=["q"])
+    lo = resample(loaded, rate, signals=["q"])
+    lag = find_lag(u["q"], lo["q"])  # loaded sample k + lag matches unloaded sample k
+    shift = lag / rate + lo.t[0] - u.t[0]
+    # common part on the unloaded clock
+    t_lo, t_hi = max(u.t[0], loaded.t[0] - shift), min(u.t[-1], loaded.t[-1] - shift)
+    if t_hi - t_lo < 0.5 * (u.t[-1] - u.t[0]):
+        raise PayloadIDError(f"{src_u} and {src_l} overlap for only {max(t_hi - t_lo, 0):.2f} s after alignment; "
+                             "are they runs of the same trajectory?")
+    n = int(np.floor((t_hi - t_lo) * rate + 1e-9)) + 1
+    u2 = resample(unloaded, rate, t0=t_lo, n=n, signals=signals)
+    l2 = resample(loaded, rate, t0=t_lo + shift, n=n, signals=signals)
+    l2 = Recording(u2.t.copy(), l2.signals, l2.meta, l2.problems)
+    rms = float(np.sqrt(np.mean((u2["q"] - l2["q"]) ** 2)))
+    if rms > max_rms:
+        raise PayloadIDError(f"{src_u} and {src_l} are not runs of the same trajectory: after the best time "
+                             f"alignment their joint positions still differ by {rms:.3g} rad RMS (limit {max_rms:g}).")
+    return u2, l2, {"lag_s": float(shift), "position_rms_rad": rms, "rate": rate, "samples": n}

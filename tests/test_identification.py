@@ -1,0 +1,209 @@
+import json
+
+import numpy as np
+import pytest
+
+from payloadid.dynamics import Dynamics, is_physical, pseudo_inertia, to_vector
+from payloadid.errors import PayloadIDError
+from payloadid.excitation import ExcitationConfig, FourierTrajectory, design_excitation
+from payloadid.identification import (
+    METHODS, Calibration, GlobalParameters, NotFittedError, ParameterDifference, TorqueSolution, calibrate,
+)
+from payloadid.identification.crlb import crlb_difference
+from payloadid.identification.physical import nearest_physical
+from payloadid.recording import Dataset, read_recording
+from payloadid.robots import get_robot
+from payloadid.robots.spec import Link
+from payloadid.sim import PROTOCOLS, Twin, TwinConfig, payload_link, simulate
+
+PAYLOAD = payload_link(2.0, com=(0.01, -0.02, 0.06))
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    spec = get_robot("ur5")
+    return spec, design_excitation(Dynamics(spec), ExcitationConfig(maxiter=10)).trajectory
+
+
+@pytest.fixture(scope="module")
+def ideal_seed2(tmp_path_factory):
+    """The seed2-ur5 protocol on the ideal twin (links perturbed, every other effect off)."""
+    out = tmp_path_factory.mktemp("seed2")
+    cfg = TwinConfig.ideal().with_(perturbation=0.03)
+    simulate(PROTOCOLS["seed2-ur5"], out, seed=3, cfg=cfg, workers=2)
+    return Dataset(out)
+
+
+def pick(ds, mass, rep):
+    """Recording `rep` (0, 1, ...) of load `mass` (0: unloaded) in a protocol dataset."""
+    idx = ds.index
+    rows = idx[idx["mass"].isna()] if mass == 0 else idx[idx["mass"] == mass]
+    return ds.load(sorted(rows["file"])[rep])
+
+
+def true_spec(spec, rec):
+    return spec.with_links([Link(l.name, t["mass"], tuple(t["com"]), tuple(t["inertia"]))
+                            for l, t in zip(spec.links, rec.meta["true_links"])])
+
+
+def test_every_method_recovers_the_payload_on_the_ideal_twin(ideal_seed2):
+    spec = get_robot("ur5")
+    unloaded = pick(ideal_seed2, 0, 0)
+    reference = true_spec(spec, unloaded)
+    loads = sorted(m for m in ideal_seed2.index["mass"].dropna().unique())
+    assert loads == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+    for m in loads:
+        rec = pick(ideal_seed2, m, 1)
+        truth = rec.meta["payload"]
+        for est in (TorqueSolution(spec), ParameterDifference(spec), GlobalParameters(spec, reference=reference)):
+            est.fit(rec, unloaded)
+            assert abs(est.mass_ - truth["mass"]) < 1e-4, (est.method, m, est.mass_)  # 0.1 g
+            assert np.max(np.abs(est.com_ - truth["com"])) < 1e-4, (est.method, m, est.com_)  # 0.1 mm
+            assert est.inertia_ is not None and est.physical_
+            assert np.linalg.eigvalsh(pseudo_inertia(est.params_)).min() > 0
+            assert np.allclose(est.inertia_, truth["inertia"], atol=5e-5), (est.method, m)  # ~2 % of Ixx
+
+
+def test_gp_against_the_nominal_model_sees_the_link_errors(ideal_seed2):
+    """GP compares with a model: with the nominal links (3 % off) it is visibly worse."""
+    rec = pick(ideal_seed2, 2.0, 0)
+    est = GlobalParameters("ur5").fit(rec)
+    assert abs(est.mass_ - 2.0) > 1e-3
+    assert any("nominal description" in w for w in est.warnings_)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_estimator_contract(name, ur5):
+    spec, traj = ur5
+    cls = METHODS[name]
+    est = cls(spec)
+    params = est.get_params()
+    assert "robot" in params and "signal" in params and "calibration" in params
+    assert est.set_params(inertia="mass_com") is est and est.inertia == "mass_com"
+    with pytest.raises(PayloadIDError, match="no setting"):
+        est.set_params(colour="red")
+    with pytest.raises(NotFittedError):
+        est.result()
+    assert not any(k.endswith("_") and not k.startswith("_") for k in vars(est))  # nothing learned yet
+    twin = Twin(spec, TwinConfig.ideal(), seed=0)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    assert est.fit(lo, u) is est
+    for attr in ("mass_", "mass_std_", "com_", "com_std_", "params_", "cov_", "warnings_", "identified_"):
+        assert hasattr(est, attr)
+    assert est.params_.shape == (10,) and est.cov_.shape == (10, 10)
+    assert est.inertia_ is None  # mass_com asked for
+    out = json.loads(json.dumps(est.result()))
+    for k in ("mass_kg", "mass_std_kg", "com_m", "inertia_kgm2", "method", "robot", "warnings"):
+        assert k in out
+    assert out["method"] == name and out["robot"] == "ur5" and len(out["com_m"]) == 3
+    assert repr(est).startswith(cls.__name__ + "(")
+
+
+def test_standard_error_matches_the_scatter_and_approaches_the_cramer_rao_bound(ur5):
+    """Noise only: the reported standard error is honest and close to the physical limit."""
+    spec, traj = ur5
+    cfg = TwinConfig.ideal().with_(current_noise=0.02)
+    errs, stds = [], []
+    for seed in range(4):
+        twin = Twin(spec, cfg, seed=seed)
+        u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+        est = TorqueSolution(spec).fit(lo, u)
+        errs.append(est.mass_ - 2.0)
+        stds.append(est.mass_std_)
+    bound = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp())[0, 0])
+    assert bound == pytest.approx(np.mean(stds), rel=0.3)
+    assert np.mean(stds) >= 0.8 * bound  # an estimate claiming to beat the bound would be lying
+    assert np.all(np.abs(errs) < 4 * np.array(stds))
+
+
+def test_wls_beats_ols_when_joints_have_different_noise():
+    """The KR20's torque per ampere spans 10x, so its joint torques have very different noise."""
+    spec = get_robot("kuka_kr20")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5)).trajectory
+    twin = Twin(spec, TwinConfig.ideal().with_(current_noise=0.05), seed=1)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    ols = TorqueSolution(spec, weighting="ols").fit(lo, u)
+    wls = TorqueSolution(spec, weighting="wls").fit(lo, u)
+    assert ols.mass_ != wls.mass_
+    assert wls.mass_std_ < 0.9 * ols.mass_std_  # 15 g against 19 g here
+    assert abs(wls.mass_ - 2.0) < 4 * wls.mass_std_
+
+
+def test_inertia_is_dropped_when_the_excitation_cannot_see_it(ur5):
+    """Only shoulder and elbow move: a planar motion shows one axis of the inertia."""
+    spec, traj = ur5
+    a, b = traj.a.copy(), traj.b.copy()
+    a[[0, 3, 4, 5]] = 0
+    b[[0, 3, 4, 5]] = 0
+    planar = FourierTrajectory(traj.q0, a, b, traj.period, traj.duration)
+    twin = Twin(spec, TwinConfig.ideal(), seed=0)
+    est = TorqueSolution(spec).fit(twin.run(planar, PAYLOAD, run=1), twin.run(planar, None, run=0))
+    assert est.inertia_ is None and est.identified_ == [0, 1, 2, 3]
+    assert any("condition number" in w for w in est.warnings_)
+    assert abs(est.mass_ - 2.0) < 1e-3
+    static = FourierTrajectory(traj.q0, 0 * a, 0 * b, traj.period, traj.duration)
+    with pytest.raises(PayloadIDError, match="too little excitation"):
+        TorqueSolution(spec).fit(twin.run(static, PAYLOAD, run=1), twin.run(static, None, run=0))
+
+
+def test_swapped_runs_are_reported(ur5):
+    spec, traj = ur5
+    twin = Twin(spec, TwinConfig.ideal(), seed=0)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    with pytest.raises(PayloadIDError, match="not heavier than the unloaded"):
+        TorqueSolution(spec).fit(u, lo)
+
+
+def test_calibration_with_a_reference_mass_removes_the_gain_error(ur5, tmp_path):
+    """Drive constants 5 % off and unknown (raw TS is then wrong by up to ~5 %): calibrate
+    with 1 kg, identify 3 kg."""
+    spec, traj = ur5
+    cfg = TwinConfig.ideal().with_(gain_error=0.05, current_noise=0.02)
+    twin = Twin(spec, cfg, seed=2)
+    u = twin.run(traj, None, run=0)
+    ref = twin.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1)
+    unknown = twin.run(traj, payload_link(3.0, (0.02, 0.0, 0.08)), run=2)
+    cal = calibrate(spec, u, ref, 1.0)
+    path = tmp_path / "cal.json"
+    cal.write(path)
+    fixed = TorqueSolution(spec, calibration=path).fit(unknown, u)
+    assert abs(fixed.mass_ - 3.0) < max(4 * fixed.mass_std_, 0.005)
+    true_scale = twin.kt_true * twin.eta_motoring / spec.torque_per_amp()
+    kept = np.array(cal.per_joint)
+    assert kept[1:3].all()  # shoulder and elbow carry the payload's weight
+    assert np.allclose(np.array(cal.scales)[kept], true_scale[kept], rtol=0.02)
+    back = Calibration.read(path)
+    assert back.robot == "ur5" and back.scales == cal.scales
+    with pytest.raises(PayloadIDError, match="made for robot 'ur5', not 'ur10e'"):
+        back.check_robot("ur10e")
+
+
+def test_nearest_physical_body(rng):
+    good = to_vector(1.5, [0.01, 0.02, 0.1], np.diag([0.004, 0.005, 0.002]))
+    info = np.diag(rng.uniform(1, 100, 10))
+    same, d = nearest_physical(good, info)
+    assert d == 0 and np.array_equal(same, good)
+    bad = good.copy()
+    bad[4] = -0.02  # negative moment of inertia about x
+    assert not is_physical(bad)
+    fixed, d = nearest_physical(bad, info)
+    assert is_physical(fixed) and d > 0
+    # no physical point among random perturbations of the answer is closer in the metric
+    dist = lambda x: np.sqrt((x - bad) @ info @ (x - bad))  # noqa: E731
+    for _ in range(200):
+        trial = fixed + 1e-3 * rng.standard_normal(10) * np.abs(fixed).max()
+        if is_physical(trial):
+            assert dist(trial) >= dist(fixed) - 1e-9
+
+
+def test_real_ur10e_cross_validation(ur10e_data):
+    """Calibrate on the first half of the aligned real pair, identify on the second."""
+    from payloadid.signal import split_halves
+
+    u = read_recording(ur10e_data / "ur-20_02_19_14harm50sec.csv")
+    lo = read_recording(ur10e_data / "ur-20_02_19_14harm50secLoad.csv")
+    (u1, l1), (u2, l2) = split_halves(u, lo)
+    cal = calibrate("ur10e", u1, l1, 2.805)
+    for cls in (TorqueSolution, ParameterDifference):
+        est = cls("ur10e", calibration=cal).fit(l2, u2)
+        assert abs(est.mass_ / 2.805 - 1) < 0.02, (cls.method, est.mass_)
