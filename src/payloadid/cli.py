@@ -91,9 +91,17 @@ def excite(
 
 @app.command()
 def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF file"),
-         maxiter: int = typer.Option(60, help="optimiser iterations (the full design uses 150)")):
-    """The main job on a built-in default: design an excitation and report what it can identify."""
+         maxiter: int = typer.Option(60, help="optimiser iterations (the full design uses 150)"),
+         mass: float = typer.Option(2.5, help="the 'unknown' payload carried in the demo, kg"),
+         seed: int = typer.Option(0, help="seed of the twin's true robot and noise")):
+    """The main job on a built-in default: design an excitation, run it on the digital twin
+    (every effect on) without a payload, with a 1 kg reference and with an unknown payload,
+    calibrate on the reference, identify the unknown by TS, GP and PD."""
     from payloadid.dynamics import base_parameters, full_regressor, stack
+    from payloadid.identification import METHODS, calibrate
+    from payloadid.identification.crlb import crlb_difference, twin_current_std
+    from payloadid.sim import Twin, TwinConfig, payload_link
+    from payloadid.vendors import emit
 
     spec, dyn, res, secs = _design(robot, 5, 19.2, 2, 1.2, 0.8, 0, "payload", maxiter)
     t, q, qd, qdd = res.trajectory.sample(spec.sample_rate)
@@ -107,6 +115,37 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
                   f"(optimised), rank {np.linalg.matrix_rank(wp)} of 10")
     console.print(f"base parameters: {bp.rank} of {bp.n_params} (links + rotor inertia), rank on this trajectory "
                   f"{np.linalg.matrix_rank(wb)}, condition number {np.linalg.cond(wb):.3g}")
+    cfg = TwinConfig()
+    twin = Twin(spec, cfg, seed=seed)
+    truth = payload_link(mass, com=(0.02, -0.01, 0.08))
+    t0 = time.perf_counter()
+    u = twin.run(res.trajectory, None, run=0, scenario="demo")
+    ref = twin.run(res.trajectory, payload_link(1.0, com=(0.0, 0.0, 0.05)), run=1, scenario="demo")
+    lo = twin.run(res.trajectory, truth, run=2, scenario="demo")
+    console.print(f"digital twin (true robot: links perturbed, drive, friction, noise, tracking): 3 runs in "
+                  f"{time.perf_counter() - t0:.1f} s")
+    cal = calibrate(spec, u, ref, 1.0)
+    console.print("calibration on the 1 kg reference: gain scales " + ", ".join(f"{x:.3f}" for x in cal.scales))
+    table = Table()
+    for col in ("method", "gains", "mass kg", "error g", "std g", "COM mm", "inertia", "time ms"):
+        table.add_column(col)
+    best = None
+    for name, cls in METHODS.items():
+        for label, c in (("nominal", None), ("calibrated", cal)):
+            est = cls(spec, calibration=c)
+            t0 = time.perf_counter()
+            est.fit(lo, u)
+            ms = (time.perf_counter() - t0) * 1e3
+            com = ", ".join(f"{x * 1e3:.1f}" for x in est.com_)
+            table.add_row(name.upper(), label, f"{est.mass_:.4f}", f"{(est.mass_ - mass) * 1e3:+.1f}",
+                          f"{est.mass_std_ * 1e3:.1f}", com, "yes" if est.inertia_ is not None else "no", f"{ms:.0f}")
+            if name == "ts" and c is not None:
+                best = est
+    bound = np.sqrt(crlb_difference(spec, lo, twin_current_std(cfg.to_dict()), spec.torque_per_amp(),
+                                    cols=best.identified_)[0, 0])
+    table.title = f"payload {mass:g} kg at COM (20, -10, 80) mm; Cramer-Rao bound on the mass {bound * 1e3:.2f} g"
+    console.print(table)
+    console.print("for the controller (TS, calibrated): " + emit("urscript", best.mass_, best.com_, best.inertia_))
 
 
 def _read_pair(robot: str, unloaded: Path, loaded: Path, format: Optional[str]):

@@ -75,6 +75,9 @@ class TorqueSolution(PayloadEstimator):
         warnings = recording_warnings(unloaded, loaded)
         gains = resolve_gains(spec, self.gains, self.calibration, warnings)
         u, lo, self.alignment_ = prepare_pair(unloaded, loaded, self.signal)
+        if self.alignment_["position_rms_rad"] > 0.01:
+            warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
+                            "rad RMS from the unloaded one); TS corrects for it with the nominal model.")
         dyn = dynamics_for(spec)
         y_pay, y_nuis, b = difference_design(dyn, u, lo, gains, self.friction, self.tracking_correction)
         check_excitation(y_pay, self.min_excitation)

@@ -62,7 +62,7 @@ def find_lag(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def align_pair(unloaded: Recording, loaded: Recording, rate: float | None = None,
-               max_rms: float = 0.01, signals=None) -> tuple[Recording, Recording, dict]:
+               max_rms: float = 0.05, signals=None) -> tuple[Recording, Recording, dict]:
     """Both runs on one uniform clock over their common part, the loaded run shifted onto
     the unloaded one. Raises when the positions still differ by more than max_rms (rad RMS)."""
     src_u, src_l = unloaded.meta.get("source", "unloaded run"), loaded.meta.get("source", "loaded run")

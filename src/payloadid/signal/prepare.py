@@ -28,7 +28,7 @@ class SignalConfig:
     rate: float | None = None  # Hz of the uniform clock; None: the recording's median rate
     decimate_to: float | None = 2.0  # sample at about this multiple of the cut-off (2: uncorrelated noise); None: all
     current: str = "current"  # which current signal is the torque source
-    max_misalignment: float = 0.01  # rad RMS of the position difference after alignment
+    max_misalignment: float = 0.05  # rad RMS after alignment; beyond it the runs are different trajectories
 
     def __post_init__(self):
         if self.filter not in FILTERS:
