@@ -99,6 +99,26 @@ def default_table(folder):
     return u1, pick(ds, 2.0, 1), spec
 
 
+def dynamic_table(folder):
+    """Seed 1 Table 6 scenarios on the KR20 twin: TS with and without a reference-mass calibration."""
+    spec = get_robot("kuka_kr20")
+    simulate(PROTOCOLS["seed1-dynamic"], folder, seed=0)
+    ds = Dataset(folder)
+    print("### Dynamic scenarios (seed1-dynamic, KR20 twin, default effects, seed 0): TS relative mass error\n")
+    print("Calibrated on the 5 kg pair of repetition 0; identified on repetition 1 (its own unloaded run).\n")
+    print("| scenario | load kg | nominal gains | calibrated | std (calibrated) |\n| --- | --- | --- | --- | --- |")
+    for sc in ("picking", "welding", "polishing"):
+        f = lambda m, r: ds.load(f"kuka_kr20_{sc}_m{m:07.3f}_r{r:03d}.parquet")  # noqa: E731
+        cal = calibrate(spec, f(0, 0), f(5, 0), 5.0)
+        for m in (5.0, 10.0, 15.0, 20.0):
+            u, lo = f(0, 1), f(m, 1)
+            raw = TorqueSolution(spec).fit(lo, u)
+            fixed = TorqueSolution(spec, calibration=cal).fit(lo, u)
+            print(f"| {sc} | {m:g} | {100 * (raw.mass_ / m - 1):+.2f} % | {100 * (fixed.mass_ / m - 1):+.2f} % | "
+                  f"{100 * fixed.mass_std_ / m:.2f} % |")
+    print()
+
+
 def timing(u, lo, spec):
     print("### In-process time of one identification (20 s pair, 2400 samples per run at 125 Hz)\n")
     print("| method | median ms | min ms |\n| --- | --- | --- |")
@@ -149,6 +169,7 @@ def main():
         ideal_table(Path(tmp) / "ideal")
         u, lo, spec = default_table(Path(tmp) / "default")
         timing(u, lo, spec)
+        dynamic_table(Path(tmp) / "dynamic")
     if args.real.is_dir():
         real(args.real)
     else:

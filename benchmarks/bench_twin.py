@@ -1,4 +1,4 @@
-"""Twin speed as a multiple of real time, one core, all effects on.
+"""Twin speed as a multiple of real time, one core: single runs and lockstep batches.
 
 Run: .venv/bin/python benchmarks/bench_twin.py
 """
@@ -23,6 +23,15 @@ def main():
                 twin.run(traj, payload_link(2.0), run=r)
                 best = min(best, time.perf_counter() - t0)
             print(f"{name}, {label}: {traj.duration:.1f} s simulated in {best:.3f} s = {traj.duration / best:.0f}x real time")
+        for batch in (4, 8):
+            twin = Twin(spec, TwinConfig(), seed=0)
+            per = float("inf")
+            for _ in range(2):
+                t0 = time.perf_counter()
+                twin.run_batch(traj, [payload_link(0.5 * (k + 1)) for k in range(batch)], list(range(batch)))
+                per = min(per, (time.perf_counter() - t0) / batch)
+            print(f"{name}, all effects on, batch of {batch} runs in lockstep: {per:.3f} s per run = "
+                  f"{traj.duration / per:.0f}x real time per core")
 
 
 if __name__ == "__main__":

@@ -106,3 +106,63 @@ def test_simulate_writes_a_dataset(tmp_path):
     assert len(ds) == 3 == len(rows) and ds.meta["protocol"] == "seed2-ur5"
     rec = ds.load(ds.index.file[0])
     assert rec.meta["robot"] == "ur5" and rec.missing == []
+
+
+def test_a_lockstep_batch_equals_single_runs(ur5_traj):
+    spec, traj = ur5_traj
+    twin = Twin(spec, TwinConfig(), seed=3)
+    payloads = [None, PAYLOAD, payload_link(3.0)]
+    batch = twin.run_batch(traj, payloads, [0, 1, 2])
+    for r, p in enumerate(payloads):
+        single = twin.run(traj, p, run=r)
+        assert single.equals(batch[r], atol=1e-9)
+
+
+def test_seed1_dynamic_scenarios(tmp_path):
+    from payloadid.excitation import FourierTrajectory
+    from payloadid.recording import Dataset
+    from payloadid.sim import flange_acceleration
+
+    proto = PROTOCOLS["seed1-dynamic"]
+    runs = protocol_runs(proto)
+    assert len(runs) == 3 * 5 * 2 and len(protocol_runs(proto, full=True)) == 3 * 5 * 10
+    assert [s.name for s in proto.scenarios] == ["picking", "welding", "polishing"]
+    simulate(proto, tmp_path, seed=2, workers=2)
+    ds = Dataset(tmp_path)
+    spec = get_robot("kuka_kr20")
+    peaks = {}
+    for f in ds.index.file:
+        rec = ds.load(f)
+        s = rec.meta["scenario_settings"]
+        peak = flange_acceleration(spec, FourierTrajectory.from_dict(rec.meta["trajectory"])).max() / 9.81
+        assert peak == pytest.approx(s["peak_accel_g"], rel=2e-3)
+        peaks.setdefault(s["name"], set()).add(round(peak, 2))
+        if s["name"] == "picking" and rec.meta["payload"]:
+            com = rec.meta["payload"]["com"]
+            assert max(abs(com[0]), abs(com[1])) <= 0.03 and (com[0], com[1]) != (0.0, 0.0)
+        if s["name"] != "picking" and rec.meta["payload"]:
+            assert rec.meta["payload"]["com"][:2] == [0.0, 0.0]
+    assert peaks["picking"] == {0.5} and peaks["polishing"] == {0.4}
+    assert len(peaks["welding"]) == 2 and all(0.3 <= p <= 0.6 for p in peaks["welding"])
+
+
+def test_contact_force_reaches_the_joints_through_the_flange_jacobian(ur5_traj):
+    import pinocchio as pin
+
+    from payloadid.sim.scenarios import contact_force
+
+    spec, traj = ur5_traj
+    cfg = TwinConfig.ideal().with_(perfect_tracking=False)
+    twin = Twin(spec, cfg, seed=0)
+    push = contact_force(2.0, 0.0, np.pi / 2)  # constant: 2 kg-weight pressing down on the flange
+    free, pressed = twin.run(traj, None, run=0), twin.run(traj, None, run=0, flange_force=push)
+    dyn = Dynamics(spec)
+    q = pressed["q"][::25]
+    expect = np.empty_like(q)
+    for k, qk in enumerate(q):
+        jac = pin.computeFrameJacobian(dyn.model, dyn.data, qk, dyn.flange_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+        expect[k] = -jac.T @ push(0.0)  # the motors hold against the push
+    k_true = twin.kt_true * twin.eta_motoring
+    got = ((pressed["control_current"] - free["control_current"]) * k_true)[::25]
+    got, expect = got[5:], expect[5:]  # the first second: the controller settles against the push
+    assert np.abs(got - expect).max() < 0.05 * np.abs(expect).max()

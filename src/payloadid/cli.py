@@ -287,7 +287,7 @@ def simulate(
     with Progress(console=console) as bar:
         task = bar.add_task(f"{protocol}: {n} recordings", total=n)
         rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
-                       progress=lambda: bar.advance(task))
+                       progress=lambda k=1: bar.advance(task, k))
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
 
 

@@ -163,14 +163,15 @@ def kuka_kr20() -> RobotSpec:
         masses=[80, 50, 40, 15, 6, 1.0], radii=[0.20, 0.12, 0.12, 0.08, 0.06, 0.05],
         lower=[-185 * DEG, -185 * DEG, -137 * DEG, -350 * DEG, -125 * DEG, -350 * DEG],
         upper=[185 * DEG, 65 * DEG, 163 * DEG, 350 * DEG, 125 * DEG, 350 * DEG],
-        velocity=[v * DEG for v in (200, 175, 190, 430, 430, 630)], acceleration=[4.0, 4.0, 4.0, 8.0, 8.0, 8.0],
+        velocity=[v * DEG for v in (200, 175, 190, 430, 430, 630)], acceleration=[6.0, 6.0, 6.0, 10.0, 10.0, 10.0],
         effort=[1600, 1600, 700, 130, 130, 70], gear=[160, 160, 140, 90, 90, 70], kt=[0.9, 0.9, 0.6, 0.3, 0.3, 0.2],
         eff=[0.85] * 6, armature=[12, 12, 6, 0.4, 0.4, 0.1],
         rated_payload=20.0, sample_rate=250.0, approximate=True,
         sources=(
             "Reach 1813 mm, axis ranges and speeds: KUKA KR 20 R1810-2 datasheet; link lengths read from the "
             "datasheet's dimension drawing; link masses split from the 250 kg robot mass; inertias, drives and "
-            "rotor inertia: estimates."
+            "rotor inertia: estimates. Joint accelerations are not published: estimates high enough for the "
+            "0.3-0.6 g flange accelerations seed 1 ran on a real KR20 (Table 6)."
         ),
     )
 

@@ -8,13 +8,16 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.sim.config import TwinConfig
+from payloadid.sim.scenarios import Scenario
+
+BATCH = 8  # runs stepped in lockstep per process (fixed, so results do not depend on the core count)
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,7 @@ class Protocol:
     rate: float | None = None  # Hz; None: the robot's own
     com: tuple[float, float, float] = (0.0, 0.0, 0.05)  # payload COM, flange frame
     description: str = ""
+    scenarios: tuple[Scenario, ...] = (Scenario(),)
 
     def __post_init__(self):
         if self.repetitions < 1 or not self.robots:  # empty loads: 0.5 kg steps to the rated payload
@@ -49,6 +53,16 @@ PROTOCOLS: dict[str, Protocol] = {
                  description="Seed 1 Table 2: EFORT QH165, 120 Hz, 20 s cycles, loads 0-4 kg at 0.5 kg."),
         Protocol("seed1-multirobot", ("kuka_kr20", "fanuc_lrmate200id", "yaskawa_gp7"), (), 1, 10, 20.0,
                  description="Seed 1 Table 5: KR20, LR Mate 200iD, GP7 at 0.5 kg steps up to the rated payload."),
+        Protocol("seed1-dynamic", ("kuka_kr20",), _steps(20.0, 5.0), 2, 10, 20.0, com=(0.0, 0.0, 0.1),
+                 description="Seed 1 Table 6 on the KR20: picking, welding and polishing scenarios, loads 0-20 kg.",
+                 scenarios=(
+                     Scenario("picking", accel_g=(0.5, 0.5), com_offset=0.03,
+                              description="workpiece picking: COM offset +-30 mm, 0.5 g"),
+                     Scenario("welding", accel_g=(0.3, 0.6),
+                              description="welding path: peak acceleration 0.3-0.6 g, drawn per repetition"),
+                     Scenario("polishing", accel_g=(0.4, 0.4), load_fluctuation=2.0, fluctuation_hz=1.0,
+                              description="polishing: 0.4 g, contact load fluctuating +-2 kg at 1 Hz"),
+                 )),
     ]
 }
 
@@ -60,27 +74,57 @@ def protocol_runs(proto: Protocol, full: bool = False) -> list[dict]:
     runs = []
     for robot in proto.robots:
         loads = proto.loads or _steps(get_robot(robot).rated_payload, 0.5)
-        for load in loads:
-            for r in range(reps):
-                runs.append({"robot": robot, "mass": load, "rep": r})
+        for si, sc in enumerate(proto.scenarios):
+            for li, load in enumerate(loads):
+                for r in range(reps):
+                    runs.append({"robot": robot, "mass": load, "rep": r, "scenario": si, "load_index": li})
     return runs
+
+
+def _job_settings(proto: Protocol, job: dict, seed: int) -> dict:
+    """Per-recording draws of a scenario: trajectory key, acceleration, COM offset, force phase."""
+    sc = proto.scenarios[job["scenario"]]
+    rng_rep = np.random.default_rng([seed, job["scenario"], job["rep"], 4099])
+    accel = None if sc.accel_g is None else float(rng_rep.uniform(*sc.accel_g))
+    rng = np.random.default_rng([seed, job["scenario"], job["rep"], job["load_index"], 31337])
+    off = rng.uniform(-sc.com_offset, sc.com_offset, 2) if sc.com_offset else np.zeros(2)
+    com = (proto.com[0] + off[0], proto.com[1] + off[1], proto.com[2])
+    phase = float(rng.uniform(0, 2 * np.pi))
+    # one trajectory per (robot, scenario, repetition) when the acceleration varies, else per robot
+    key = (job["robot"], job["scenario"], job["rep"] if sc.accel_g and sc.accel_g[0] != sc.accel_g[1] else -1)
+    return {"accel_g": accel, "com": com, "phase": phase, "key": key}
 
 
 def _worker(args):
     from payloadid.excitation.fourier import FourierTrajectory
     from payloadid.recording.dataset import index_row
     from payloadid.robots import get_robot
+    from payloadid.sim.scenarios import contact_force
     from payloadid.sim.twin import Twin, payload_link
 
-    job, traj_d, cfg_d, seed, out, proto_d = args
-    spec = get_robot(job["robot"])
+    jobs, traj_d, cfg_d, seed, out, proto = args
+    spec = get_robot(jobs[0]["robot"])
     twin = Twin(spec, TwinConfig(**cfg_d), seed=seed)
     traj = FourierTrajectory.from_dict(traj_d)
-    payload = payload_link(job["mass"], proto_d["com"]) if job["mass"] > 0 else None
-    rec = twin.run(traj, payload, run=job["run"], rate=proto_d["rate"], scenario=proto_d["name"])
-    name = f"{job['robot']}_m{job['mass']:07.3f}_r{job['rep']:03d}.parquet"
-    rec.write_parquet(Path(out) / name)
-    return index_row(name, rec)
+    payloads, forces, names, scen = [], [], [], []
+    for job in jobs:
+        sc = proto.scenarios[job["scenario"]]
+        payloads.append(payload_link(job["mass"], job["com"]) if job["mass"] > 0 else None)
+        forces.append(contact_force(sc.load_fluctuation, sc.fluctuation_hz, job["phase"])
+                      if sc.load_fluctuation else None)
+        tag = "" if len(proto.scenarios) == 1 else f"{sc.name}_"
+        names.append(f"{job['robot']}_{tag}m{job['mass']:07.3f}_r{job['rep']:03d}.parquet")
+        scen.append(proto.name if len(proto.scenarios) == 1 else f"{proto.name}/{sc.name}")
+    recs = twin.run_batch(traj, payloads, [j["run"] for j in jobs], rate=proto.rate, scenario=scen[0],
+                          flange_forces=forces if any(f is not None for f in forces) else None)
+    rows = []
+    for job, rec, name in zip(jobs, recs, names):
+        sc = proto.scenarios[job["scenario"]]
+        rec.meta["scenario_settings"] = {"name": sc.name, "peak_accel_g": job["accel_g"],
+                                         "load_fluctuation_kg": sc.load_fluctuation, "force_phase": job["phase"]}
+        rec.write_parquet(Path(out) / name)
+        rows.append(index_row(name, rec))
+    return rows
 
 
 def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None, full: bool = False,
@@ -90,35 +134,46 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.recording.dataset import write_index
     from payloadid.robots import get_robot
+    from payloadid.sim.scenarios import scale_to_peak_acceleration
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg or TwinConfig()
     runs = protocol_runs(proto, full)[:limit]
-    trajs = {}
+    designed = {}
     for robot in proto.robots:
         ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed)
-        trajs[robot] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory.to_dict()
+        designed[robot] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
     # Runs of one robot are numbered in time order so joints warm up across the dataset.
     counters: dict[str, int] = {}
-    jobs = []
+    groups: dict[tuple, list] = {}
+    trajs: dict[tuple, dict] = {}
     for j in runs:
-        j = dict(j, run=counters.get(j["robot"], 0))
+        j = dict(j, run=counters.get(j["robot"], 0), **_job_settings(proto, j, seed))
         counters[j["robot"]] = j["run"] + 1
-        jobs.append((j, trajs[j["robot"]], cfg.to_dict(), seed, str(out), asdict(proto)))
+        key = j.pop("key")
+        if key not in trajs:
+            base = designed[j["robot"]]
+            tr = base if j["accel_g"] is None else scale_to_peak_acceleration(get_robot(j["robot"]), base, j["accel_g"])
+            trajs[key] = tr.to_dict()
+        groups.setdefault(key, []).append(j)
+    batches = []
+    for key, jobs in groups.items():
+        for k in range(0, len(jobs), BATCH):
+            batches.append((jobs[k:k + BATCH], trajs[key], cfg.to_dict(), seed, str(out), proto))
     rows = []
     workers = workers or os.cpu_count() or 1
     if workers == 1:
-        for a in jobs:
-            rows.append(_worker(a))
+        for a in batches:
+            rows.extend(_worker(a))
             if progress:
-                progress()
+                progress(len(a[0]))
     else:
         with ProcessPoolExecutor(workers) as ex:
-            for row in ex.map(_worker, jobs):
-                rows.append(row)
+            for a, part in zip(batches, ex.map(_worker, batches)):
+                rows.extend(part)
                 if progress:
-                    progress()
+                    progress(len(a[0]))
     write_index(out, rows, {"protocol": proto.name, "seed": seed, "full": full, "twin": cfg.to_dict()})
     return rows
 

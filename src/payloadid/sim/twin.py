@@ -97,54 +97,100 @@ class Twin:
         return 1 - self.cfg.temp_coefficient * (temp - self.cfg.temp_ambient)
 
     def run(self, traj: FourierTrajectory, payload: Link | None, run: int = 0, rate: float | None = None,
-            scenario: str = "custom") -> Recording:
+            scenario: str = "custom", flange_force=None) -> Recording:
+        """One run. flange_force: None or a function of time (s) giving a world-frame force (N, (3,))
+        applied at the flange, e.g. a polishing contact."""
+        return self.run_batch(traj, [payload], [run], rate, scenario, [flange_force])[0]
+
+    def run_batch(self, traj: FourierTrajectory, payloads: list, runs: list[int], rate: float | None = None,
+                  scenario: str = "custom", flange_forces: list | None = None) -> list[Recording]:
+        """Several runs of one trajectory stepped in lockstep, so that the controller's numpy
+        work is shared (the runs differ in payload, temperature, noise and force)."""
         c, spec = self.cfg, self.spec
         rate = rate or spec.sample_rate
-        rng = np.random.default_rng([self.seed, run, 15485863])
+        nb = len(payloads)
+        forces = flange_forces or [None] * nb
         steps_per_log = max(1, int(round(self.cfg.control_rate / rate)))
         n_log = int(round(traj.duration * rate))
         t_ctrl = np.arange(n_log * steps_per_log) * self.dt
         qt, qdt, qddt = traj.evaluate(t_ctrl)
         tau_nom = _inverse(self.nominal_m, self.nominal_d, qt, qdt, qddt)  # what the controller knows
-        temp = self.temperature(run)
-        true_m, true_d = _mj(self.true_spec, payload, self.dt / self.substeps)
+        temps = [self.temperature(r) for r in runs]
+        sims = [_mj(self.true_spec, p, self.dt / self.substeps) for p in payloads]
         n = spec.dof
         log_idx = np.arange(n_log) * steps_per_log
+        q_log, qd_log, i_cmd = (np.empty((nb, n_log, n)) for _ in range(3))
         if c.perfect_tracking:
-            tau_rigid = _inverse(true_m, true_d, qt[log_idx], qdt[log_idx], qddt[log_idx])
-            tau = tau_rigid + self.friction(qdt[log_idx], tau_rigid, temp)
-            i_act = self._current_for(tau, qdt[log_idx])
-            q_log, qd_log, i_cmd = qt[log_idx], qdt[log_idx], i_act
+            for r, (m, d) in enumerate(sims):
+                f = forces[r]
+                if f is not None:
+                    raise ValueError("flange forces need the tracking controller (perfect_tracking=False).")
+                tau_rigid = _inverse(m, d, qt[log_idx], qdt[log_idx], qddt[log_idx])
+                tau = tau_rigid + self.friction(qdt[log_idx], tau_rigid, temps[r])
+                q_log[r], qd_log[r], i_cmd[r] = qt[log_idx], qdt[log_idx], self._current_for(tau, qdt[log_idx])
         else:
-            q_log, qd_log, i_cmd = (np.empty((n_log, n)) for _ in range(3))
-            d = true_d
+            self._track(sims, forces, temps, t_ctrl, qt, qdt, tau_nom, steps_per_log, q_log, qd_log, i_cmd)
+        tn = tau_nom[log_idx]
+        return [self._record(traj, payloads[r], runs[r], rate, scenario, temps[r], q_log[r], qd_log[r], i_cmd[r],
+                             qt[log_idx], qdt[log_idx], qddt[log_idx], tn) for r in range(nb)]
+
+    def _track(self, sims, forces, temps, t_ctrl, qt, qdt, tau_nom, steps_per_log, q_log, qd_log, i_cmd):
+        c = self.cfg
+        nb, n = len(sims), self.spec.dof
+        fs = np.array([self.friction_scale(t) for t in temps])[:, None]  # (nb, 1)
+        for (m, d), f in zip(sims, fs[:, 0]):
             if c.friction:  # implicit Coulomb (constraint solver) and viscous damping
-                true_m.dof_frictionloss[:] = self.friction_scale(temp) * self.rated * c.coulomb
-                true_m.dof_damping[:] = self.friction_scale(temp) * self.rated * c.viscous
+                m.dof_frictionloss[:] = f * self.rated * c.coulomb
+                m.dof_damping[:] = f * self.rated * c.viscous
             d.qpos[:], d.qvel[:] = qt[0], qdt[0]
-            mujoco.mj_forward(true_m, d)
-            kp, kd, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.current_limit
-            i_ff = tau_nom / self.k_nominal
-            k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
-            fs = self.friction_scale(temp)
-            stri, inv_vs, lf = fs * self.rated * c.stribeck, 1.0 / c.stribeck_velocity, fs * c.load_friction
-            fric = c.friction
-            tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
-            qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
-            # hot loop: 6-element numpy ops only; Stribeck and load friction (Coulomb and viscous are MuJoCo's)
-            for s in range(len(t_ctrl)):
-                i = clip(i_ff[s] + kp * (qt[s] - qpos) + kd * (qdt[s] - qvel), -ilim, ilim)
-                tau_m = i * where(i * qvel >= 0, k_mot, k_brk)
-                if fric:
-                    x = qvel * inv_vs
-                    qfrc[:] = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * tanh(qvel * 20.0)
-                else:
-                    qfrc[:] = tau_m
-                if s % steps_per_log == 0:
-                    k = s // steps_per_log
-                    q_log[k], qd_log[k], i_cmd[k] = qpos, qvel, i
-                mujoco.mj_step(true_m, d, self.substeps)
-            i_act = i_cmd
+            mujoco.mj_forward(m, d)
+        kp, kd, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.current_limit
+        i_ff = tau_nom / self.k_nominal
+        k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
+        stri, inv_vs, lf = fs * self.rated * c.stribeck, 1.0 / c.stribeck_velocity, fs * c.load_friction
+        fric = c.friction
+        tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
+        datas = [d for _, d in sims]
+        models = [m for m, _ in sims]
+        push = [(d.qpos, d.qvel, d.qfrc_applied) for d in datas]
+        pushed = [f is not None for f in forces]
+        site = [m.site("flange").id for m in models]
+        body = [m.site_bodyid[k] for m, k in zip(models, site)]
+        if any(pushed):  # the payload is welded to the flange: push on the body that carries it
+            body = [m.body("payload").id if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload") >= 0 else b
+                    for m, b in zip(models, body)]
+        qpos, qvel = np.empty((nb, n)), np.empty((nb, n))
+        sub = self.substeps
+        step = mujoco.mj_step
+        # hot loop: numpy on (runs, joints) arrays; Stribeck and load friction (Coulomb and viscous are MuJoCo's)
+        for s in range(len(t_ctrl)):
+            for r, (p, v, _) in enumerate(push):
+                qpos[r], qvel[r] = p, v
+            i = clip(i_ff[s] + kp * (qt[s] - qpos) + kd * (qdt[s] - qvel), -ilim, ilim)
+            tau_m = i * where(i * qvel >= 0, k_mot, k_brk)
+            if fric:
+                x = qvel * inv_vs
+                tau = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * tanh(qvel * 20.0)
+            else:
+                tau = tau_m
+            if s % steps_per_log == 0:
+                k = s // steps_per_log
+                q_log[:, k], qd_log[:, k], i_cmd[:, k] = qpos, qvel, i
+            for r, (_, _, qf) in enumerate(push):
+                qf[:] = tau[r]
+                if pushed[r]:
+                    d = datas[r]
+                    force = np.asarray(forces[r](t_ctrl[s]), float)
+                    arm = d.site_xpos[site[r]] - d.xipos[body[r]]
+                    d.xfrc_applied[body[r], :3] = force
+                    d.xfrc_applied[body[r], 3:] = np.cross(arm, force)
+                step(models[r], datas[r], sub)
+
+    def _record(self, traj, payload, run, rate, scenario, temp, q_log, qd_log, i_cmd, qt, qdt, qddt, tn):
+        c, spec = self.cfg, self.spec
+        n_log = q_log.shape[0]
+        rng = np.random.default_rng([self.seed, run, 15485863])
+        i_act = i_cmd
         current = i_act + (c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0)
         if c.current_quantum:
             current = np.round(current / c.current_quantum) * c.current_quantum
@@ -156,10 +202,9 @@ class Twin:
             t = t + np.clip(c.timing_jitter * rng.standard_normal(n_log), -0.4 / rate, 0.4 / rate)
         keep = rng.random(n_log) >= c.drop_rate if c.drop_rate else np.ones(n_log, bool)
         keep[0] = True
-        tn = tau_nom[log_idx]
         sig = {
             "q": q_log, "qd": qd_log, "current": current, "control_current": i_cmd,
-            "q_target": qt[log_idx], "qd_target": qdt[log_idx], "qdd_target": qddt[log_idx],
+            "q_target": qt, "qd_target": qdt, "qdd_target": qddt,
             "current_target": tn / self.k_nominal, "torque_target": tn,
         }
         meta = {
