@@ -72,7 +72,6 @@ def test_payload_changes_currents_as_the_payload_regressor_predicts(ur5_traj):
     # and with every default effect on, the prediction still explains most of the change
     twin = Twin(spec, TwinConfig(), seed=2)
     a, b = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=0)
-    n = min(a.n_samples, b.n_samples)
     ia, ib = np.interp(b.t, a.t, a["current"][:, 1]), b["current"][:, 1]
     yb = Dynamics(spec).payload_regressor(b["q_target"], b["qd_target"], b["qdd_target"])[:, 1]
     pb = yb @ to_vector(PAYLOAD.mass, PAYLOAD.com, PAYLOAD.inertia_matrix())

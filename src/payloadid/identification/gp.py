@@ -9,17 +9,17 @@ import time
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.base import PayloadEstimator
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
-from payloadid.identification.design import as_spec, base_for, reference_vector
-from payloadid.identification.ts import recording_warnings, resolve_gains
+from payloadid.identification.design import base_for, reference_vector
+from payloadid.identification.ts import ClassicalEstimator
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import SignalConfig, prepare
 
 
-class GlobalParameters(PayloadEstimator):
+class GlobalParameters(ClassicalEstimator):
     method = "gp"
+    needs_unloaded = False
 
     def __init__(self, robot="ur5", reference=None, weighting: str = "wls", inertia: str = "auto",
                  physical: bool = True, signal: SignalConfig | None = None, gains=None, calibration=None,
@@ -33,9 +33,7 @@ class GlobalParameters(PayloadEstimator):
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
         """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
         t0 = time.perf_counter()
-        spec = as_spec(self.robot)
-        warnings = recording_warnings(loaded)
-        gains = resolve_gains(spec, self.gains, self.calibration, warnings)
+        spec, warnings, gains = self._start(loaded, None)
         lo = prepare(loaded, self.signal)
         fit_l = identify_base(spec, lo, gains, self.weighting)
         ref = self.reference

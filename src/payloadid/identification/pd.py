@@ -6,16 +6,13 @@ from __future__ import annotations
 
 import time
 
-from payloadid.errors import PayloadIDError
-from payloadid.identification.base import PayloadEstimator
 from payloadid.identification.basefit import identify_base, payload_from_delta
-from payloadid.identification.design import as_spec
-from payloadid.identification.ts import recording_warnings, resolve_gains
+from payloadid.identification.ts import ClassicalEstimator
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare
 
 
-class ParameterDifference(PayloadEstimator):
+class ParameterDifference(ClassicalEstimator):
     method = "pd"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
@@ -24,12 +21,9 @@ class ParameterDifference(PayloadEstimator):
         self.signal, self.gains, self.calibration, self.cond_limit = signal, gains, calibration, cond_limit
 
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
-        if unloaded is None:
-            raise PayloadIDError("the parameter-difference solution needs an unloaded run.")
+        """The two runs need not follow the same trajectory: each is identified on its own."""
         t0 = time.perf_counter()
-        spec = as_spec(self.robot)
-        warnings = recording_warnings(unloaded, loaded)
-        gains = resolve_gains(spec, self.gains, self.calibration, warnings)
+        spec, warnings, gains = self._start(loaded, unloaded)
         fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting)
         fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting)
         fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,

@@ -50,7 +50,24 @@ def recording_warnings(*recs: Recording) -> list[str]:
     return out
 
 
-class TorqueSolution(PayloadEstimator):
+class ClassicalEstimator(PayloadEstimator):
+    """What TS, GP and PD share: checked settings, the robot, reader warnings, the gains."""
+
+    needs_unloaded = True
+
+    def _start(self, loaded: Recording, unloaded: Recording | None):
+        if self.weighting not in ("ols", "wls"):
+            raise PayloadIDError(f"weighting must be 'ols' or 'wls', not {self.weighting!r}.")
+        if self.inertia not in ("auto", "full", "mass_com"):
+            raise PayloadIDError(f"inertia must be 'auto', 'full' or 'mass_com', not {self.inertia!r}.")
+        if self.needs_unloaded and unloaded is None:
+            raise PayloadIDError(f"{type(self).__name__} needs an unloaded run of the same trajectory.")
+        spec = as_spec(self.robot)
+        warnings = recording_warnings(*(r for r in (unloaded, loaded) if r is not None))
+        return spec, warnings, resolve_gains(spec, self.gains, self.calibration, warnings)
+
+
+class TorqueSolution(ClassicalEstimator):
     method = "ts"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
@@ -60,20 +77,9 @@ class TorqueSolution(PayloadEstimator):
         self.friction, self.tracking_correction, self.signal = friction, tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
-    def _check(self):
-        if self.weighting not in ("ols", "wls"):
-            raise PayloadIDError(f"weighting must be 'ols' or 'wls', not {self.weighting!r}.")
-        if self.inertia not in ("auto", "full", "mass_com"):
-            raise PayloadIDError(f"inertia must be 'auto', 'full' or 'mass_com', not {self.inertia!r}.")
-
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "TorqueSolution":
-        self._check()
-        if unloaded is None:
-            raise PayloadIDError("the torque solution needs an unloaded run of the same trajectory.")
         t0 = time.perf_counter()
-        spec = as_spec(self.robot)
-        warnings = recording_warnings(unloaded, loaded)
-        gains = resolve_gains(spec, self.gains, self.calibration, warnings)
+        spec, warnings, gains = self._start(loaded, unloaded)
         u, lo, self.alignment_ = prepare_pair(unloaded, loaded, self.signal)
         if self.alignment_["position_rms_rad"] > 0.01:
             warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
