@@ -165,3 +165,29 @@ def test_contact_force_reaches_the_joints_through_the_flange_jacobian(ur5_traj):
     got = ((pressed["control_current"] - free["control_current"]) * k_true)[::25]
     got, expect = got[5:], expect[5:]  # the first second: the controller settles against the push
     assert np.abs(got - expect).max() < 0.05 * np.abs(expect).max()
+
+
+def test_joint_elasticity_winds_the_gears_up_by_torque_over_stiffness():
+    from payloadid.excitation import FourierTrajectory
+    from payloadid.errors import PayloadIDError
+
+    spec = get_robot("kuka_kr20")
+    q0 = np.array(spec.home) + np.array([0, 0.3, -0.2, 0, 0.4, 0])
+    hold = FourierTrajectory(q0, np.zeros((6, 1)), np.zeros((6, 1)), 3.0, 3.0)  # a static pose
+    cfg = TwinConfig.ideal().with_(perfect_tracking=False, control_rate=1000)
+    rigid = Twin(spec, cfg, seed=0).run(hold, payload_link(10.0), run=0)
+    twin = Twin(spec, cfg.with_(elasticity=True), seed=0)
+    elastic = twin.run(hold, payload_link(10.0), run=0)
+    # the drives hold the motors where the rigid arm's joints are; the links sag by tau / K
+    tau = elastic["current"][-1, :3] * twin.kt_true[:3] * twin.eta_motoring[:3]
+    sag = (elastic["q"] - rigid["q"])[-1, :3]
+    assert np.abs(tau[1:]).min() > 100  # shoulder and elbow carry the arm
+    assert np.allclose(sag, -tau / twin.k_spring, rtol=0.02, atol=1e-7)
+    # and the payload is still identified through the springs
+    from payloadid.identification import TorqueSolution
+
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5)).trajectory
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, payload_link(5.0), run=1)
+    assert TorqueSolution(spec).fit(lo, u).mass_ == pytest.approx(5.0, rel=0.01)
+    with pytest.raises(PayloadIDError, match="raise the twin's control_rate"):
+        Twin(get_robot("ur5"), TwinConfig(elasticity=True), seed=0)  # rotor too light for 500 Hz

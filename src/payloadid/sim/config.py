@@ -16,6 +16,9 @@
   over repeated runs (time constant 5 runs).
 - sensors: current noise 0.02 A (std) and 1 mA quantisation, 19-bit encoders, timestamp
   jitter 0.1 ms, 0.2 % of samples dropped (seed 1 blames network fluctuation).
+- joint elasticity (off by default): the first 3 joints' gears wind up 2 mrad at rated
+  torque (harmonic drives of this size are specified at a few arc-minutes), with the rotor
+  inertia on the motor side of the spring; damping ratio 0.1.
 Figures not from a datasheet are engineering estimates for these classes of drives.
 """
 
@@ -53,6 +56,10 @@ class TwinConfig:
     encoder_bits: int = 19
     timing_jitter: float = 1e-4
     drop_rate: float = 0.002
+    elasticity: bool = False
+    elastic_deflection: float = 0.002  # rad of gear wind-up at rated torque: K = rated torque / this
+    elastic_damping: float = 0.1  # damping ratio of the motor against the gear spring
+    elastic_joints: int = 3  # the first N joints (the main axes) are elastic
 
     def __post_init__(self):
         for k in ("perturbation", "gain_error", "coulomb", "stribeck", "viscous", "load_friction", "current_noise",
@@ -61,6 +68,8 @@ class TwinConfig:
                 raise PayloadIDError(f"twin setting {k} must not be negative, got {getattr(self, k)}.")
         if not self.control_rate > 0 or not self.pd_frequency > 0:
             raise PayloadIDError("twin control_rate and pd_frequency must be positive.")
+        if self.elasticity and not (self.elastic_deflection > 0 and self.elastic_joints >= 1):
+            raise PayloadIDError("twin elastic_deflection must be positive and elastic_joints at least 1.")
         if not 0 <= self.drop_rate < 0.5:
             raise PayloadIDError(f"twin drop_rate must lie in [0, 0.5), got {self.drop_rate}.")
 

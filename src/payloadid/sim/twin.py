@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import mujoco
 
+from payloadid.errors import PayloadIDError
 from payloadid.excitation.fourier import FourierTrajectory
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import Link, RobotSpec
@@ -39,6 +40,13 @@ def perturbed_spec(spec: RobotSpec, rel: float, seed: int) -> RobotSpec:
 def _mj(spec: RobotSpec, payload: Link | None, dt: float):
     m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
     return m, mujoco.MjData(m)
+
+
+def _push(d, force, site: int, body: int) -> None:
+    """A world-frame force at the flange site, as MuJoCo's force and torque at the body's COM."""
+    force = np.asarray(force, float)
+    d.xfrc_applied[body, :3] = force
+    d.xfrc_applied[body, 3:] = np.cross(d.site_xpos[site] - d.xipos[body], force)
 
 
 def _inverse(m, d, q, qd, qdd) -> np.ndarray:
@@ -77,6 +85,40 @@ class Twin:
         mujoco.mj_fullM(self.nominal_m, d, mm)
         w, z = self.cfg.pd_frequency, self.cfg.pd_damping
         self.kp, self.kd = np.diag(mm) * w**2, np.diag(mm) * 2 * z * w
+        if self.cfg.elasticity and not self.cfg.perfect_tracking:
+            self._setup_elasticity()
+
+    def _setup_elasticity(self):
+        """Gear springs on the first joints: K = rated torque / deflection; the rotor inertia
+        (the spec's armature) moves to the motor side. The link side must resolve the spring,
+        so RK4 substeps are chosen from its natural frequency (omega dt <= 0.5)."""
+        c, spec = self.cfg, self.spec
+        ne = min(c.elastic_joints, spec.dof)
+        self.elastic = np.arange(ne)
+        self.k_spring = self.rated[:ne] / c.elastic_deflection
+        self.rotor = np.array([j.armature for j in spec.joints[:ne]])
+        if np.any(self.rotor <= 0):
+            raise PayloadIDError(f"robot {spec.name}: joint elasticity needs a rotor inertia (armature) on the "
+                                 f"first {ne} joints.")
+        self.c_spring = 2 * c.elastic_damping * np.sqrt(self.k_spring * self.rotor)
+        # Above the gear resonance the controller sees only the rotor: its velocity gain must be
+        # resolved by the control period (real drives close an inner loop at several kHz).
+        ratio = self.kd[:ne] * self.dt / self.rotor
+        if ratio.max() > 1.0:
+            j = int(np.argmax(ratio))
+            raise PayloadIDError(
+                f"robot {spec.name}: joint elasticity with a {c.control_rate:g} Hz controller is unstable at "
+                f"{spec.joints[j].name} (velocity gain x period / rotor inertia = {ratio[j]:.2g} > 1); raise the twin's "
+                f"control_rate to at least {c.control_rate * ratio.max():.0f} Hz.")
+        m, d = _mj(self.true_spec, None, self.dt)
+        m.dof_armature[:ne] = 0.0
+        d.qpos[:] = spec.home
+        mujoco.mj_forward(m, d)
+        mm = np.zeros((spec.dof, spec.dof))
+        mujoco.mj_fullM(m, d, mm)
+        # rotor against link through the spring: omega^2 = K (1 / rotor + 1 / link inertia)
+        omega = np.sqrt(self.k_spring * (1 / self.rotor + 1 / np.diag(mm)[:ne])).max()
+        self.substeps = max(self.substeps, int(np.ceil(omega * self.dt / 0.5)))
 
     def temperature(self, run: int) -> float:
         if not self.cfg.temperature_drift:
@@ -138,12 +180,27 @@ class Twin:
         c = self.cfg
         nb, n = len(sims), self.spec.dof
         fs = np.array([self.friction_scale(t) for t in temps])[:, None]  # (nb, 1)
+        elastic = c.elasticity
         for (m, d), f in zip(sims, fs[:, 0]):
             if c.friction:  # implicit Coulomb (constraint solver) and viscous damping
                 m.dof_frictionloss[:] = f * self.rated * c.coulomb
                 m.dof_damping[:] = f * self.rated * c.viscous
+            if elastic:  # MuJoCo's joint spring pulls the link towards the motor's position
+                m.dof_armature[self.elastic] = 0.0
+                m.jnt_stiffness[self.elastic] = self.k_spring
             d.qpos[:], d.qvel[:] = qt[0], qdt[0]
             mujoco.mj_forward(m, d)
+        if elastic:
+            ej, ks, cs, rot = self.elastic, self.k_spring, self.c_spring, self.rotor
+            th, om = np.tile(qt[0, ej], (nb, 1)), np.tile(qdt[0, ej], (nb, 1))  # motor side, link units
+            # start wound up against the static load so the run does not begin with a jolt
+            th = th + np.array([d.qfrc_bias[ej] for d in (sd for _, sd in sims)]) / ks
+            for (m, _), t0 in zip(sims, th):
+                m.qpos_spring[ej] = t0
+            h = self.dt / self.substeps
+            denom = 1 + h * cs / rot + h**2 * ks / rot
+        else:
+            ej = th = om = denom = None
         kp, kd, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.current_limit
         i_ff = tau_nom / self.k_nominal
         k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
@@ -166,8 +223,13 @@ class Twin:
         for s in range(len(t_ctrl)):
             for r, (p, v, _) in enumerate(push):
                 qpos[r], qvel[r] = p, v
-            i = clip(i_ff[s] + kp * (qt[s] - qpos) + kd * (qdt[s] - qvel), -ilim, ilim)
-            tau_m = i * where(i * qvel >= 0, k_mot, k_brk)
+            if elastic:  # the controller feeds back the motor encoders (collocated, as drives do)
+                fpos, fvel = qpos.copy(), qvel.copy()
+                fpos[:, ej], fvel[:, ej] = th, om
+            else:
+                fpos, fvel = qpos, qvel
+            i = clip(i_ff[s] + kp * (qt[s] - fpos) + kd * (qdt[s] - fvel), -ilim, ilim)
+            tau_m = i * where(i * fvel >= 0, k_mot, k_brk)
             if fric:
                 x = qvel * inv_vs
                 tau = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * tanh(qvel * 20.0)
@@ -176,15 +238,34 @@ class Twin:
             if s % steps_per_log == 0:
                 k = s // steps_per_log
                 q_log[:, k], qd_log[:, k], i_cmd[:, k] = qpos, qvel, i
+            if elastic:
+                self._elastic_substeps(models, datas, push, pushed, forces, t_ctrl[s], site, body, tau, th, om,
+                                       denom, qpos, qvel)
+                continue
             for r, (_, _, qf) in enumerate(push):
                 qf[:] = tau[r]
                 if pushed[r]:
-                    d = datas[r]
-                    force = np.asarray(forces[r](t_ctrl[s]), float)
-                    arm = d.site_xpos[site[r]] - d.xipos[body[r]]
-                    d.xfrc_applied[body[r], :3] = force
-                    d.xfrc_applied[body[r], 3:] = np.cross(arm, force)
+                    _push(datas[r], forces[r](t_ctrl[s]), site[r], body[r])
                 step(models[r], datas[r], sub)
+
+    def _elastic_substeps(self, models, datas, push, pushed, forces, t, site, body, tau, th, om, denom, qpos, qvel):
+        """One control step with gear springs: per RK4 substep, the rotor (implicit Euler, stiff)
+        and then the links (MuJoCo; the spring is its joint stiffness towards the rotor)."""
+        ej, ks, cs, rot = self.elastic, self.k_spring, self.c_spring, self.rotor
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            for r, (p, v, _) in enumerate(push):
+                qpos[r], qvel[r] = p, v
+            qe, ve = qpos[:, ej], qvel[:, ej]
+            om[:] = (om + h / rot * (tau[:, ej] - ks * (th - qe) + cs * ve)) / denom
+            th += h * om
+            for r, (_, _, qf) in enumerate(push):
+                models[r].qpos_spring[ej] = th[r]
+                qf[:] = tau[r]
+                qf[ej] = cs * (om[r] - ve[r])  # gear damping; the motor torque acts on the rotor
+                if pushed[r]:
+                    _push(datas[r], forces[r](t), site[r], body[r])
+                mujoco.mj_step(models[r], datas[r], 1)
 
     def _record(self, traj, payload, run, rate, scenario, temp, q_log, qd_log, i_cmd, qt, qdt, qddt, tn):
         c, spec = self.cfg, self.spec
