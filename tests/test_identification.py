@@ -202,8 +202,10 @@ def test_real_ur10e_cross_validation(ur10e_data):
 
     u = read_recording(ur10e_data / "ur-20_02_19_14harm50sec.csv")
     lo = read_recording(ur10e_data / "ur-20_02_19_14harm50secLoad.csv")
-    (u1, l1), (u2, l2) = split_halves(u, lo)
-    cal = calibrate("ur10e", u1, l1, 2.805)
-    for cls in (TorqueSolution, ParameterDifference):
-        est = cls("ur10e", calibration=cal).fit(l2, u2)
-        assert abs(est.mass_ / 2.805 - 1) < 0.02, (cls.method, est.mass_)
+    halves = split_halves(u, lo)
+    for a, b in ((0, 1), (1, 0)):  # and the other way round
+        cal = calibrate("ur10e", *halves[a], 2.805)
+        for cls in (TorqueSolution, ParameterDifference):
+            est = cls("ur10e", calibration=cal).fit(halves[b][1], halves[b][0])
+            assert abs(est.mass_ / 2.805 - 1) < 0.02, (cls.method, a, est.mass_)
+            assert est.physical_
