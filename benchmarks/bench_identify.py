@@ -158,7 +158,15 @@ def real(folder: Path):
     cal = calibrate("ur10e", u, lo, truth)
     print("\nGain scales calibrated on the whole pair: " + ", ".join(f"{x:.3f}" for x in cal.scales)
           + "; as N.m/A: " + ", ".join(f"{x:.3f}" for x in cal.gains)
-          + "; published: " + ", ".join(f"{x:.3f}" for x in PUBLISHED_GAINS) + ".\n")
+          + "; published: " + ", ".join(f"{x:.3f}" for x in PUBLISHED_GAINS) + ".")
+    point = calibrate("ur10e", u, lo, truth, inertia="point", per_joint_tol=1.0)
+    nominal = get_robot("ur10e").torque_per_amp()
+    print("Published / nominal: " + ", ".join(f"{x:.3f}" for x in np.array(PUBLISHED_GAINS) / nominal)
+          + "; scales if the payload were a point mass at the flange origin: "
+          + ", ".join(f"{x:.3f}" for x in point.scales) + ".")
+    com = TorqueSolution("ur10e", calibration=cal).fit(lo, u).com_
+    print(f"Centre of mass (TS, calibrated): {', '.join(f'{x * 1e3:.1f}' for x in com)} mm in tool0, "
+          f"{np.linalg.norm(com) * 1e3:.0f} mm from the flange origin.\n")
 
 
 def main():

@@ -145,7 +145,8 @@ def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = 
 
     inertia 'mass_com' (default) fits only the reference body's centre of mass besides the
     scales: a reference mass is usually compact, and its inertia columns would compete with
-    the scales for the same torque."""
+    the scales for the same torque. 'full' fits its inertia too; 'point' takes it as a point
+    mass at the flange origin (for comparison with tools that assume so)."""
     from payloadid.identification.design import as_spec, difference_design, dynamics_for
     from payloadid.identification.solve import FULL, MASS_COM
     from payloadid.signal.prepare import prepare_pair
@@ -160,7 +161,9 @@ def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = 
     y_pay, y_nuis, _ = difference_design(dyn, u, lo, np.ones(dyn.nv), True, False)
     di = lo.current - u.current
     corr = dyn.rnea(lo.q, lo.qd, lo.qdd) - dyn.rnea(u.q, u.qd, u.qdd) if tracking_correction else None
-    cols = FULL if inertia == "full" else MASS_COM
+    if inertia not in ("mass_com", "full", "point"):
+        raise PayloadIDError(f"calibration inertia must be 'mass_com', 'full' or 'point', not {inertia!r}.")
+    cols = {"full": FULL, "mass_com": MASS_COM, "point": [0]}[inertia]
     r = fit_scales(y_pay, y_nuis, di, k_nom, mass, cols, per_joint_tol, corr)
     notes = [f"aligned with a lag of {info['lag_s']:.3f} s, position RMS {info['position_rms_rad']:.2g} rad"]
     weak = [str(j + 1) for j in np.flatnonzero(~r["keep"])]
@@ -171,4 +174,4 @@ def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = 
         robot=spec.name, scales=[float(x) for x in r["scales"]], scale_std=[float(x) for x in r["stds"]],
         per_joint=[bool(x) for x in r["keep"]], common_scale=r["common"], common_scale_std=r["common_std"],
         reference_mass=float(mass), nominal_torque_per_amp=[float(x) for x in k_nom],
-        data_sha256=dict(sources or {}), notes=notes)
+        data_sha256=dict(sources or {}), notes=notes, method=f"reference-mass ({inertia})")
