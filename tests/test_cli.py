@@ -141,12 +141,18 @@ def test_identify_bad_input(pair_files, tmp_path):
     other_cal = tmp_path / "kr20.json"
     other_cal.write_text(json.dumps({"robot": "kuka_kr20", "scales": [1.0] * 6, "scale_std": [0.0] * 6,
                                      "per_joint": [True] * 6, "common_scale": 1.0, "common_scale_std": 0.0,
-                                     "reference_mass": 1.0}))
+                                     "reference_mass": 1.0, "nominal_torque_per_amp": [100.0] * 6}))
+    broken_cal = tmp_path / "broken.json"
+    broken_cal.write_text(json.dumps({"robot": "ur5", "scales": [1.0] * 5, "scale_std": [0.0] * 6,
+                                      "per_joint": [True] * 6, "common_scale": 1.0, "common_scale_std": 0.0,
+                                      "reference_mass": 1.0, "nominal_torque_per_amp": [10.0] * 6}))
     cases = [
         (["--unloaded", str(d / "l.csv"), "--loaded", str(d / "u.parquet")], "not heavier than the unloaded"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "other.parquet")], "not runs of the same trajectory"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--calibration", str(other_cal)],
          "made for robot 'kuka_kr20', not 'ur5'"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--calibration", str(broken_cal)],
+         "one entry per joint"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--method", "xx"], "unknown --method"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "missing.csv")], "does not exist"),
     ]

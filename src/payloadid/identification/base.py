@@ -74,16 +74,16 @@ class PayloadEstimator:
 
     def _store(self, fit: Fit, robot: str, warnings: list[str]) -> None:
         p = fit.params
-        self.fit_ = fit
-        self.robot_ = robot
-        self.params_ = p
-        self.cov_ = fit.cov
-        self.identified_ = fit.identified
         if not p[0] > 0:
             std = float(np.sqrt(fit.cov[0, 0]))
             raise PayloadIDError(
                 f"the loaded run is not heavier than the unloaded one: identified mass {p[0]:.4g} kg "
                 f"(standard error {std:.2g} kg); check that the files are not swapped.")
+        self.fit_ = fit
+        self.robot_ = robot
+        self.params_ = p
+        self.cov_ = fit.cov
+        self.identified_ = fit.identified
         s = _summary(np.where(np.isnan(p), 0.0, p))
         sc = _summary_cov(p, fit.cov, fit.identified)
         sd = np.sqrt(np.clip(np.diag(sc), 0, None))

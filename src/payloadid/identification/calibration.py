@@ -39,6 +39,15 @@ class Calibration:
     schema_version: int = CALIBRATION_SCHEMA
     notes: list[str] = field(default_factory=list)
 
+    def __post_init__(self):
+        n = len(self.scales)
+        lens = {len(self.scale_std), len(self.per_joint), len(self.nominal_torque_per_amp)}
+        if n == 0 or lens != {n}:
+            raise PayloadIDError(f"calibration for {self.robot!r}: scales, scale_std, per_joint and "
+                                 "nominal_torque_per_amp must all have one entry per joint.")
+        if not all(np.isfinite(self.scales)) or min(self.scales) <= 0:
+            raise PayloadIDError(f"calibration for {self.robot!r}: every gain scale must be a positive number.")
+
     @property
     def gains(self) -> np.ndarray:
         return np.asarray(self.nominal_torque_per_amp) * np.asarray(self.scales)
@@ -71,6 +80,8 @@ class Calibration:
             return cls(**{k: v for k, v in d.items() if k in known})
         except TypeError as e:
             raise PayloadIDError(f"{p}: calibration file is missing fields ({e}).") from None
+        except PayloadIDError as e:
+            raise PayloadIDError(f"{p}: {e}") from None
 
 
 def file_sha256(path) -> str:
