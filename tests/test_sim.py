@@ -191,3 +191,13 @@ def test_joint_elasticity_winds_the_gears_up_by_torque_over_stiffness():
     assert TorqueSolution(spec).fit(lo, u).mass_ == pytest.approx(5.0, rel=0.01)
     with pytest.raises(PayloadIDError, match="raise the twin's control_rate"):
         Twin(get_robot("ur5"), TwinConfig(elasticity=True), seed=0)  # rotor too light for 500 Hz
+
+
+def test_a_dataset_does_not_depend_on_the_core_count(tmp_path):
+    a, b = tmp_path / "one", tmp_path / "two"
+    simulate(PROTOCOLS["seed2-ur5"], a, seed=4, limit=10, workers=1)
+    simulate(PROTOCOLS["seed2-ur5"], b, seed=4, limit=10, workers=2)
+    files = sorted(p.name for p in a.iterdir())
+    assert len(files) == 11 and files == sorted(p.name for p in b.iterdir())
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
