@@ -155,6 +155,19 @@ def real(folder: Path):
             e = cls("ur10e", calibration=cal).fit(halves[b][1], halves[b][0])
             print(f"| calibrated, {truth} kg | {cls.method.upper()} | {name} | {e.mass_:.4f} | "
                   f"{100 * (e.mass_ / truth - 1):+.2f} % | {e.mass_std_:.4f} |")
+    others = sorted(p for p in folder.glob("ur-*.csv") if "14harm" not in p.name)
+    print("\nPD does not need one trajectory: the loaded half against each of the other unloaded runs "
+          "(other days, other excitations), calibrated on the other half of the pair:\n")
+    print("| unloaded run | calibrated on first half, loaded second half | calibrated on second, loaded first |")
+    print("| --- | --- | --- |")
+    cals = [calibrate("ur10e", *halves[k], truth) for k in (0, 1)]
+    for p in others:
+        other = read_recording(p)
+        cells = []
+        for a, b in ((0, 1), (1, 0)):
+            e = ParameterDifference("ur10e", calibration=cals[a]).fit(halves[b][1], other)
+            cells.append(f"{e.mass_:.3f} kg ({100 * (e.mass_ / truth - 1):+.1f} %, std {e.mass_std_:.3f})")
+        print(f"| {p.name} | " + " | ".join(cells) + " |")
     cal = calibrate("ur10e", u, lo, truth)
     print("\nGain scales calibrated on the whole pair: " + ", ".join(f"{x:.3f}" for x in cal.scales)
           + "; as N.m/A: " + ", ".join(f"{x:.3f}" for x in cal.gains)

@@ -209,3 +209,7 @@ def test_real_ur10e_cross_validation(ur10e_data):
             est = cls("ur10e", calibration=cal).fit(halves[b][1], halves[b][0])
             assert abs(est.mass_ / 2.805 - 1) < 0.02, (cls.method, a, est.mass_)
             assert est.physical_
+        # PD needs no common trajectory: an unloaded run of another day and excitation
+        other = read_recording(ur10e_data / "ur-20_02_12-50sec_12harm.csv")
+        est = ParameterDifference("ur10e", calibration=cal).fit(halves[b][1], other)
+        assert abs(est.mass_ / 2.805 - 1) < 0.03, (a, est.mass_)
