@@ -43,7 +43,7 @@ def nearest_physical(p: np.ndarray, information: np.ndarray, margin: float = 1e-
     x = _from_pseudo((v * np.maximum(w, floor)) @ v.T)
     f = lambda th, mu, c: 0.5 * (th - p) @ pm @ (th - p) - 2 * mu * np.log(np.diag(c)).sum()  # noqa: E731
     mu = 1.0  # chi-square units: the barrier first allows moves of about one standard deviation
-    for _ in range(5):
+    for _ in range(3):  # mu = 1, 1e-2, 1e-4: the last moves the answer by ~1e-2 standard deviations
         for _ in range(20):
             c = _chol(x)
             jinv = np.linalg.inv(c @ c.T)

@@ -37,28 +37,42 @@ def trim(rec: Recording, start: float, end: float | None = None) -> Recording:
     return Recording(rec.t[keep], {k: v[keep] for k, v in rec.signals.items()}, dict(rec.meta), list(rec.problems))
 
 
-def find_lag(a: np.ndarray, b: np.ndarray) -> float:
-    """Lag L (samples, fractional) such that b[k + L] matches a[k], by cross-correlation of
-    the mean-removed signals (N, nv) summed over joints, refined by a parabola."""
-    a = a - a.mean(0)
-    b = b - b.mean(0)
+def _xcorr(a: np.ndarray, b: np.ndarray):
+    """Cross-correlation xc[L] = sum_k a[k] b[k + L] over all lags, summed over columns,
+    with the overlap (number of terms) of each lag."""
     n = a.shape[0] + b.shape[0] - 1
     nfft = 1 << (n - 1).bit_length()
     fa, fb = np.fft.rfft(a, nfft, axis=0), np.fft.rfft(b, nfft, axis=0)
-    xc = np.fft.irfft(np.conj(fa) * fb, nfft, axis=0).sum(axis=1)  # xc[L] = sum_k a[k] b[k+L]
+    xc = np.fft.irfft(np.conj(fa) * fb, nfft, axis=0).sum(axis=1)
     lags = np.arange(nfft)
     lags[lags >= nfft // 2] -= nfft
-    # unnormalised: a periodic excitation also matches one period off, with half the overlap
     overlap = np.minimum(a.shape[0], b.shape[0] - lags) - np.maximum(0, -lags)
-    ok = overlap > 0.5 * min(a.shape[0], b.shape[0])
-    score = np.where(ok, xc, -np.inf)
-    k = int(np.argmax(score))
-    # sub-sample refinement on the overlap-normalised correlation (unbiased by the overlap's slope)
-    y0, y1, y2 = (xc[(k + d) % nfft] / max(overlap[(k + d) % nfft], 1) for d in (-1, 0, 1))
+    return xc, lags, overlap
+
+
+def _mismatch(a, b, lag: int) -> float:
+    """Mean squared difference of a[k] and b[k + lag] over their overlap."""
+    lo, hi = max(0, -lag), min(a.shape[0], b.shape[0] - lag)
+    return float(np.mean((a[lo:hi] - b[lo + lag:hi + lag]) ** 2)) if hi > lo else np.inf
+
+
+def find_lag(a: np.ndarray, b: np.ndarray, coarse: int = 4) -> float:
+    """Lag L (samples, fractional) such that b[k + L] matches a[k], by cross-correlation of
+    the mean-removed signals (N, nv) summed over joints: found on every `coarse`-th sample
+    (positions are smooth), refined at full rate by the smallest mean squared difference,
+    then below one sample by a parabola through it (smooth signals make it quadratic)."""
+    xc, lags, overlap = _xcorr(a[::coarse] - a.mean(0), b[::coarse] - b.mean(0))
+    # unnormalised: a periodic excitation also matches one period off, with half the overlap
+    ok = overlap > 0.5 * min(a.shape[0], b.shape[0]) / coarse
+    k0 = int(lags[int(np.argmax(np.where(ok, xc, -np.inf)))]) * coarse
+    cand = range(k0 - coarse, k0 + coarse + 1)
+    vals = {k: _mismatch(a, b, k) for k in range(k0 - coarse - 1, k0 + coarse + 2)}
+    k = min(cand, key=vals.get)
+    y0, y1, y2 = vals[k - 1], vals[k], vals[k + 1]
     frac = 0.0
-    if (y0 - 2 * y1 + y2) < 0:
+    if np.isfinite(y0 + y2) and (y0 - 2 * y1 + y2) > 0:
         frac = float(np.clip(0.5 * (y0 - y2) / (y0 - 2 * y1 + y2), -0.5, 0.5))
-    return float(lags[k] + frac)
+    return float(k + frac)
 
 
 def align_pair(unloaded: Recording, loaded: Recording, rate: float | None = None,
