@@ -163,3 +163,21 @@ def test_identify_bad_input(pair_files, tmp_path):
         assert len(r.stderr.strip().splitlines()) == 1
     r = run("identify", "--robot", "ur10e", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"))
     assert r.returncode == 2 and "recorded on robot 'ur5', not 'ur10e'" in r.stderr
+    for g, needle in (("1,2,x", "comma-separated numbers"), ("1,2,3", "6 positive torques per ampere")):
+        r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
+                "--gains", g)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_identify_with_explicit_gains(pair_files):
+    """--gains with the twin's true torque per ampere: no calibration needed, no gain warning."""
+    from payloadid.recording import read_recording
+
+    d = pair_files
+    true = read_recording(d / "u.parquet").meta["true_torque_per_amp"]
+    r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
+            "--gains", ",".join(f"{x:.9g}" for x in true), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert abs(out["mass_kg"] - 2.0) < 4 * out["mass_std_kg"] + 1e-3
+    assert not any("nominal value" in w for w in out["warnings"])

@@ -183,6 +183,7 @@ def calibrate(
     cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
     trim: float = typer.Option(0.5, help="seconds dropped at each end"),
     per_joint_tol: float = typer.Option(0.02, help="keep a joint's own scale when its relative std is below this"),
+    inertia: str = typer.Option("mass_com", help="reference body: mass_com | full | point (mass at the flange)"),
 ):
     """Estimate the current-to-torque gain correction from a known reference mass."""
     from payloadid.identification import calibrate as run_calibration
@@ -191,7 +192,7 @@ def calibrate(
     spec, u, lo = _read_pair(robot, unloaded, loaded, format)
     hashes = {"unloaded": file_sha256(unloaded), "loaded": file_sha256(loaded)}
     cal = run_calibration(spec, u, lo, mass, _signal_config(filter, cutoff, trim), per_joint_tol=per_joint_tol,
-                          sources=hashes)
+                          sources=hashes, inertia=inertia)
     cal.write(out)
     table = Table(title=f"gain calibration, {spec.name}, reference {mass:g} kg")
     for col in ("joint", "nominal N.m/A", "scale", "std", "own scale", "calibrated N.m/A"):
@@ -211,6 +212,8 @@ def identify(
     unloaded: Path = typer.Option(..., help="run without the payload"),
     loaded: Path = typer.Option(..., help="the same trajectory carrying the payload"),
     calibration: Optional[Path] = typer.Option(None, help="calibration file from payloadid calibrate"),
+    gains: Optional[str] = typer.Option(None, help="torque per ampere of each joint, N.m/A, comma-separated "
+                                                    "(instead of a calibration)"),
     method: str = typer.Option("ts", help="ts | gp | pd"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
     emit: Optional[str] = typer.Option(None, help="urscript | kuka | abb: print the controller's payload line"),
@@ -233,7 +236,16 @@ def identify(
     if calibration is not None:
         cal = Calibration.read(calibration)
         cal.check_robot(spec.name, str(calibration))
-    est = METHODS[method](spec, inertia=inertia, signal=_signal_config(filter, cutoff, trim), calibration=cal)
+    g = None
+    if gains is not None:
+        if cal is not None:
+            raise PayloadIDError("give either --gains or --calibration, not both.")
+        try:
+            g = [float(x) for x in gains.split(",")]
+        except ValueError:
+            raise PayloadIDError(f"--gains {gains!r}: expected {spec.dof} comma-separated numbers.") from None
+    est = METHODS[method](spec, inertia=inertia, signal=_signal_config(filter, cutoff, trim), calibration=cal,
+                          gains=g)
     t0 = time.perf_counter()
     est.fit(lo, u)
     secs = time.perf_counter() - t0
