@@ -70,6 +70,8 @@ def test_gp_against_the_nominal_model_sees_the_link_errors(ideal_seed2):
     est = GlobalParameters("ur5").fit(rec)
     assert abs(est.mass_ - 2.0) > 1e-3
     assert any("nominal description" in w for w in est.warnings_)
+    given = GlobalParameters("ur5").fit(rec, pick(ideal_seed2, 0.0, 0))
+    assert given.mass_ == est.mass_ and any("does not use the unloaded run" in w for w in given.warnings_)
 
 
 @pytest.mark.parametrize("name", sorted(METHODS))
@@ -176,6 +178,22 @@ def test_calibration_with_a_reference_mass_removes_the_gain_error(ur5, tmp_path)
     assert back.robot == "ur5" and back.scales == cal.scales
     with pytest.raises(PayloadIDError, match="made for robot 'ur5', not 'ur10e'"):
         back.check_robot("ur10e")
+
+
+@pytest.mark.parametrize("cls", [TorqueSolution, ParameterDifference])
+def test_calibration_uncertainty_enters_the_standard_error(cls, ideal_seed2):
+    """A common gain scale known to 1 % makes any mass estimate uncertain by 1 % of the mass
+    on top of the noise: TS and PD both carry it into mass_std_."""
+    spec = get_robot("ur5")
+    u, rec = pick(ideal_seed2, 0.0, 0), pick(ideal_seed2, 2.0, 1)
+    n = spec.dof
+    cal = Calibration("ur5", [1.0] * n, [0.01] * n, [False] * n, 1.0, 0.01, 1.0,
+                      nominal_torque_per_amp=list(spec.torque_per_amp()))
+    bare = cls(spec, inertia="mass_com").fit(rec, u)
+    with_cal = cls(spec, inertia="mass_com", calibration=cal).fit(rec, u)
+    assert with_cal.mass_ == pytest.approx(bare.mass_, abs=1e-9)
+    expected = np.hypot(bare.mass_std_, 0.01 * bare.mass_)
+    assert with_cal.mass_std_ == pytest.approx(expected, rel=0.02)
 
 
 def test_nearest_physical_body(rng):

@@ -3,7 +3,7 @@ base parameters to the payload that caused it (shared by GP and PD)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,30 +21,38 @@ class BaseFit:
     cov: np.ndarray  # (r, r)
     residual_std: np.ndarray  # per joint, N.m
     cond: float  # equilibrated condition number of the base regressor
+    sens: list = field(default_factory=list)  # d beta per calibration error term (see Calibration.scale_terms)
 
 
-def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls") -> BaseFit:
+def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", scale_terms=()) -> BaseFit:
+    """scale_terms: (f, variance) pairs of the calibration; their d beta go into `sens`."""
     w, bp = base_design(spec, m)
-    tau = m.torque(gains).reshape(-1)
+    tau2 = m.torque(gains)  # (N, nv)
+    tau = tau2.reshape(-1)
     nv = m.q.shape[1]
     n = m.q.shape[0]
     joint = np.tile(np.arange(nv), n)
     x, inv, res = _lstsq(w, tau, np.ones_like(tau))
     dof = max(len(tau) - w.shape[1], 1)
     var = np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * len(tau) / dof, 1e-30)
+    wt = np.ones_like(tau)
     if weighting == "wls":
         wt = 1.0 / var[joint]
         x, inv, res = _lstsq(w, tau, wt)
         cov = inv * float(np.sum(res**2 * wt) / dof)
     else:
         cov = inv * float(np.sum(res**2) / dof)
-    return BaseFit(x, cov, np.sqrt(var), equilibrated_cond(w))
+    sens = [inv @ ((w * wt[:, None]).T @ (tau2 * f).reshape(-1)) for f, _ in scale_terms]
+    return BaseFit(x, cov, np.sqrt(var), equilibrated_cond(w), sens)
 
 
 def payload_from_delta(spec: RobotSpec, delta: np.ndarray, cov: np.ndarray, *, inertia: str = "auto",
-                       physical: bool = True, cond_limit: float = 300.0, residual_std=None) -> Fit:
+                       physical: bool = True, cond_limit: float = 300.0, residual_std=None,
+                       delta_uncertainty=()) -> Fit:
     """Payload parameters from a change of base parameters: generalised least squares on
-    the rows that a payload can change (friction rows excluded), delta = M theta."""
+    the rows that a payload can change (friction rows excluded), delta = M theta.
+    delta_uncertainty: (d delta, variance) pairs of errors shared by every row (calibrated
+    gain scales); their effect on the payload is added to its covariance."""
     rows = rigid_rows(spec)
     mm = payload_to_base(spec)[rows]
     d, c = delta[rows], cov[np.ix_(rows, rows)]
@@ -59,7 +67,11 @@ def payload_from_delta(spec: RobotSpec, delta: np.ndarray, cov: np.ndarray, *, i
     def solve(cols):
         x, inv, res = _lstsq(a_full[:, cols], b, np.ones_like(b))
         chi2 = float(res @ res / max(len(b) - len(cols), 1))
-        return x, inv * max(1.0, chi2), chi2  # inflate when the change is not payload-shaped
+        cov_x = inv * max(1.0, chi2)  # inflate when the change is not payload-shaped
+        for dd, var in delta_uncertainty:
+            dx = inv @ (a_full[:, cols].T @ (wh @ dd[rows]))
+            cov_x = cov_x + var * np.outer(dx, dx)
+        return x, cov_x, chi2
 
     cols = choose_columns(cond_full, inertia, cond_limit, warnings)
     x, cov_t, chi2 = solve(cols)

@@ -57,6 +57,21 @@ class Calibration:
             raise PayloadIDError(f"{source} was made for robot {self.robot!r}, not {robot!r}; calibrate this robot "
                                  "with a reference mass first.")
 
+    def scale_terms(self) -> list[tuple[np.ndarray, float]]:
+        """Independent errors of the calibration as (f, variance) pairs: an error e of one
+        term changes every joint torque tau_j by tau_j f_j e. One term per joint that kept its
+        own scale, one shared term for the joints on the common scale."""
+        scales = np.asarray(self.scales, float)
+        own = np.asarray(self.per_joint, bool)
+        terms = []
+        for j in np.flatnonzero(own):
+            f = np.zeros(len(scales))
+            f[j] = 1.0 / scales[j]
+            terms.append((f, float(self.scale_std[j]) ** 2))
+        if (~own).any():
+            terms.append((np.where(~own, 1.0 / scales, 0.0), float(self.common_scale_std) ** 2))
+        return terms
+
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
 

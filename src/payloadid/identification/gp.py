@@ -11,7 +11,7 @@ import numpy as np
 from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
 from payloadid.identification.design import base_for, reference_vector
-from payloadid.identification.ts import ClassicalEstimator
+from payloadid.identification.ts import ClassicalEstimator, load_calibration
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import SignalConfig, prepare
@@ -35,10 +35,15 @@ class GlobalParameters(ClassicalEstimator):
         t0 = time.perf_counter()
         spec, warnings, gains = self._start(loaded, None)
         lo = prepare(loaded, self.signal)
-        fit_l = identify_base(spec, lo, gains, self.weighting)
+        cal = load_calibration(self.calibration)
+        terms = cal.scale_terms() if cal is not None else []
+        fit_l = identify_base(spec, lo, gains, self.weighting, terms)
+        dd = [(d, var) for d, (_, var) in zip(fit_l.sens, terms)]
         ref = self.reference
         if isinstance(ref, BaseFit):
             beta_ref, cov_ref = ref.beta, ref.cov
+            if len(ref.sens) == len(terms):  # identified with the same calibration: its errors are shared
+                dd = [(d - r, var) for (d, var), r in zip(dd, ref.sens)]
         elif ref is None or isinstance(ref, RobotSpec):
             if isinstance(ref, RobotSpec) and ref.dof != spec.dof:
                 raise PayloadIDError(f"reference robot {ref.name} has {ref.dof} joints, {spec.name} has {spec.dof}.")
@@ -49,9 +54,11 @@ class GlobalParameters(ClassicalEstimator):
                                 "nominal link parameters shows up in the payload.")
         else:
             raise PayloadIDError("GP reference must be None, a RobotSpec or a BaseFit.")
+        if unloaded is not None:
+            warnings.append("GP does not use the unloaded run; PD compares it with the loaded run.")
         fit = payload_from_delta(spec, fit_l.beta - beta_ref, fit_l.cov + cov_ref, inertia=self.inertia,
                                  physical=self.physical, cond_limit=self.cond_limit,
-                                 residual_std=fit_l.residual_std)
+                                 residual_std=fit_l.residual_std, delta_uncertainty=dd)
         self.gains_, self.base_fit_ = gains, fit_l
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0

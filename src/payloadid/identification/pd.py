@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 from payloadid.identification.basefit import identify_base, payload_from_delta
-from payloadid.identification.ts import ClassicalEstimator
+from payloadid.identification.ts import ClassicalEstimator, load_calibration
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare
 
@@ -24,11 +24,15 @@ class ParameterDifference(ClassicalEstimator):
         """The two runs need not follow the same trajectory: each is identified on its own."""
         t0 = time.perf_counter()
         spec, warnings, gains = self._start(loaded, unloaded)
-        fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting)
-        fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting)
+        cal = load_calibration(self.calibration)
+        terms = cal.scale_terms() if cal is not None else []
+        fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting, terms)
+        fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting, terms)
+        # one scale error moves both fits: its effect on the difference is the difference of effects
+        dd = [(sl - su, var) for sl, su, (_, var) in zip(fl.sens, fu.sens, terms)]
         fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,
                                  physical=self.physical, cond_limit=self.cond_limit,
-                                 residual_std=fl.residual_std)
+                                 residual_std=fl.residual_std, delta_uncertainty=dd)
         self.gains_, self.base_fits_ = gains, (fu, fl)
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0

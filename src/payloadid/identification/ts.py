@@ -97,22 +97,11 @@ class TorqueSolution(ClassicalEstimator):
 
 
 def gain_uncertainty(cal: Calibration | None, u, lo, gains) -> list:
-    """Right-hand-side sensitivities to the calibrated scales: one term per joint that kept
-    its own scale, one shared term for the joints on the common scale."""
+    """Right-hand-side sensitivities (d b, variance) to the calibration's errors."""
     if cal is None:
         return []
-    db = lo.torque(gains) - u.torque(gains)  # d b / d s_j = k_nom di_j = b_j / s_j
-    scales = np.asarray(cal.scales)
-    own = np.asarray(cal.per_joint, bool)
-    terms = []
-    for j in np.flatnonzero(own):
-        d = np.zeros_like(db)
-        d[:, j] = db[:, j] / scales[j]
-        terms.append((d, cal.scale_std[j] ** 2))
-    if (~own).any():
-        d = np.where(~own, db / scales, 0.0)
-        terms.append((d, cal.common_scale_std**2))
-    return terms
+    db = lo.torque(gains) - u.torque(gains)
+    return [(db * f, var) for f, var in cal.scale_terms()]
 
 
 def check_excitation(y_pay, limit: float) -> None:
