@@ -66,6 +66,20 @@ def test_base_criterion_runs_and_respects_limits():
     assert res.cond <= res.cond_initial
 
 
+def test_reciprocating_design_retraces_its_path_and_starts_at_rest():
+    dyn = Dynamics(get_robot("ur5"))
+    res = design_excitation(dyn, ExcitationConfig(reciprocating=True, maxiter=20, grid=60))
+    tr = res.trajectory
+    assert np.all(tr.a == 0)
+    t = np.linspace(0, tr.period, 97)
+    q, qd, _ = tr.evaluate(t)
+    q_back, qd_back, _ = tr.evaluate(tr.period - t)
+    assert np.allclose(q, q_back, atol=1e-12) and np.allclose(qd, -qd_back, atol=1e-12)
+    _, qd0, qdd0 = tr.evaluate([0.0, tr.period / 2])
+    assert np.allclose(qd0, 0, atol=1e-12) and np.allclose(qdd0[0], 0, atol=1e-9)  # at rest at the start
+    assert check_limits(dyn.spec, tr) == [] and res.cond <= res.cond_initial
+
+
 @pytest.mark.parametrize("kw,match", [
     ({"velocity_scale": 1.5}, "outside the robot's limits"),
     ({"harmonics": 1}, "harmonics must be at least 2"),

@@ -136,6 +136,10 @@ def test_seed1_dynamic_scenarios(tmp_path):
         peak = flange_acceleration(spec, FourierTrajectory.from_dict(rec.meta["trajectory"])).max() / 9.81
         assert peak == pytest.approx(s["peak_accel_g"], rel=2e-3)
         peaks.setdefault(s["name"], set()).add(round(peak, 2))
+        tr = FourierTrajectory.from_dict(rec.meta["trajectory"])
+        t = np.linspace(0, tr.period, 50)
+        back = np.allclose(tr.evaluate(t)[0], tr.evaluate(tr.period - t)[0], atol=1e-12)
+        assert back == (s["name"] == "polishing") == s["reciprocating"]  # the stroke retraces its path
         if s["name"] == "picking" and rec.meta["payload"]:
             com = rec.meta["payload"]["com"]
             assert max(abs(com[0]), abs(com[1])) <= 0.03 and (com[0], com[1]) != (0.0, 0.0)

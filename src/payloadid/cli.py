@@ -38,14 +38,16 @@ def robots():
     console.print(table)
 
 
-def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter):
+def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
+            reciprocating=False):
     from payloadid.dynamics import Dynamics
     from payloadid.excitation import ExcitationConfig, design_excitation
     from payloadid.robots import resolve_robot
 
     spec = resolve_robot(robot)
     cfg = ExcitationConfig(harmonics=harmonics, duration=duration, periods=periods, span=span,
-                           velocity_scale=velocity_scale, seed=seed, criterion=criterion, maxiter=maxiter)
+                           velocity_scale=velocity_scale, seed=seed, criterion=criterion, maxiter=maxiter,
+                           reciprocating=reciprocating)
     dyn = Dynamics(spec)
     t0 = time.perf_counter()
     res = design_excitation(dyn, cfg)
@@ -63,6 +65,7 @@ def excite(
     seed: int = typer.Option(0),
     criterion: str = typer.Option("payload", help="payload | base: which regressor to condition"),
     maxiter: int = typer.Option(150),
+    reciprocating: bool = typer.Option(False, help="cosine terms only: run one path forward, then back"),
     csv: Optional[Path] = typer.Option(None, help="write (t, q, qd, qdd) here"),
     rate: Optional[float] = typer.Option(None, help="CSV sample rate, Hz (default: the robot's)"),
     urscript: Optional[Path] = typer.Option(None, help="write a URScript program here"),
@@ -74,7 +77,8 @@ def excite(
 
     if mode not in ("servoj", "movej"):
         raise PayloadIDError(f"--mode must be 'servoj' or 'movej', got {mode!r}.")
-    spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter)
+    spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
+                                   reciprocating)
     problems = check_limits(spec, res.trajectory)
     console.print(f"{spec.title}: condition number {res.cond_initial:.1f} (initial) -> {res.cond:.2f} (optimised), "
                   f"{res.iterations} iterations, {secs:.1f} s; limits at 1 kHz: {'ok' if not problems else problems}")

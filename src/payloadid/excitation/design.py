@@ -4,6 +4,9 @@ Constraints: joint position, velocity and acceleration limits (a grid during the
 checked at 1 kHz and enforced by scaling the amplitudes), and zero velocity and acceleration
 at the start and end (a whole number of periods, with sum_k k a_ik = 0 and sum_k k^2 b_ik = 0
 imposed exactly by solving for the first harmonic).
+
+`reciprocating=True` keeps only the cosine terms: q(T - t) = q(t), so the arm runs one path
+forward and then back along it (a reciprocating stroke, seed 1's polishing scenario).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class ExcitationConfig:
     maxiter: int = 150
     seed: int = 0
     center: tuple | None = None  # joint centre; default the robot's home pose
+    reciprocating: bool = False  # cosine terms only: the path is run forward, then back
 
     def __post_init__(self):
         if self.harmonics < 2:
@@ -81,12 +85,20 @@ class _Problem:
         self.kk = np.arange(1, k + 1)
         self.base: BaseParameters | None = base_parameters(dyn, with_armature=True) if cfg.criterion == "base" else None
 
-    # x = [q0 (n), a[:,1:] (n*(k-1)), b[:,1:] (n*(k-1))]
+    @property
+    def n_free(self) -> int:
+        return self.n * (self.k - 1) * (1 if self.cfg.reciprocating else 2)
+
+    # x = [q0 (n), a[:,1:] (n*(k-1)) unless reciprocating, b[:,1:] (n*(k-1))]
     def unpack(self, x) -> FourierTrajectory:
         n, k = self.n, self.k
         q0 = x[:n]
-        a_free = x[n:n + n * (k - 1)].reshape(n, k - 1)
-        b_free = x[n + n * (k - 1):].reshape(n, k - 1)
+        if self.cfg.reciprocating:
+            a_free = np.zeros((n, k - 1))
+            b_free = x[n:].reshape(n, k - 1)
+        else:
+            a_free = x[n:n + n * (k - 1)].reshape(n, k - 1)
+            b_free = x[n + n * (k - 1):].reshape(n, k - 1)
         kk = self.kk[1:]
         a1 = -(a_free @ kk)  # qd(0) = w * sum_k k a_k = 0
         b1 = -(b_free @ kk**2)  # qdd(0) = -w^2 sum_k k^2 b_k = 0
@@ -95,6 +107,8 @@ class _Problem:
         return FourierTrajectory(q0.copy(), a, b, self.period, self.cfg.duration)
 
     def pack(self, traj: FourierTrajectory) -> np.ndarray:
+        if self.cfg.reciprocating:
+            return np.concatenate([traj.q0, traj.b[:, 1:].ravel()])
         return np.concatenate([traj.q0, traj.a[:, 1:].ravel(), traj.b[:, 1:].ravel()])
 
     def margins(self, traj: FourierTrajectory, t) -> np.ndarray:
@@ -140,7 +154,7 @@ def initial_guess(dyn: Dynamics, cfg: ExcitationConfig) -> FourierTrajectory:
 
 def _initial(p: _Problem) -> FourierTrajectory:
     rng = np.random.default_rng(p.cfg.seed)
-    x = np.concatenate([p.center, rng.normal(size=2 * p.n * (p.k - 1)) * 0.1])
+    x = np.concatenate([p.center, rng.normal(size=p.n_free) * 0.1])
     return p.make_feasible(p.unpack(x), p.t_check)
 
 

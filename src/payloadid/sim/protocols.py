@@ -61,7 +61,9 @@ PROTOCOLS: dict[str, Protocol] = {
                      Scenario("welding", accel_g=(0.3, 0.6),
                               description="welding path: peak acceleration 0.3-0.6 g, drawn per repetition"),
                      Scenario("polishing", accel_g=(0.4, 0.4), load_fluctuation=2.0, fluctuation_hz=1.0,
-                              description="polishing: 0.4 g, contact load fluctuating +-2 kg at 1 Hz"),
+                              reciprocating=True,
+                              description="polishing: reciprocating stroke at 0.4 g, contact load fluctuating "
+                                          "+-2 kg at 1 Hz"),
                  )),
     ]
 }
@@ -121,6 +123,7 @@ def _worker(args):
     for job, rec, name in zip(jobs, recs, names):
         sc = proto.scenarios[job["scenario"]]
         rec.meta["scenario_settings"] = {"name": sc.name, "peak_accel_g": job["accel_g"],
+                                         "reciprocating": sc.reciprocating,
                                          "load_fluctuation_kg": sc.load_fluctuation, "force_phase": job["phase"]}
         rec.write_parquet(Path(out) / name)
         rows.append(index_row(name, rec))
@@ -142,8 +145,9 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     runs = protocol_runs(proto, full)[:limit]
     designed = {}
     for robot in proto.robots:
-        ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed)
-        designed[robot] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
+        for recip in sorted({sc.reciprocating for sc in proto.scenarios}):
+            ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed, reciprocating=recip)
+            designed[robot, recip] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
     # Runs of one robot are numbered in time order so joints warm up across the dataset.
     counters: dict[str, int] = {}
     groups: dict[tuple, list] = {}
@@ -153,7 +157,7 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
         counters[j["robot"]] = j["run"] + 1
         key = j.pop("key")
         if key not in trajs:
-            base = designed[j["robot"]]
+            base = designed[j["robot"], proto.scenarios[j["scenario"]].reciprocating]
             tr = base if j["accel_g"] is None else scale_to_peak_acceleration(get_robot(j["robot"]), base, j["accel_g"])
             trajs[key] = tr.to_dict()
         groups.setdefault(key, []).append(j)

@@ -24,6 +24,7 @@ class Scenario:
     com_offset: float = 0.0  # m: the payload's COM moves by up to +- this in flange x and y (per recording)
     load_fluctuation: float = 0.0  # kg: a vertical contact force of +- this weight at the flange
     fluctuation_hz: float = 1.0
+    reciprocating: bool = False  # the excitation runs one path forward and back (cosine terms only)
     description: str = ""
 
     def __post_init__(self):
