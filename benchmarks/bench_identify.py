@@ -91,7 +91,7 @@ def default_table(folder):
                 consistent += int(est.physical_)
                 if name == "ts":
                     cols = est.identified_
-        bound = np.sqrt(crlb_difference(spec, lo, noise, spec.torque_per_amp(), cols=cols)[0, 0])
+        bound = np.sqrt(crlb_difference(spec, lo, noise, spec.torque_per_amp(), cols=cols, unloaded=u0)[0, 0])
         print(f"| {m:.1f} | " + " | ".join(cells) + f" | {bound * 1e3:.2f} |")
     print("| RMSE | " + " | ".join(f"{np.sqrt(np.mean(sq[(n, l)])) * 1e3:.1f}" for n in ("ts", "pd", "gp")
                                    for l in ("nominal", "calibrated")) + " | |")
@@ -172,10 +172,11 @@ def real(folder: Path):
     print("\nGain scales calibrated on the whole pair: " + ", ".join(f"{x:.3f}" for x in cal.scales)
           + "; as N.m/A: " + ", ".join(f"{x:.3f}" for x in cal.gains)
           + "; published: " + ", ".join(f"{x:.3f}" for x in PUBLISHED_GAINS) + ".")
-    point = calibrate("ur10e", u, lo, truth, inertia="point", per_joint_tol=1.0)
+    # a point-mass tool has no torque-dependent friction term either
+    point = calibrate("ur10e", u, lo, truth, inertia="point", per_joint_tol=1.0, load_friction=False)
     nominal = get_robot("ur10e").torque_per_amp()
     print("Published / nominal: " + ", ".join(f"{x:.3f}" for x in np.array(PUBLISHED_GAINS) / nominal)
-          + "; scales if the payload were a point mass at the flange origin: "
+          + "; scales if the payload were a point mass at the flange origin (no torque-dependent friction): "
           + ", ".join(f"{x:.3f}" for x in point.scales) + ".")
     com = TorqueSolution("ur10e", calibration=cal).fit(lo, u).com_
     print(f"Centre of mass (TS, calibrated): {', '.join(f'{x * 1e3:.1f}' for x in com)} mm in tool0, "

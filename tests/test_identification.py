@@ -112,7 +112,7 @@ def test_standard_error_matches_the_scatter_and_approaches_the_cramer_rao_bound(
         est = TorqueSolution(spec).fit(lo, u)
         errs.append(est.mass_ - 2.0)
         stds.append(est.mass_std_)
-    bound = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp())[0, 0])
+    bound = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp(), unloaded=u)[0, 0])
     assert bound == pytest.approx(np.mean(stds), rel=0.3)
     assert np.mean(stds) >= 0.8 * bound  # an estimate claiming to beat the bound would be lying
     assert np.all(np.abs(errs) < 4 * np.array(stds))
@@ -178,6 +178,24 @@ def test_calibration_with_a_reference_mass_removes_the_gain_error(ur5, tmp_path)
     assert back.robot == "ur5" and back.scales == cal.scales
     with pytest.raises(PayloadIDError, match="made for robot 'ur5', not 'ur10e'"):
         back.check_robot("ur10e")
+
+
+def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):
+    """A drive 10 points less efficient braking than driving: its torque is k i (mean
+    efficiency) plus a term in |i| sign(qd). With TS's torque-dependent friction columns the
+    calibrated scales are the mean efficiency on every joint; without them they are not."""
+    spec, traj = ur5
+    twin = Twin(spec, TwinConfig.ideal().with_(efficiency_braking=0.8, current_noise=0.02), seed=4)
+    u = twin.run(traj, None, run=0)
+    ref = twin.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1)
+    expect = twin.kt_true * (twin.eta_motoring + twin.eta_braking) / 2 / spec.torque_per_amp()
+    off = {}
+    for lf in (True, False):
+        cal = calibrate(spec, u, ref, 1.0, load_friction=lf)
+        kept = np.array(cal.per_joint)
+        off[lf] = (np.abs(np.array(cal.scales) / expect - 1) / np.array(cal.scale_std))[kept]
+    assert off[True].max() < 3.0
+    assert off[False].max() > 3.0
 
 
 @pytest.mark.parametrize("cls", [TorqueSolution, ParameterDifference])

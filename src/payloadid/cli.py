@@ -146,7 +146,7 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
             if name == "ts" and c is not None:
                 best = est
     bound = np.sqrt(crlb_difference(spec, lo, twin_current_std(cfg.to_dict()), spec.torque_per_amp(),
-                                    cols=best.identified_)[0, 0])
+                                    cols=best.identified_, unloaded=u)[0, 0])
     table.title = f"payload {mass:g} kg at COM (20, -10, 80) mm; Cramer-Rao bound on the mass {bound * 1e3:.2f} g"
     console.print(table)
     console.print("for the controller (TS, calibrated): " + emit("urscript", best.mass_, best.com_, best.inertia_))

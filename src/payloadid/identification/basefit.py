@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payloadid.identification.design import base_design, payload_to_base, rigid_rows
+from payloadid.identification.design import COULOMB_WIDTH, base_design, payload_to_base, rigid_rows
 from payloadid.identification.solve import (
     FULL, MASS_COM, Fit, _lstsq, choose_columns, equilibrated_cond, finish, inertia_resolved,
 )
@@ -24,10 +24,17 @@ class BaseFit:
     sens: list = field(default_factory=list)  # d beta per calibration error term (see Calibration.scale_terms)
 
 
-def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", scale_terms=()) -> BaseFit:
-    """scale_terms: (f, variance) pairs of the calibration; their d beta go into `sens`."""
+def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", scale_terms=(),
+                  load_friction: bool = True) -> BaseFit:
+    """beta: [base parameters (r) | per-joint torque-dependent friction (nv) if load_friction].
+    scale_terms: (f, variance) pairs of the calibration; their d beta go into `sens`."""
     w, bp = base_design(spec, m)
     tau2 = m.torque(gains)  # (N, nv)
+    if load_friction:  # |tau_j| sign(qd_j) on joint j, as in TS (see design.difference_design)
+        nv2 = tau2.shape[1]
+        lf = np.zeros(tau2.shape + (nv2,))
+        lf[:, np.arange(nv2), np.arange(nv2)] = np.abs(tau2) * np.tanh(m.qd / COULOMB_WIDTH)
+        w = np.concatenate([w, lf.reshape(-1, nv2)], axis=1)
     tau = tau2.reshape(-1)
     nv = m.q.shape[1]
     n = m.q.shape[0]

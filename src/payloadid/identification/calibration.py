@@ -166,13 +166,14 @@ def fit_scales(y_pay, y_nuis, di, k_nom, mass: float, cols: list[int], per_joint
 
 def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = "mass_com",
               per_joint_tol: float = 0.02, tracking_correction: bool = True,
-              sources: dict | None = None) -> Calibration:
+              sources: dict | None = None, load_friction: bool = True) -> Calibration:
     """Gain correction from one unloaded / loaded pair carrying a known reference mass (kg).
 
     inertia 'mass_com' (default) fits only the reference body's centre of mass besides the
     scales: a reference mass is usually compact, and its inertia columns would compete with
     the scales for the same torque. 'full' fits its inertia too; 'point' takes it as a point
-    mass at the flange origin (for comparison with tools that assume so)."""
+    mass at the flange origin (for comparison with tools that assume so). load_friction: the
+    same torque-dependent friction term as TS (keep the two alike)."""
     from payloadid.identification.design import as_spec, difference_design, dynamics_for
     from payloadid.identification.solve import FULL, MASS_COM
     from payloadid.signal.prepare import prepare_pair
@@ -184,7 +185,7 @@ def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = 
     u, lo, info = prepare_pair(unloaded, loaded, signal)
     dyn = dynamics_for(spec)
     # b = k_nom * di - correction; the design's b with unit gains gives di directly
-    y_pay, y_nuis, _ = difference_design(dyn, u, lo, np.ones(dyn.nv), True, False)
+    y_pay, y_nuis, _ = difference_design(dyn, u, lo, np.ones(dyn.nv), True, False, load_friction)
     di = lo.current - u.current
     corr = dyn.rnea(lo.q, lo.qd, lo.qdd) - dyn.rnea(u.q, u.qd, u.qdd) if tracking_correction else None
     if inertia not in ("mass_com", "full", "point"):
@@ -200,4 +201,4 @@ def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = 
         robot=spec.name, scales=[float(x) for x in r["scales"]], scale_std=[float(x) for x in r["stds"]],
         per_joint=[bool(x) for x in r["keep"]], common_scale=r["common"], common_scale_std=r["common_std"],
         reference_mass=float(mass), nominal_torque_per_amp=[float(x) for x in k_nom],
-        data_sha256=dict(sources or {}), notes=notes, method=f"reference-mass ({inertia})")
+        data_sha256=dict(sources or {}), notes=notes, method=f"reference-mass ({inertia}{', torque-dependent friction' if load_friction else ''})")

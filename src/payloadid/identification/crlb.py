@@ -6,23 +6,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from payloadid.identification.design import as_spec, dynamics_for, friction_columns
+from payloadid.identification.design import COULOMB_WIDTH, as_spec, dynamics_for, friction_columns
 from payloadid.identification.solve import FULL
 from payloadid.recording.record import Recording
 
 
 def crlb_difference(robot, loaded: Recording, current_std, torque_per_amp, cols=FULL, friction: bool = True,
-                    runs: int = 2) -> np.ndarray:
+                    runs: int = 2, unloaded: Recording | None = None) -> np.ndarray:
     """Bound on the covariance of the payload parameters `cols` from the difference of
     `runs` runs (2: loaded minus unloaded, each with white current noise of current_std A
-    per joint), friction-difference terms as nuisance parameters. Every logged sample counts
-    (the bound ignores dropped samples)."""
+    per joint), friction-difference terms as nuisance parameters. With the unloaded run
+    given, TS's torque-dependent friction terms are nuisance parameters too (built from the
+    logged currents). Every logged sample counts (the bound ignores dropped samples)."""
     spec = as_spec(robot)
     dyn = dynamics_for(spec)
     q, qd, qdd = loaded["q_target"], loaded["qd_target"], loaded["qdd_target"]
     y = dyn.payload_regressor(q, qd, qdd)[:, :, cols]
     if friction:
         y = np.concatenate([y, friction_columns(dyn, qd)], axis=-1)
+        if unloaded is not None:
+            k = np.asarray(torque_per_amp, float)
+            t = loaded.t
+            tau_u = np.column_stack([np.interp(t, unloaded.t, unloaded["current"][:, j]) for j in range(spec.dof)]) * k
+            qd_u = np.column_stack([np.interp(t, unloaded.t, unloaded["qd_target"][:, j]) for j in range(spec.dof)])
+            col = (np.abs(loaded["current"] * k) * np.tanh(qd / COULOMB_WIDTH)
+                   - np.abs(tau_u) * np.tanh(qd_u / COULOMB_WIDTH))
+            lf = np.zeros(col.shape + (spec.dof,))
+            lf[:, np.arange(spec.dof), np.arange(spec.dof)] = col
+            y = np.concatenate([y, lf], axis=-1)
     sigma2 = runs * (np.broadcast_to(np.asarray(current_std, float), (spec.dof,)) * torque_per_amp) ** 2
     info = np.einsum("nji,j,njk->ik", y, 1.0 / sigma2, y)
     return np.linalg.pinv(info)[: len(cols), : len(cols)]

@@ -32,8 +32,14 @@ def base_for(spec: RobotSpec) -> BaseParameters:
 
 
 def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, friction: bool = True,
-                      tracking_correction: bool = True):
+                      tracking_correction: bool = True, load_friction: bool = True):
     """TS rows: tau_L - tau_U = Y_payload(x_L) theta + friction difference.
+
+    Friction difference: per joint Coulomb, viscous and offset terms (the joints warm between
+    runs, so these change), and with load_friction a term that grows with the joint torque,
+    c_j (|tau_L| sign(qd_L) - |tau_U| sign(qd_U)): harmonic drives lose more to friction the
+    more torque they carry, and a drive that is less efficient when it brakes than when it
+    drives has exactly this signature, so it would otherwise pass for payload.
 
     With tracking_correction the nominal model's torque difference between the two actual
     motions is subtracted: the loaded arm tracks slightly differently, and that change
@@ -45,7 +51,19 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, friction: boo
         b = b - (dyn.rnea(lo.q, lo.qd, lo.qdd) - dyn.rnea(u.q, u.qd, u.qdd))
     y_pay = dyn.payload_regressor(lo.q, lo.qd, lo.qdd)
     y_nuis = friction_columns(dyn, lo.qd) if friction else np.zeros(b.shape + (0,))
+    if friction and load_friction:
+        y_nuis = np.concatenate([y_nuis, load_friction_columns(u, lo, gains)], axis=-1)
     return y_pay, y_nuis, b
+
+
+def load_friction_columns(u: Motion, lo: Motion, gains) -> np.ndarray:
+    """(N, nv, nv): per joint |tau| sign(qd), loaded minus unloaded, from the measured torque."""
+    col = (np.abs(lo.torque(gains)) * np.tanh(lo.qd / COULOMB_WIDTH)
+           - np.abs(u.torque(gains)) * np.tanh(u.qd / COULOMB_WIDTH))  # (N, nv)
+    nv = col.shape[1]
+    out = np.zeros(col.shape + (nv,))
+    out[:, np.arange(nv), np.arange(nv)] = col
+    return out
 
 
 def friction_columns(dyn: Dynamics, qd) -> np.ndarray:

@@ -23,12 +23,12 @@ class GlobalParameters(ClassicalEstimator):
 
     def __init__(self, robot="ur5", reference=None, weighting: str = "wls", inertia: str = "auto",
                  physical: bool = True, signal: SignalConfig | None = None, gains=None, calibration=None,
-                 cond_limit: float = 300.0):
+                 cond_limit: float = 300.0, load_friction: bool = True):
         """reference: None (the nominal description), a RobotSpec with better link parameters,
         or a BaseFit identified earlier on the unloaded arm."""
         self.robot, self.reference, self.weighting, self.inertia = robot, reference, weighting, inertia
         self.physical, self.signal, self.gains, self.calibration = physical, signal, gains, calibration
-        self.cond_limit = cond_limit
+        self.cond_limit, self.load_friction = cond_limit, load_friction
 
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
         """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
@@ -37,10 +37,13 @@ class GlobalParameters(ClassicalEstimator):
         lo = prepare(loaded, self.signal)
         cal = load_calibration(self.calibration)
         terms = cal.scale_terms() if cal is not None else []
-        fit_l = identify_base(spec, lo, gains, self.weighting, terms)
+        fit_l = identify_base(spec, lo, gains, self.weighting, terms, self.load_friction)
         dd = [(d, var) for d, (_, var) in zip(fit_l.sens, terms)]
         ref = self.reference
         if isinstance(ref, BaseFit):
+            if len(ref.beta) != len(fit_l.beta):
+                raise PayloadIDError("the GP reference fit was identified with a different friction model "
+                                     "(load_friction); identify both alike.")
             beta_ref, cov_ref = ref.beta, ref.cov
             if len(ref.sens) == len(terms):  # identified with the same calibration: its errors are shared
                 dd = [(d - r, var) for (d, var), r in zip(dd, ref.sens)]
@@ -48,6 +51,7 @@ class GlobalParameters(ClassicalEstimator):
             if isinstance(ref, RobotSpec) and ref.dof != spec.dof:
                 raise PayloadIDError(f"reference robot {ref.name} has {ref.dof} joints, {spec.name} has {spec.dof}.")
             beta_ref = base_for(spec).from_standard(reference_vector(spec, ref))
+            beta_ref = np.concatenate([beta_ref, np.zeros(len(fit_l.beta) - len(beta_ref))])  # friction: not compared
             cov_ref = np.zeros_like(fit_l.cov)
             if ref is None:
                 warnings.append("GP compares the loaded arm with the nominal description, so any error of the "

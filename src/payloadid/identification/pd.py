@@ -16,8 +16,10 @@ class ParameterDifference(ClassicalEstimator):
     method = "pd"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
-                 signal: SignalConfig | None = None, gains=None, calibration=None, cond_limit: float = 300.0):
+                 signal: SignalConfig | None = None, gains=None, calibration=None, cond_limit: float = 300.0,
+                 load_friction: bool = True):
         self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
+        self.load_friction = load_friction
         self.signal, self.gains, self.calibration, self.cond_limit = signal, gains, calibration, cond_limit
 
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
@@ -26,8 +28,8 @@ class ParameterDifference(ClassicalEstimator):
         spec, warnings, gains = self._start(loaded, unloaded)
         cal = load_calibration(self.calibration)
         terms = cal.scale_terms() if cal is not None else []
-        fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting, terms)
-        fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting, terms)
+        fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting, terms, self.load_friction)
+        fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting, terms, self.load_friction)
         # one scale error moves both fits: its effect on the difference is the difference of effects
         dd = [(sl - su, var) for sl, su, (_, var) in zip(fl.sens, fu.sens, terms)]
         fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,

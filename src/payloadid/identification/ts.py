@@ -72,8 +72,10 @@ class TorqueSolution(ClassicalEstimator):
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                  friction: bool = True, tracking_correction: bool = True, signal: SignalConfig | None = None,
-                 gains=None, calibration=None, cond_limit: float = 300.0, min_excitation: float = 1e4):
+                 gains=None, calibration=None, cond_limit: float = 300.0, min_excitation: float = 1e4,
+                 load_friction: bool = True):
         self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
+        self.load_friction = load_friction
         self.friction, self.tracking_correction, self.signal = friction, tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
@@ -85,7 +87,8 @@ class TorqueSolution(ClassicalEstimator):
             warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
                             "rad RMS from the unloaded one); TS corrects for it with the nominal model.")
         dyn = dynamics_for(spec)
-        y_pay, y_nuis, b = difference_design(dyn, u, lo, gains, self.friction, self.tracking_correction)
+        y_pay, y_nuis, b = difference_design(dyn, u, lo, gains, self.friction, self.tracking_correction,
+                                             self.load_friction)
         check_excitation(y_pay, self.min_excitation)
         fit = solve_payload(y_pay, y_nuis, b, inertia=self.inertia, weighting=self.weighting,
                             physical=self.physical, cond_limit=self.cond_limit,
