@@ -8,9 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from payloadid.identification.design import COULOMB_WIDTH, base_design, payload_to_base, rigid_rows
-from payloadid.identification.solve import (
-    FULL, MASS_COM, Fit, _lstsq, choose_columns, equilibrated_cond, finish, inertia_resolved,
-)
+from payloadid.identification.solve import Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import Motion
 
@@ -75,16 +73,10 @@ def payload_from_delta(spec: RobotSpec, delta: np.ndarray, cov: np.ndarray, *, i
         x, inv, res = _lstsq(a_full[:, cols], b, np.ones_like(b))
         chi2 = float(res @ res / max(len(b) - len(cols), 1))
         cov_x = inv * max(1.0, chi2)  # inflate when the change is not payload-shaped
-        for dd, var in delta_uncertainty:
-            dx = inv @ (a_full[:, cols].T @ (wh @ dd[rows]))
-            cov_x = cov_x + var * np.outer(dx, dx)
+        cov_x = add_known_errors(cov_x, inv, a_full[:, cols].T, [(wh @ dd[rows], var) for dd, var in delta_uncertainty])
         return x, cov_x, chi2
 
-    cols = choose_columns(cond_full, inertia, cond_limit, warnings)
-    x, cov_t, chi2 = solve(cols)
-    if inertia == "auto" and cols is FULL and not inertia_resolved(x, cov_t, warnings):
-        cols = MASS_COM
-        x, cov_t, chi2 = solve(cols)
+    cols, (x, cov_t, chi2) = choose_and_solve(solve, cond_full, inertia, cond_limit, warnings)
     if chi2 > 4.0 and np.sqrt(cov_t[0, 0]) > 0.005 * abs(x[0]):
         warnings.append(f"the change of base parameters is not explained by a payload alone (chi-square per degree "
                         f"of freedom {chi2:.1f}); the arm's own model changed between the runs.")

@@ -88,6 +88,26 @@ def inertia_resolved(theta: np.ndarray, cov: np.ndarray, warnings: list[str]) ->
     return True
 
 
+def choose_and_solve(solve, cond_full: float, inertia: str, cond_limit: float, warnings: list[str]):
+    """Columns from the conditioning, then solve(cols); back to mass and COM when the Wald
+    test cannot resolve the inertia. solve returns (x, cov, ...) with the payload first."""
+    cols = choose_columns(cond_full, inertia, cond_limit, warnings)
+    out = solve(cols)
+    if inertia == "auto" and cols is FULL and not inertia_resolved(out[0], out[1], warnings):
+        cols = MASS_COM
+        out = solve(cols)
+    return cols, out
+
+
+def add_known_errors(cov, inv, at_w, terms):
+    """Independent right-hand-side errors d of known variance (calibrated gain scales)
+    moved through the solve x = inv @ at_w @ b and added to its covariance."""
+    for d, var in terms:
+        dx = inv @ (at_w @ d)
+        cov = cov + var * np.outer(dx, dx)
+    return cov
+
+
 def finish(theta, cov_t, cols, physical: bool, warnings: list[str]):
     """Physical projection (full payload only) and the 10-wide arrays with NaN where unknown."""
     shift = 0.0
@@ -140,20 +160,14 @@ def solve_payload(y_pay: np.ndarray, y_nuis: np.ndarray, b: np.ndarray, *, inert
         else:  # sandwich covariance: OLS weights all joints alike, their noise is not alike
             w = np.ones(n * nv)
             cov = inv @ ((a * var_j[joint][:, None]).T @ a) @ inv
-        for db, var in b_uncertainty:
-            dx = inv @ ((a * w[:, None]).T @ db.reshape(-1))
-            cov = cov + var * np.outer(dx, dx)
+        cov = add_known_errors(cov, inv, (a * w[:, None]).T, [(db.reshape(-1), var) for db, var in b_uncertainty])
         return x, cov, var_j
 
-    cols = choose_columns(cond_full, inertia, cond_limit, warnings)
-    x, cov, var_j = solve(cols)
-    if inertia == "auto" and cols is FULL and not inertia_resolved(x, cov, warnings):
-        cols = MASS_COM
-        x, cov, var_j = solve(cols)
+    cols, (x, cov, var_j) = choose_and_solve(solve, cond_full, inertia, cond_limit, warnings)
     m = len(cols)
     params, full_cov, shift = finish(x[:m], cov[:m, :m], cols, physical, warnings)
     return Fit(params, full_cov, list(cols), cond_full, x[m:], np.sqrt(var_j), n * nv, shift, warnings)
 
 
-__all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "choose_columns", "equilibrated_cond", "finish", "inertia_resolved",
-           "solve_payload"]
+__all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "add_known_errors", "choose_and_solve", "choose_columns",
+           "equilibrated_cond", "finish", "inertia_resolved", "solve_payload"]
