@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payloadid.identification.design import COULOMB_WIDTH, base_design, payload_to_base, rigid_rows
+from payloadid.identification.design import base_design, payload_to_base, rigid_rows, torque_friction
 from payloadid.identification.solve import Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import Motion
@@ -27,15 +27,11 @@ def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", sca
     """beta: [base parameters (r) | per-joint torque-dependent friction (nv) if load_friction].
     scale_terms: (f, variance) pairs of the calibration; their d beta go into `sens`."""
     w, bp = base_design(spec, m)
+    n, nv = m.q.shape
     tau2 = m.torque(gains)  # (N, nv)
-    if load_friction:  # |tau_j| sign(qd_j) on joint j, as in TS (see design.difference_design)
-        nv2 = tau2.shape[1]
-        lf = np.zeros(tau2.shape + (nv2,))
-        lf[:, np.arange(nv2), np.arange(nv2)] = np.abs(tau2) * np.tanh(m.qd / COULOMB_WIDTH)
-        w = np.concatenate([w, lf.reshape(-1, nv2)], axis=1)
+    if load_friction:  # the same term as TS (see design.difference_design)
+        w = np.concatenate([w, torque_friction(tau2, m.qd).reshape(-1, nv)], axis=1)
     tau = tau2.reshape(-1)
-    nv = m.q.shape[1]
-    n = m.q.shape[0]
     joint = np.tile(np.arange(nv), n)
     x, inv, res = _lstsq(w, tau, np.ones_like(tau))
     dof = max(len(tau) - w.shape[1], 1)

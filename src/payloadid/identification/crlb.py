@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from payloadid.identification.design import COULOMB_WIDTH, as_spec, dynamics_for, friction_columns
+from payloadid.identification.design import as_spec, dynamics_for, friction_columns, torque_friction
 from payloadid.identification.solve import FULL
 from payloadid.recording.record import Recording
 
@@ -29,10 +29,7 @@ def crlb_difference(robot, loaded: Recording, current_std, torque_per_amp, cols=
             t = loaded.t
             tau_u = np.column_stack([np.interp(t, unloaded.t, unloaded["current"][:, j]) for j in range(spec.dof)]) * k
             qd_u = np.column_stack([np.interp(t, unloaded.t, unloaded["qd_target"][:, j]) for j in range(spec.dof)])
-            col = (np.abs(loaded["current"] * k) * np.tanh(qd / COULOMB_WIDTH)
-                   - np.abs(tau_u) * np.tanh(qd_u / COULOMB_WIDTH))
-            lf = np.zeros(col.shape + (spec.dof,))
-            lf[:, np.arange(spec.dof), np.arange(spec.dof)] = col
+            lf = torque_friction(loaded["current"] * k, qd) - torque_friction(tau_u, qd_u)
             y = np.concatenate([y, lf], axis=-1)
     sigma2 = runs * (np.broadcast_to(np.asarray(current_std, float), (spec.dof,)) * torque_per_amp) ** 2
     info = np.einsum("nji,j,njk->ik", y, 1.0 / sigma2, y)

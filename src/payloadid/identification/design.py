@@ -56,14 +56,18 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, friction: boo
     return y_pay, y_nuis, b
 
 
-def load_friction_columns(u: Motion, lo: Motion, gains) -> np.ndarray:
-    """(N, nv, nv): per joint |tau| sign(qd), loaded minus unloaded, from the measured torque."""
-    col = (np.abs(lo.torque(gains)) * np.tanh(lo.qd / COULOMB_WIDTH)
-           - np.abs(u.torque(gains)) * np.tanh(u.qd / COULOMB_WIDTH))  # (N, nv)
+def torque_friction(tau, qd) -> np.ndarray:
+    """(N, nv, nv): joint j's torque-dependent friction column |tau_j| sign(qd_j) on row j."""
+    col = np.abs(tau) * np.tanh(qd / COULOMB_WIDTH)  # (N, nv)
     nv = col.shape[1]
     out = np.zeros(col.shape + (nv,))
     out[:, np.arange(nv), np.arange(nv)] = col
     return out
+
+
+def load_friction_columns(u: Motion, lo: Motion, gains) -> np.ndarray:
+    """(N, nv, nv): the torque-dependent friction, loaded minus unloaded, from the measured torque."""
+    return torque_friction(lo.torque(gains), lo.qd) - torque_friction(u.torque(gains), u.qd)
 
 
 def friction_columns(dyn: Dynamics, qd) -> np.ndarray:

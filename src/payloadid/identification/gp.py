@@ -11,7 +11,7 @@ import numpy as np
 from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
 from payloadid.identification.design import base_for, reference_vector
-from payloadid.identification.ts import ClassicalEstimator, load_calibration
+from payloadid.identification.ts import ClassicalEstimator
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import SignalConfig, prepare
@@ -33,10 +33,8 @@ class GlobalParameters(ClassicalEstimator):
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
         """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
         t0 = time.perf_counter()
-        spec, warnings, gains = self._start(loaded, None)
+        spec, warnings, gains, _, terms = self._start(loaded, None)
         lo = prepare(loaded, self.signal)
-        cal = load_calibration(self.calibration)
-        terms = cal.scale_terms() if cal is not None else []
         fit_l = identify_base(spec, lo, gains, self.weighting, terms, self.load_friction)
         dd = [(d, var) for d, (_, var) in zip(fit_l.sens, terms)]
         ref = self.reference

@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 from payloadid.identification.basefit import identify_base, payload_from_delta
-from payloadid.identification.ts import ClassicalEstimator, load_calibration
+from payloadid.identification.ts import ClassicalEstimator
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare
 
@@ -25,9 +25,7 @@ class ParameterDifference(ClassicalEstimator):
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
         """The two runs need not follow the same trajectory: each is identified on its own."""
         t0 = time.perf_counter()
-        spec, warnings, gains = self._start(loaded, unloaded)
-        cal = load_calibration(self.calibration)
-        terms = cal.scale_terms() if cal is not None else []
+        spec, warnings, gains, _, terms = self._start(loaded, unloaded)
         fu = identify_base(spec, prepare(unloaded, self.signal), gains, self.weighting, terms, self.load_friction)
         fl = identify_base(spec, prepare(loaded, self.signal), gains, self.weighting, terms, self.load_friction)
         # one scale error moves both fits: its effect on the difference is the difference of effects

@@ -22,8 +22,7 @@ def load_calibration(calibration) -> Calibration | None:
     return Calibration.read(calibration)
 
 
-def resolve_gains(spec, gains, calibration, warnings: list[str]) -> np.ndarray:
-    cal = load_calibration(calibration)
+def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> np.ndarray:
     if cal is not None:
         cal.check_robot(spec.name)
         return cal.gains
@@ -56,6 +55,7 @@ class ClassicalEstimator(PayloadEstimator):
     needs_unloaded = True
 
     def _start(self, loaded: Recording, unloaded: Recording | None):
+        """(spec, warnings, gains, calibration or None, its scale error terms)."""
         if self.weighting not in ("ols", "wls"):
             raise PayloadIDError(f"weighting must be 'ols' or 'wls', not {self.weighting!r}.")
         if self.inertia not in ("auto", "full", "mass_com"):
@@ -64,7 +64,9 @@ class ClassicalEstimator(PayloadEstimator):
             raise PayloadIDError(f"{type(self).__name__} needs an unloaded run of the same trajectory.")
         spec = as_spec(self.robot)
         warnings = recording_warnings(*(r for r in (unloaded, loaded) if r is not None))
-        return spec, warnings, resolve_gains(spec, self.gains, self.calibration, warnings)
+        cal = load_calibration(self.calibration)  # read once: gains and error terms come from it
+        gains = resolve_gains(spec, self.gains, cal, warnings)
+        return spec, warnings, gains, cal, (cal.scale_terms() if cal is not None else [])
 
 
 class TorqueSolution(ClassicalEstimator):
@@ -81,7 +83,7 @@ class TorqueSolution(ClassicalEstimator):
 
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "TorqueSolution":
         t0 = time.perf_counter()
-        spec, warnings, gains = self._start(loaded, unloaded)
+        spec, warnings, gains, cal, _ = self._start(loaded, unloaded)
         u, lo, self.alignment_ = prepare_pair(unloaded, loaded, self.signal)
         if self.alignment_["position_rms_rad"] > 0.01:
             warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
@@ -92,7 +94,7 @@ class TorqueSolution(ClassicalEstimator):
         check_excitation(y_pay, self.min_excitation)
         fit = solve_payload(y_pay, y_nuis, b, inertia=self.inertia, weighting=self.weighting,
                             physical=self.physical, cond_limit=self.cond_limit,
-                            b_uncertainty=gain_uncertainty(load_calibration(self.calibration), u, lo, gains))
+                            b_uncertainty=gain_uncertainty(cal, u, lo, gains))
         self.gains_ = gains
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0
