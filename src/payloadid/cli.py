@@ -18,8 +18,66 @@ from rich.table import Table
 
 from payloadid.errors import PayloadIDError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Identify the payload a robot carries.")
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Identify the payload a robot carries.",
+                  pretty_exceptions_enable=False, rich_markup_mode=None)
 console = Console(width=140)
+
+
+def _version(value: bool):
+    if value:
+        from payloadid import __version__
+
+        print(f"payloadid {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit"),
+          debug: bool = typer.Option(False, "--debug", help="show the traceback of an unexpected error")):
+    """Identify the payload a robot carries."""
+
+
+def in_range(option: str, value, lo=None, hi=None, unit: str = "", lo_open: bool = False):
+    """Numeric options are checked at the edge, with the unit in the message."""
+    if value is None:
+        return value
+    u = f" {unit}" if unit else ""
+    ok = np.isfinite(value) and (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value <= hi)
+    if not ok:
+        lo_s = "" if lo is None else (f"above {lo:g}{u}" if lo_open else f"at least {lo:g}{u}")
+        hi_s = "" if hi is None else f"at most {hi:g}{u}"
+        raise PayloadIDError(f"{option} must be {' and '.join(x for x in (lo_s, hi_s) if x)}, got {value:g}{u}.")
+    return value
+
+
+def writable(path: Optional[Path], what: str = "output") -> Optional[Path]:
+    """Check an output path before any long work: its folder exists and can be written."""
+    if path is None:
+        return None
+    import os
+
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise PayloadIDError(f"{what} {path} is a folder; give a file name.")
+    if not folder.is_dir():
+        raise PayloadIDError(f"{what} {path}: folder {folder} does not exist.")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise PayloadIDError(f"{what} {path} cannot be written (no permission).")
+    return path
+
+
+def writable_folder(path: Path, what: str = "output folder") -> Path:
+    import os
+
+    probe = path
+    while not probe.exists():  # the first existing ancestor must be a writable folder
+        probe = probe.parent
+    if not probe.is_dir():
+        raise PayloadIDError(f"{what} {path}: {probe} is a file, not a folder.")
+    if not os.access(probe, os.W_OK):
+        raise PayloadIDError(f"{what} {path} cannot be written (no permission on {probe}).")
+    return path
 
 
 @app.command()
@@ -77,6 +135,14 @@ def excite(
 
     if mode not in ("servoj", "movej"):
         raise PayloadIDError(f"--mode must be 'servoj' or 'movej', got {mode!r}.")
+    in_range("--harmonics", harmonics, 1, 50)
+    in_range("--duration", duration, 0, 3600, "s", lo_open=True)
+    in_range("--periods", periods, 1, 1000)
+    in_range("--span", span, 0, 2 * np.pi, "rad", lo_open=True)
+    in_range("--maxiter", maxiter, 1)
+    in_range("--rate", rate, 0, 100000, "Hz", lo_open=True)
+    for path, what in ((csv, "--csv"), (urscript, "--urscript"), (save, "--save")):
+        writable(path, what)
     spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
                                    reciprocating)
     problems = check_limits(spec, res.trajectory)
@@ -105,8 +171,14 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
     from payloadid.identification import METHODS, calibrate
     from payloadid.identification.crlb import crlb_difference, twin_current_std
     from payloadid.sim import Twin, TwinConfig, payload_link
+    from payloadid.robots import resolve_robot
     from payloadid.vendors import emit
 
+    in_range("--maxiter", maxiter, 1)
+    in_range("--mass", mass, 0, None, "kg", lo_open=True)
+    rated = resolve_robot(robot).rated_payload
+    if mass > rated:
+        raise PayloadIDError(f"--mass {mass:g} kg is above the robot's rated payload of {rated:g} kg.")
     spec, dyn, res, secs = _design(robot, 5, 19.2, 2, 1.2, 0.8, 0, "payload", maxiter)
     t, q, qd, qdd = res.trajectory.sample(spec.sample_rate)
     wp = stack(dyn.payload_regressor(q, qd, qdd))
@@ -152,27 +224,68 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
     console.print("for the controller (TS, calibrated): " + emit("urscript", best.mass_, best.com_, best.inertia_))
 
 
-def _read_pair(robot: str, unloaded: Path, loaded: Path, format: Optional[str]):
-    from payloadid.recording import read_recording
-    from payloadid.robots import resolve_robot
+MAP_OPTION = typer.Option(None, "--map", help="generic format: signal=column,... (t=time,q=q0;q1;...,current=...)")
 
-    spec = resolve_robot(robot)
-    recs = []
-    for path in (unloaded, loaded):
-        rec = read_recording(path, format=format)
-        made_on = rec.meta.get("robot")
-        if made_on and made_on != spec.name:
-            raise PayloadIDError(f"{path} was recorded on robot {made_on!r}, not {spec.name!r}.")
-        if rec.dof != spec.dof:
-            raise PayloadIDError(f"{path} has {rec.dof} joints; robot {spec.name} has {spec.dof}.")
-        recs.append(rec)
-    return spec, recs[0], recs[1]
+
+def parse_map(text: Optional[str]) -> Optional[dict]:
+    """'t=time,q=a;b;c,current=i1;i2;i3' -> {'t': 'time', 'q': ['a', 'b', 'c'], ...}."""
+    if not text:
+        return None
+    out = {}
+    for part in text.split(","):
+        if "=" not in part:
+            raise PayloadIDError(f"--map: {part!r} is not signal=column (several columns separated by ';').")
+        k, v = (x.strip() for x in part.split("=", 1))
+        cols = [c.strip() for c in v.split(";") if c.strip()]
+        if not k or not cols:
+            raise PayloadIDError(f"--map: {part!r} names no signal or no column.")
+        out[k] = cols[0] if k == "t" else cols
+    return out
+
+
+def _read_run(spec, path: Path, format: Optional[str], mapping: Optional[dict], start=None, stop=None):
+    from payloadid.recording import read_recording
+    from payloadid.signal import cut
+
+    rec = read_recording(path, format=format, mapping=mapping)
+    made_on = rec.meta.get("robot")
+    if made_on and made_on != spec.name:
+        raise PayloadIDError(f"{path} was recorded on robot {made_on!r}, not {spec.name!r}.")
+    if rec.dof != spec.dof:
+        raise PayloadIDError(f"{path} has {rec.dof} joints; robot {spec.name} has {spec.dof}.")
+    return cut(rec, start, stop) if start is not None or stop is not None else rec
+
+
+def _loaded_files(paths: list[Path]) -> list[Path]:
+    """--loaded given once or more; a folder stands for the recordings in it."""
+    from payloadid.recording.dataset import INDEX
+
+    out = []
+    for p in paths:
+        if p.is_dir():
+            files = sorted(f for f in p.iterdir() if f.is_file() and f.name != INDEX
+                           and f.suffix.lower() in (".csv", ".parquet", ".txt"))
+            if not files:
+                raise PayloadIDError(f"--loaded folder {p} holds no .csv or .parquet recordings.")
+            out += files
+        else:
+            out.append(p)
+    return out
 
 
 def _signal_config(filter: str, cutoff: float, trim: float):
     from payloadid.signal import SignalConfig
 
+    in_range("--cutoff", cutoff, 0, 1000, "Hz", lo_open=True)
+    in_range("--trim", trim, 0, 3600, "s")
     return SignalConfig(filter=filter, cutoff=cutoff, trim=trim)
+
+
+def _cut_range(start, stop):
+    in_range("--start", start, 0, None, "s")
+    in_range("--stop", stop, 0, None, "s", lo_open=True)
+    if start is not None and stop is not None and stop <= start:
+        raise PayloadIDError(f"--stop ({stop:g} s) must be after --start ({start:g} s).")
 
 
 @app.command()
@@ -183,20 +296,32 @@ def calibrate(
     mass: float = typer.Option(..., help="reference mass, kg"),
     out: Path = typer.Option(..., help="calibration file to write (JSON)"),
     format: Optional[str] = typer.Option(None, help="reader format for both files (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
     filter: str = typer.Option("butterworth", help="butterworth | moving_average | rloess | none"),
     cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
     trim: float = typer.Option(0.5, help="seconds dropped at each end"),
+    start: Optional[float] = typer.Option(None, help="use the unloaded run from this time on (s, its own clock); "
+                                                     "the loaded run is aligned to what is kept"),
+    stop: Optional[float] = typer.Option(None, help="use the unloaded run up to this time (s, its own clock)"),
     per_joint_tol: float = typer.Option(0.02, help="keep a joint's own scale when its relative std is below this"),
     inertia: str = typer.Option("mass_com", help="reference body: mass_com | full | point (mass at the flange)"),
 ):
     """Estimate the current-to-torque gain correction from a known reference mass."""
     from payloadid.identification import calibrate as run_calibration
     from payloadid.identification.calibration import file_sha256
+    from payloadid.robots import resolve_robot
 
-    spec, u, lo = _read_pair(robot, unloaded, loaded, format)
+    in_range("--mass", mass, 0, None, "kg", lo_open=True)
+    in_range("--per-joint-tol", per_joint_tol, 0, 1, lo_open=True)
+    _cut_range(start, stop)
+    writable(out, "--out")
+    sig = _signal_config(filter, cutoff, trim)
+    spec = resolve_robot(robot)
+    mapping = parse_map(map)
+    u = _read_run(spec, unloaded, format, mapping, start, stop)
+    lo = _read_run(spec, loaded, format, mapping)
     hashes = {"unloaded": file_sha256(unloaded), "loaded": file_sha256(loaded)}
-    cal = run_calibration(spec, u, lo, mass, _signal_config(filter, cutoff, trim), per_joint_tol=per_joint_tol,
-                          sources=hashes, inertia=inertia)
+    cal = run_calibration(spec, u, lo, mass, sig, per_joint_tol=per_joint_tol, sources=hashes, inertia=inertia)
     cal.write(out)
     table = Table(title=f"gain calibration, {spec.name}, reference {mass:g} kg")
     for col in ("joint", "nominal N.m/A", "scale", "std", "own scale", "calibrated N.m/A"):
@@ -214,28 +339,40 @@ def calibrate(
 def identify(
     robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
     unloaded: Path = typer.Option(..., help="run without the payload"),
-    loaded: Path = typer.Option(..., help="the same trajectory carrying the payload"),
+    loaded: list[Path] = typer.Option(..., help="the same trajectory carrying the payload; give it several times, "
+                                                "or a folder, to identify each run"),
     calibration: Optional[Path] = typer.Option(None, help="calibration file from payloadid calibrate"),
     gains: Optional[str] = typer.Option(None, help="torque per ampere of each joint, N.m/A, comma-separated "
                                                     "(instead of a calibration)"),
     method: str = typer.Option("ts", help="ts | gp | pd"),
-    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object per loaded run, one a line"),
+    out: Optional[Path] = typer.Option(None, help="write the JSON result(s) here (one object a line)"),
     emit: Optional[str] = typer.Option(None, help="urscript | kuka | abb: print the controller's payload line"),
-    format: Optional[str] = typer.Option(None, help="reader format for both files (default: detected)"),
+    format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
     inertia: str = typer.Option("auto", help="auto | full | mass_com"),
     filter: str = typer.Option("butterworth", help="butterworth | moving_average | rloess | none"),
     cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
     trim: float = typer.Option(0.5, help="seconds dropped at each end"),
+    start: Optional[float] = typer.Option(None, help="use the unloaded run from this time on (s, its own clock); "
+                                                     "the loaded run is aligned to what is kept"),
+    stop: Optional[float] = typer.Option(None, help="use the unloaded run up to this time (s, its own clock)"),
 ):
     """Identify the payload from an unloaded and a loaded run of one trajectory."""
     from payloadid.identification import METHODS, Calibration
+    from payloadid.identification.calibration import file_sha256
+    from payloadid.robots import resolve_robot
     from payloadid.vendors import EMITTERS, emit as emit_line
 
     if method not in METHODS:
         raise PayloadIDError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}.")
     if emit is not None and emit not in EMITTERS:
         raise PayloadIDError(f"unknown --emit {emit!r}; choose one of {', '.join(EMITTERS)}.")
-    spec, u, lo = _read_pair(robot, unloaded, loaded, format)
+    _cut_range(start, stop)
+    writable(out, "--out")
+    sig = _signal_config(filter, cutoff, trim)
+    spec = resolve_robot(robot)
+    mapping = parse_map(map)
     cal = None
     if calibration is not None:
         cal = Calibration.read(calibration)
@@ -248,18 +385,64 @@ def identify(
             g = [float(x) for x in gains.split(",")]
         except ValueError:
             raise PayloadIDError(f"--gains {gains!r}: expected {spec.dof} comma-separated numbers.") from None
-    est = METHODS[method](spec, inertia=inertia, signal=_signal_config(filter, cutoff, trim), calibration=cal,
-                          gains=g)
-    t0 = time.perf_counter()
-    est.fit(lo, u)
-    secs = time.perf_counter() - t0
-    res = est.result()
-    res["fit_time_s"] = secs
-    if emit:
-        res["emit"] = emit_line(emit, est.mass_, est.com_, est.inertia_)
+    files = _loaded_files(loaded)
+    u = _read_run(spec, unloaded, format, mapping, start, stop)
+    used = set(cal.data_sha256.values()) if cal is not None else set()
+    u_hash = file_sha256(unloaded) if used else None
+    results, lines = [], []
+    for path in files:
+        lo = _read_run(spec, path, format, mapping)
+        est = METHODS[method](spec, inertia=inertia, signal=sig, calibration=cal, gains=g)
+        t0 = time.perf_counter()
+        try:
+            est.fit(lo, u)
+        except PayloadIDError as e:
+            if len(files) == 1:
+                raise
+            results.append({"loaded": str(path), "error": str(e)})
+            continue
+        secs = time.perf_counter() - t0
+        res = est.result()
+        res["loaded"], res["unloaded"], res["fit_time_s"] = str(path), str(unloaded), secs
+        if used and file_sha256(path) in used and u_hash in used:
+            res["warnings"].append(f"{path} and {unloaded} are the calibration's own pair: this result only "
+                                   "repeats the reference mass and says nothing about accuracy.")
+        if est.mass_ > spec.rated_payload:
+            res["warnings"].append(f"the identified mass {est.mass_:.3g} kg is above the rated payload of "
+                                   f"{spec.title} ({spec.rated_payload:g} kg): check --robot and the files.")
+        if emit:
+            res["emit"] = emit_line(emit, est.mass_, est.com_, est.inertia_)
+        results.append(res)
+        lines.append((path, est, res, secs))
+    if out is not None:
+        out.write_text("".join(json.dumps(r) + "\n" for r in results))
     if as_json:
-        print(json.dumps(res))
+        for r in results:
+            print(json.dumps(r))
         return
+    if len(files) > 1:
+        _batch_table(spec, method, results)
+    else:
+        _result_table(spec, method, *lines[0][1:])
+    if out is not None:
+        console.print(f"wrote {out}")
+
+
+def _batch_table(spec, method, results):
+    table = Table(title=f"payloads of {spec.name} by {method.upper()}")
+    for col in ("loaded run", "mass kg", "std kg", "COM x mm", "COM y mm", "COM z mm", "warnings"):
+        table.add_column(col)
+    for r in results:
+        if "error" in r:
+            table.add_row(Path(r["loaded"]).name, "failed", "", "", "", "", r["error"])
+            continue
+        c = [f"{x * 1e3:.1f}" for x in r["com_m"]]
+        table.add_row(Path(r["loaded"]).name, f"{r['mass_kg']:.4f}", f"{r['mass_std_kg']:.4f}", *c,
+                      str(len(r["warnings"])))
+    console.print(table)
+
+
+def _result_table(spec, method, est, res, secs):
     table = Table(title=f"payload of {spec.name} by {method.upper()} ({secs * 1e3:.0f} ms)")
     for col in ("quantity", "value", "std", "unit"):
         table.add_column(col)
@@ -273,15 +456,16 @@ def identify(
     else:
         table.add_row("inertia", "not identified", "", "")
     console.print(table)
-    for w in est.warnings_:
+    for w in res["warnings"]:
         console.print(f"warning: {w}")
-    if emit:
+    if "emit" in res:
         print(res["emit"])
 
 
 @app.command()
 def simulate(
-    protocol: str = typer.Argument(..., help="protocol name (see --list) "),
+    protocol: Optional[str] = typer.Argument(None, help="protocol name (see --list)"),
+    list_: bool = typer.Option(False, "--list", help="list the protocols and exit"),
     out: Path = typer.Option(Path("data/sim"), help="output folder"),
     seed: int = typer.Option(0),
     config: Optional[Path] = typer.Option(None, help="JSON file of twin settings (TwinConfig fields)"),
@@ -295,8 +479,17 @@ def simulate(
     from payloadid.sim import PROTOCOLS, load_config, protocol_runs
     from payloadid.sim import simulate as run_sim
 
+    if list_:
+        for name, p in PROTOCOLS.items():
+            print(f"{name}: {p.description}")
+        return
+    if protocol is None:
+        raise PayloadIDError("simulate needs a protocol name; see payloadid simulate --list.")
     if protocol not in PROTOCOLS:
         raise PayloadIDError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}.")
+    in_range("--limit", limit, 1)
+    in_range("--workers", workers, 0, 1024)
+    writable_folder(out, "--out")
     proto = PROTOCOLS[protocol]
     cfg = load_config(config) if config else None
     n = len(protocol_runs(proto, full)[:limit])
@@ -308,30 +501,84 @@ def simulate(
 
 
 @app.command()
-def inspect(file: Path = typer.Argument(...), format: Optional[str] = typer.Option(None, help="override detection")):
+def inspect(file: Path = typer.Argument(..., help="a recording, a dataset folder or its index.parquet, or a "
+                                                  "trajectory CSV from excite"),
+            format: Optional[str] = typer.Option(None, help="override detection"),
+            map: Optional[str] = MAP_OPTION):
     """Print what was read from a recording: rate, duration, signals, gaps, problems."""
     from payloadid.recording import describe, read_recording
+    from payloadid.recording.dataset import INDEX, Dataset
 
-    for line in describe(read_recording(file, format=format)):
+    if file.is_dir() or file.name == INDEX:
+        ds = Dataset(file if file.is_dir() else file.parent)
+        df = ds.index
+        print(f"dataset: {ds.folder} ({len(df)} recordings)")
+        for col in ("robot", "scenario"):
+            if col in df.columns:
+                print(f"{col}: " + ", ".join(f"{k} ({v})" for k, v in df[col].value_counts().items()))
+        if "mass" in df.columns and df["mass"].notna().any():
+            print(f"payload masses: {df['mass'].min():g} to {df['mass'].max():g} kg, "
+                  f"{df['mass'].nunique()} distinct")
+        return
+    if not file.exists():
+        raise PayloadIDError(f"{file} does not exist.")
+    suffix = file.suffix.lower()
+    if suffix in (".urdf", ".xml", ".mjcf"):
+        raise PayloadIDError(f"{file} is a robot description, not a recording; give it to --robot.")
+    if suffix in (".json", ".script"):
+        raise PayloadIDError(f"{file} is not a recording (a {suffix[1:]} file); inspect reads recordings, "
+                             "datasets and trajectory CSVs.")
+    if format is None and _is_trajectory_csv(file):
+        t = np.loadtxt(file, delimiter=",", skiprows=1, ndmin=2)
+        nv = (t.shape[1] - 1) // 3
+        print(f"trajectory CSV from payloadid excite: {t.shape[0]} samples, {nv} joints, "
+              f"{t[-1, 0] - t[0, 0]:.3f} s; largest |qd| {np.abs(t[:, 1 + nv:1 + 2 * nv]).max():.3f} rad/s "
+              "(a commanded path, not a recording)")
+        return
+    for line in describe(read_recording(file, format=format, mapping=parse_map(map))):
         print(line)
 
 
-def main(argv=None):
+def _is_trajectory_csv(path: Path) -> bool:
     try:
-        app(args=argv, standalone_mode=False)
+        with open(path, "rb") as f:
+            head = f.readline(4096).decode("utf-8", "replace")
+    except OSError:
+        return False
+    return head.startswith("t,q_")
+
+
+def _click_exception():
+    """click's base exception as typer ships it (vendored in new typer, click itself in old)."""
+    return next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
+def main(argv=None):
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args
+    command = next((a for a in args if not a.startswith("-")), "payloadid")
+    click_error = _click_exception()
+    try:
+        rv = app(args=args, standalone_mode=False, prog_name="payloadid")
     except PayloadIDError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except click_error as e:  # usage errors: typer's usage line and message, exit 2
+        e.show()
+        sys.exit(e.exit_code)
     except (typer.Abort, KeyboardInterrupt):
         print("aborted", file=sys.stderr)
         sys.exit(130)
-    except Exception as e:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
-            e.show()
-            sys.exit(e.exit_code)
-        raise
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except Exception as e:
+        if debug:
+            raise
+        msg = str(e).splitlines()[0] if str(e) else ""
+        print(f"error: payloadid {command} failed unexpectedly ({type(e).__name__}{': ' + msg if msg else ''}); "
+              "run with --debug for the traceback.", file=sys.stderr)
+        sys.exit(1)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":

@@ -231,12 +231,18 @@ def _isfloat(x: str) -> bool:
 def describe(rec: Recording) -> list[str]:
     """What `payloadid inspect` prints."""
     dt = np.diff(rec.t)
-    med = float(np.median(dt)) if len(dt) else float("nan")
-    gaps = int(np.sum(dt > 1.5 * med)) if len(dt) else 0
+    head = f"samples: {rec.n_samples}, joints: {rec.dof}, duration {rec.t[-1] - rec.t[0]:.3f} s"
+    if len(dt):
+        med = float(np.median(dt))
+        gaps = int(np.sum(dt > 1.5 * med))
+        head += (f", rate {1 / med:.2f} Hz (median step {med * 1e3:.2f} ms, min {dt.min() * 1e3:.2f}, "
+                 f"max {dt.max() * 1e3:.2f})")
+    else:
+        gaps = 0
+        head += " (a single sample: no rate; too short to identify anything)"
     out = [
         f"source: {rec.meta.get('source', '?')} (format {rec.meta.get('format', '?')})",
-        f"samples: {rec.n_samples}, joints: {rec.dof}, duration {rec.t[-1] - rec.t[0]:.3f} s, "
-        f"rate {1 / med:.2f} Hz (median step {med * 1e3:.2f} ms, min {dt.min() * 1e3:.2f}, max {dt.max() * 1e3:.2f})",
+        head,
         f"gaps longer than 1.5 steps: {gaps}",
         "signals: " + ", ".join(rec.signals),
         "missing: " + (", ".join(rec.missing) if rec.missing else "none"),

@@ -37,6 +37,17 @@ def trim(rec: Recording, start: float, end: float | None = None) -> Recording:
     return Recording(rec.t[keep], {k: v[keep] for k, v in rec.signals.items()}, dict(rec.meta), list(rec.problems))
 
 
+def cut(rec: Recording, start: float | None = None, stop: float | None = None) -> Recording:
+    """Keep the samples from `start` to `stop` seconds (the recording's own clock)."""
+    lo = rec.t[0] if start is None else start
+    hi = rec.t[-1] if stop is None else stop
+    keep = (rec.t >= lo) & (rec.t <= hi)
+    if keep.sum() < 10:
+        raise PayloadIDError(f"{rec.meta.get('source', 'recording')}: from {lo:g} s to {hi:g} s there are only "
+                             f"{int(keep.sum())} samples (the run spans {rec.t[0]:g} to {rec.t[-1]:g} s).")
+    return Recording(rec.t[keep], {k: v[keep] for k, v in rec.signals.items()}, dict(rec.meta), list(rec.problems))
+
+
 def _xcorr(a: np.ndarray, b: np.ndarray):
     """Cross-correlation xc[L] = sum_k a[k] b[k + L] over all lags, summed over columns,
     with the overlap (number of terms) of each lag."""
