@@ -120,21 +120,37 @@ def dynamic_table(folder):
 
 
 def timing(u, lo, spec):
+    from payloadid.identification.design import dynamics_for
+
     print("### In-process time of one identification (20 s pair, 2400 samples per run at 125 Hz)\n")
     print("| method | median ms | min ms |\n| --- | --- | --- |")
     res = {}
-    for name, cls in METHODS.items():
-        est = cls(spec)
+    variants = [(name.upper(), cls(spec)) for name, cls in METHODS.items()]
+    variants += [("TS, nuisance fixed (no model choice), least-squares std only",
+                  TorqueSolution(spec, nuisance="none", uncertainty=False))]
+    for label, est in variants:
         est.fit(lo, u)  # warm caches (base parameters)
         times = []
         for _ in range(20):
             t0 = time.perf_counter()
             est.fit(lo, u)
             times.append(time.perf_counter() - t0)
-        res[name] = statistics.median(times)
-        print(f"| {name.upper()} | {res[name] * 1e3:.1f} | {min(times) * 1e3:.1f} |")
-    print(f"\nSeed 2 reports < 2 ms per network identification and calls it 3000x faster than dynamics; "
-          f"TS here takes {res['ts'] * 1e3:.1f} ms, {res['ts'] / 2e-3:.0f}x that 2 ms.\n")
+        res[label] = statistics.median(times)
+        print(f"| {label} | {res[label] * 1e3:.1f} | {min(times) * 1e3:.1f} |")
+    dyn = dynamics_for(spec)
+    q, qd, qdd = lo["q"], lo["qd"], lo["q"] * 0
+    times = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        dyn.payload_regressor(q, qd, qdd)
+        times.append(time.perf_counter() - t0)
+    floor = statistics.median(times)
+    fixed = res["TS, nuisance fixed (no model choice), least-squares std only"]
+    print(f"\nOne Pinocchio payload-regressor pass over the {len(q)} samples of one run (the floor): "
+          f"{floor * 1e3:.1f} ms. TS with the model choice on is {res['TS'] / floor:.0f}x that, "
+          f"{res['TS'] / fixed:.1f}x TS with the nuisance terms fixed.\n")
+    print(f"Seed 2 reports < 2 ms per network identification and calls it 3000x faster than dynamics; "
+          f"TS here takes {res['TS'] * 1e3:.1f} ms, {res['TS'] / 2e-3:.0f}x that 2 ms.\n")
 
 
 def real(folder: Path):
@@ -142,38 +158,54 @@ def real(folder: Path):
     lo = read_recording(folder / "ur-20_02_19_14harm50secLoad.csv")
     truth = 2.805
     print("### Real UR10e pair (2.805 kg), ../shared/data/ur10e\n")
-    print("| gains | method | identified on | mass kg | error | std kg |\n| --- | --- | --- | --- | --- | --- |")
-    for label, kw in (("nominal (catalog)", {}), ("published beside the data", {"gains": PUBLISHED_GAINS})):
+    print("| gains | method | identified on | mass kg | error | std kg | within 2 std |\n"
+          "| --- | --- | --- | --- | --- | --- | --- |")
+    row = lambda label, e, on: print(  # noqa: E731
+        f"| {label} | {e.method.upper()} | {on} | {e.mass_:.4f} | {100 * (e.mass_ / truth - 1):+.2f} % | "
+        f"{e.mass_std_:.4f} | {'yes' if abs(e.mass_ - truth) <= 2 * e.mass_std_ else 'no'} |")
+    for label, kw in (("nominal (catalog)", {}), ("published beside the data (circular)", {"gains": PUBLISHED_GAINS})):
         for cls in (TorqueSolution, ParameterDifference):
-            e = cls("ur10e", **kw).fit(lo, u)
-            print(f"| {label} | {cls.method.upper()} | whole pair | {e.mass_:.4f} | {100 * (e.mass_ / truth - 1):+.2f} % "
-                  f"| {e.mass_std_:.4f} |")
+            row(label, cls("ur10e", **kw).fit(lo, u), "whole pair")
     halves = split_halves(u, lo)
+    cover: dict[str, list[bool]] = {}
+    errs: dict[str, list[float]] = {}
+    cals = [calibrate("ur10e", *halves[k], truth) for k in (0, 1)]
     for a, b, name in ((0, 1, "second half (calibrated on the first)"), (1, 0, "first half (calibrated on the second)")):
-        cal = calibrate("ur10e", *halves[a], truth)
         for cls in (TorqueSolution, ParameterDifference):
-            e = cls("ur10e", calibration=cal).fit(halves[b][1], halves[b][0])
-            print(f"| calibrated, {truth} kg | {cls.method.upper()} | {name} | {e.mass_:.4f} | "
-                  f"{100 * (e.mass_ / truth - 1):+.2f} % | {e.mass_std_:.4f} |")
+            e = cls("ur10e", calibration=cals[a]).fit(halves[b][1], halves[b][0])
+            row(f"calibrated, {truth} kg", e, name)
+            cover.setdefault(cls.method, []).append(abs(e.mass_ - truth) <= 2 * e.mass_std_)
+            errs.setdefault(cls.method, []).append(e.mass_ / truth - 1)
     others = sorted(p for p in folder.glob("ur-*.csv") if "14harm" not in p.name)
     print("\nPD does not need one trajectory: the loaded half against each of the other unloaded runs "
           "(other days, other excitations), calibrated on the other half of the pair:\n")
     print("| unloaded run | calibrated on first half, loaded second half | calibrated on second, loaded first |")
     print("| --- | --- | --- |")
-    cals = [calibrate("ur10e", *halves[k], truth) for k in (0, 1)]
     for p in others:
         other = read_recording(p)
         cells = []
         for a, b in ((0, 1), (1, 0)):
             e = ParameterDifference("ur10e", calibration=cals[a]).fit(halves[b][1], other)
-            cells.append(f"{e.mass_:.3f} kg ({100 * (e.mass_ / truth - 1):+.1f} %, std {e.mass_std_:.3f})")
+            ok = abs(e.mass_ - truth) <= 2 * e.mass_std_
+            cover.setdefault("pd, other days", []).append(ok)
+            errs.setdefault("pd, other days", []).append(e.mass_ / truth - 1)
+            cells.append(f"{e.mass_:.3f} kg ({100 * (e.mass_ / truth - 1):+.1f} %, std {e.mass_std_:.3f}"
+                         f"{'' if ok else ', outside 2 std'})")
         print(f"| {p.name} | " + " | ".join(cells) + " |")
+    print("\nCoverage of the stated std on the real cross-validation (share with |error| <= 2 std):\n")
+    print("| estimates | n | RMS error | coverage |\n| --- | --- | --- | --- |")
+    for k in cover:
+        print(f"| {k.upper() if ',' not in k else 'PD against other days'} | {len(cover[k])} | "
+              f"{100 * np.sqrt(np.mean(np.square(errs[k]))):.2f} % | {np.mean(cover[k]):.0%} |")
+    allc = [c for v in cover.values() for c in v]
+    print(f"| all | {len(allc)} | | {np.mean(allc):.0%} |")
     cal = calibrate("ur10e", u, lo, truth)
     print("\nGain scales calibrated on the whole pair: " + ", ".join(f"{x:.3f}" for x in cal.scales)
+          + " (std " + ", ".join(f"{x:.3f}" for x in cal.scale_std) + "; determined by the data: "
+          + ", ".join(str(j + 1) for j, k in enumerate(cal.per_joint) if k) + f"; nuisance {cal.nuisance})"
           + "; as N.m/A: " + ", ".join(f"{x:.3f}" for x in cal.gains)
           + "; published: " + ", ".join(f"{x:.3f}" for x in PUBLISHED_GAINS) + ".")
-    # a point-mass tool has no torque-dependent friction term either
-    point = calibrate("ur10e", u, lo, truth, inertia="point", per_joint_tol=1.0, load_friction=False)
+    point = calibrate("ur10e", u, lo, truth, inertia="point", nuisance="none")
     nominal = get_robot("ur10e").torque_per_amp()
     print("Published / nominal: " + ", ".join(f"{x:.3f}" for x in np.array(PUBLISHED_GAINS) / nominal)
           + "; scales if the payload were a point mass at the flange origin (no torque-dependent friction): "
@@ -186,7 +218,10 @@ def real(folder: Path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--real", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10e")
+    ap.add_argument("--real-only", action="store_true", help="only the real UR10e section")
     args = ap.parse_args()
+    if args.real_only:
+        return real(args.real)
     with tempfile.TemporaryDirectory() as tmp:
         ideal_table(Path(tmp) / "ideal")
         u, lo, spec = default_table(Path(tmp) / "default")

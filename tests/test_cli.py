@@ -117,7 +117,7 @@ def test_calibrate_then_identify(pair_files, tmp_path):
             "--mass", "1.0", "--out", str(cal))
     assert r.returncode == 0, r.stderr
     c = json.loads(cal.read_text())
-    assert c["robot"] == "ur5" and len(c["scales"]) == 6 and c["schema_version"] == 1
+    assert c["robot"] == "ur5" and len(c["scales"]) == 6 and c["schema_version"] == 2
     assert len(c["data_sha256"]["loaded"]) == 64
     r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
             "--calibration", str(cal), "--json", "--emit", "urscript")

@@ -191,7 +191,7 @@ def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):
     expect = twin.kt_true * (twin.eta_motoring + twin.eta_braking) / 2 / spec.torque_per_amp()
     off = {}
     for lf in (True, False):
-        cal = calibrate(spec, u, ref, 1.0, load_friction=lf)
+        cal = calibrate(spec, u, ref, 1.0, nuisance="load" if lf else "none")
         kept = np.array(cal.per_joint)
         off[lf] = (np.abs(np.array(cal.scales) / expect - 1) / np.array(cal.scale_std))[kept]
     assert off[True].max() < 3.0

@@ -97,7 +97,7 @@ def robots():
 
 
 def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
-            reciprocating=False):
+            reciprocating=False, workspace=None):
     from payloadid.dynamics import Dynamics
     from payloadid.excitation import ExcitationConfig, design_excitation
     from payloadid.robots import resolve_robot
@@ -105,7 +105,7 @@ def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, cri
     spec = resolve_robot(robot)
     cfg = ExcitationConfig(harmonics=harmonics, duration=duration, periods=periods, span=span,
                            velocity_scale=velocity_scale, seed=seed, criterion=criterion, maxiter=maxiter,
-                           reciprocating=reciprocating)
+                           reciprocating=reciprocating, **({} if workspace is None else {"workspace": workspace}))
     dyn = Dynamics(spec)
     t0 = time.perf_counter()
     res = design_excitation(dyn, cfg)
@@ -129,9 +129,17 @@ def excite(
     urscript: Optional[Path] = typer.Option(None, help="write a URScript program here"),
     mode: str = typer.Option("servoj", help="URScript mode: servoj | movej"),
     save: Optional[Path] = typer.Option(None, help="write the Fourier coefficients as JSON"),
+    floor: Optional[float] = typer.Option(0.0, help="floor height in the base frame, m (default: the base plane)"),
+    no_floor: bool = typer.Option(False, "--no-floor", help="no floor (a ceiling- or wall-mounted arm)"),
+    box: Optional[str] = typer.Option(None, help="workspace box xmin,ymin,zmin,xmax,ymax,zmax in m, base frame"),
+    margin: float = typer.Option(0.05, help="clearance kept from the floor, the box and between links, m"),
+    self_collision: bool = typer.Option(True, "--self-collision/--no-self-collision",
+                                        help="keep links that are not neighbours apart"),
+    plot: Optional[Path] = typer.Option(None, help="draw the joint paths and the flange path (PNG)"),
 ):
-    """Design an optimal Fourier excitation and export it."""
-    from payloadid.excitation import check_limits, write_csv, write_urscript
+    """Design an optimal Fourier excitation and export it. Every link stays above the floor,
+    inside the box and clear of the others (capsule model), checked at 1 kHz."""
+    from payloadid.excitation import Workspace, check_limits, check_workspace, write_csv, write_urscript
 
     if mode not in ("servoj", "movej"):
         raise PayloadIDError(f"--mode must be 'servoj' or 'movej', got {mode!r}.")
@@ -141,13 +149,33 @@ def excite(
     in_range("--span", span, 0, 2 * np.pi, "rad", lo_open=True)
     in_range("--maxiter", maxiter, 1)
     in_range("--rate", rate, 0, 100000, "Hz", lo_open=True)
-    for path, what in ((csv, "--csv"), (urscript, "--urscript"), (save, "--save")):
+    in_range("--margin", margin, 0, 1, "m")
+    for path, what in ((csv, "--csv"), (urscript, "--urscript"), (save, "--save"), (plot, "--plot")):
         writable(path, what)
+    box_v = None
+    if box is not None:
+        try:
+            box_v = tuple(float(x) for x in box.split(","))
+        except ValueError:
+            raise PayloadIDError(f"--box {box!r}: expected six comma-separated numbers in m.") from None
+        if len(box_v) != 6:
+            raise PayloadIDError(f"--box {box!r}: expected six numbers xmin,ymin,zmin,xmax,ymax,zmax, got {len(box_v)}.")
+    if floor is not None:
+        in_range("--floor", floor, -10, 10, "m")
+    ws = Workspace(floor=None if no_floor else floor, box=box_v, margin=margin, self_collision=self_collision)
     spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
-                                   reciprocating)
-    problems = check_limits(spec, res.trajectory)
+                                   reciprocating, ws)
+    problems = check_limits(spec, res.trajectory) + check_workspace(dyn, res.trajectory, ws)
     console.print(f"{spec.title}: condition number {res.cond_initial:.1f} (initial) -> {res.cond:.2f} (optimised), "
-                  f"{res.iterations} iterations, {secs:.1f} s; limits at 1 kHz: {'ok' if not problems else problems}")
+                  f"{res.iterations} iterations, {secs:.1f} s; limits and workspace at 1 kHz: "
+                  f"{'ok' if not problems else problems}")
+    if plot:
+        from payloadid.excitation.workspace import Capsules
+        from payloadid.plots import plot_excitation
+
+        _, q, _, _ = res.trajectory.sample(200.0)
+        plot_excitation(spec, res.trajectory, Capsules(dyn, ws).points(q), plot, ws)
+        console.print(f"wrote {plot}")
     if csv:
         write_csv(csv, spec, res.trajectory, rate or spec.sample_rate)
         console.print(f"wrote {csv}")
@@ -224,6 +252,18 @@ def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF fi
     console.print("for the controller (TS, calibrated): " + emit("urscript", best.mass_, best.com_, best.inertia_))
 
 
+DRIVE_OPTION = typer.Option(None, "--drive", help="JSON of the drive figures per joint (gear_ratio, torque_constant, "
+                                                 "efficiency; optional rated_payload), e.g. for a URDF robot")
+
+
+def _robot(robot: str, drive: Optional[Path] = None):
+    from payloadid.robots import resolve_robot
+    from payloadid.robots.loader import with_drive
+
+    spec = resolve_robot(robot)
+    return with_drive(spec, drive) if drive is not None else spec
+
+
 MAP_OPTION = typer.Option(None, "--map", help="generic format: signal=column,... (t=time,q=q0;q1;...,current=...)")
 
 
@@ -291,47 +331,64 @@ def _cut_range(start, stop):
 @app.command()
 def calibrate(
     robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
-    unloaded: Path = typer.Option(..., help="run without the reference mass"),
-    loaded: Path = typer.Option(..., help="the same trajectory carrying the reference mass"),
-    mass: float = typer.Option(..., help="reference mass, kg"),
+    unloaded: list[Path] = typer.Option(..., help="run without the reference mass (once per pair)"),
+    loaded: list[Path] = typer.Option(..., help="the same trajectory carrying the reference mass (once per pair)"),
+    mass: list[float] = typer.Option(..., help="reference mass, kg (once per pair)"),
     out: Path = typer.Option(..., help="calibration file to write (JSON)"),
-    format: Optional[str] = typer.Option(None, help="reader format for both files (default: detected)"),
+    format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
     map: Optional[str] = MAP_OPTION,
     filter: str = typer.Option("butterworth", help="butterworth | moving_average | rloess | none"),
     cutoff: float = typer.Option(10.0, help="low-pass cut-off, Hz"),
     trim: float = typer.Option(0.5, help="seconds dropped at each end"),
-    start: Optional[float] = typer.Option(None, help="use the unloaded run from this time on (s, its own clock); "
-                                                     "the loaded run is aligned to what is kept"),
-    stop: Optional[float] = typer.Option(None, help="use the unloaded run up to this time (s, its own clock)"),
-    per_joint_tol: float = typer.Option(0.02, help="keep a joint's own scale when its relative std is below this"),
+    start: Optional[float] = typer.Option(None, help="use the unloaded runs from this time on (s, their own clock)"),
+    stop: Optional[float] = typer.Option(None, help="use the unloaded runs up to this time (s, their own clock)"),
+    per_joint_tol: float = typer.Option(0.02, help="a joint's scale counts as determined by the data when its "
+                                                   "relative std is below this"),
     inertia: str = typer.Option("mass_com", help="reference body: mass_com | full | point (mass at the flange)"),
+    nuisance: str = typer.Option("auto", help="auto (chosen by cross-validation) | none | load | offset | offset+load"),
+    drive: Optional[Path] = DRIVE_OPTION,
 ):
-    """Estimate the current-to-torque gain correction from a known reference mass."""
+    """Estimate the current-to-torque gain correction from known reference masses: give
+    --unloaded, --loaded and --mass once per pair (several masses or days in one fit)."""
     from payloadid.identification import calibrate as run_calibration
     from payloadid.identification.calibration import file_sha256
-    from payloadid.robots import resolve_robot
 
-    in_range("--mass", mass, 0, None, "kg", lo_open=True)
+    if not len(unloaded) == len(loaded) == len(mass):
+        raise PayloadIDError(f"give --unloaded, --loaded and --mass once per reference pair; got {len(unloaded)}, "
+                             f"{len(loaded)} and {len(mass)}.")
+    for m in mass:
+        in_range("--mass", m, 0, None, "kg", lo_open=True)
     in_range("--per-joint-tol", per_joint_tol, 0, 1, lo_open=True)
     _cut_range(start, stop)
     writable(out, "--out")
     sig = _signal_config(filter, cutoff, trim)
-    spec = resolve_robot(robot)
+    spec = _robot(robot, drive)
     mapping = parse_map(map)
-    u = _read_run(spec, unloaded, format, mapping, start, stop)
-    lo = _read_run(spec, loaded, format, mapping)
-    hashes = {"unloaded": file_sha256(unloaded), "loaded": file_sha256(loaded)}
-    cal = run_calibration(spec, u, lo, mass, sig, per_joint_tol=per_joint_tol, sources=hashes, inertia=inertia)
+    us = [_read_run(spec, p, format, mapping, start, stop) for p in unloaded]
+    ls = [_read_run(spec, p, format, mapping) for p in loaded]
+    hashes = {f"{role}{k if len(mass) > 1 else ''}": file_sha256(p) for k, (pu, pl) in enumerate(zip(unloaded, loaded))
+              for role, p in (("unloaded", pu), ("loaded", pl))}
+    cal = run_calibration(spec, us, ls, list(mass), sig, per_joint_tol=per_joint_tol, sources=hashes,
+                          inertia=inertia, nuisance=nuisance)
     cal.write(out)
-    table = Table(title=f"gain calibration, {spec.name}, reference {mass:g} kg")
-    for col in ("joint", "nominal N.m/A", "scale", "std", "own scale", "calibrated N.m/A"):
+    table = Table(title=f"gain calibration, {spec.name}, reference {', '.join(f'{m:g}' for m in mass)} kg")
+    for col in ("joint", "nominal N.m/A", "scale", "std", "determined by", "calibrated N.m/A"):
         table.add_column(col)
     for j in range(spec.dof):
         table.add_row(str(j + 1), f"{cal.nominal_torque_per_amp[j]:.4f}", f"{cal.scales[j]:.4f}",
-                      f"{cal.scale_std[j]:.4f}", "yes" if cal.per_joint[j] else "common", f"{cal.gains[j]:.4f}")
+                      f"{cal.scale_std[j]:.4f}", "data" if cal.per_joint[j] else "prior", f"{cal.gains[j]:.4f}")
     console.print(table)
     for n in cal.notes:
         console.print(n)
+    if cal.leave_one_out:
+        t = Table(title="leave-one-out: each pair identified (TS) with the calibration of the others")
+        for col in ("pair", "mass kg", "estimate kg", "error %", "std %", "within 2 std"):
+            t.add_column(col)
+        for r in cal.leave_one_out:
+            t.add_row(str(r["pair"] + 1), f"{r['mass_kg']:g}", f"{r['estimate_kg']:.4f}",
+                      f"{r['error_kg'] / r['mass_kg'] * 100:+.2f}", f"{r['std_kg'] / r['mass_kg'] * 100:.2f}",
+                      "yes" if abs(r["error_kg"]) <= 2 * r["std_kg"] else "no")
+        console.print(t)
     console.print(f"wrote {out}")
 
 
@@ -347,6 +404,8 @@ def identify(
     method: str = typer.Option("ts", help="ts | gp | pd"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object per loaded run, one a line"),
     out: Optional[Path] = typer.Option(None, help="write the JSON result(s) here (one object a line)"),
+    plot: Optional[Path] = typer.Option(None, help="draw the aligned runs and the torque fit per joint (PNG; TS; "
+                                                   "with several loaded runs, one file each: NAME-1.png, ...)"),
     emit: Optional[str] = typer.Option(None, help="urscript | kuka | abb: print the controller's payload line"),
     format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
     map: Optional[str] = MAP_OPTION,
@@ -357,11 +416,11 @@ def identify(
     start: Optional[float] = typer.Option(None, help="use the unloaded run from this time on (s, its own clock); "
                                                      "the loaded run is aligned to what is kept"),
     stop: Optional[float] = typer.Option(None, help="use the unloaded run up to this time (s, its own clock)"),
+    drive: Optional[Path] = DRIVE_OPTION,
 ):
     """Identify the payload from an unloaded and a loaded run of one trajectory."""
     from payloadid.identification import METHODS, Calibration
     from payloadid.identification.calibration import file_sha256
-    from payloadid.robots import resolve_robot
     from payloadid.vendors import EMITTERS, emit as emit_line
 
     if method not in METHODS:
@@ -370,8 +429,11 @@ def identify(
         raise PayloadIDError(f"unknown --emit {emit!r}; choose one of {', '.join(EMITTERS)}.")
     _cut_range(start, stop)
     writable(out, "--out")
+    writable(plot, "--plot")
+    if plot is not None and method != "ts":
+        raise PayloadIDError("--plot draws TS's torque fit; use it with --method ts.")
     sig = _signal_config(filter, cutoff, trim)
-    spec = resolve_robot(robot)
+    spec = _robot(robot, drive)
     mapping = parse_map(map)
     cal = None
     if calibration is not None:
@@ -412,6 +474,12 @@ def identify(
                                    f"{spec.title} ({spec.rated_payload:g} kg): check --robot and the files.")
         if emit:
             res["emit"] = emit_line(emit, est.mass_, est.com_, est.inertia_)
+        if plot is not None:
+            from payloadid.plots import plot_identification
+
+            target = plot if len(files) == 1 else plot.with_name(f"{plot.stem}-{len(lines) + 1}{plot.suffix}")
+            plot_identification(est, target, f"{path.name}: {est.mass_:.4f} +- {est.mass_std_:.4f} kg (TS)")
+            res["plot"] = str(target)
         results.append(res)
         lines.append((path, est, res, secs))
     if out is not None:
@@ -471,7 +539,7 @@ def simulate(
     config: Optional[Path] = typer.Option(None, help="JSON file of twin settings (TwinConfig fields)"),
     full: bool = typer.Option(False, help="the seeds' full sizes instead of the small defaults"),
     workers: int = typer.Option(0, help="processes (0: all cores)"),
-    limit: Optional[int] = typer.Option(None, help="only the first N recordings"),
+    limit: Optional[int] = typer.Option(None, help="only the first N recordings (stress: the first N members)"),
 ):
     """Make a dataset of twin recordings from a named protocol."""
     from rich.progress import Progress
@@ -479,12 +547,25 @@ def simulate(
     from payloadid.sim import PROTOCOLS, load_config, protocol_runs
     from payloadid.sim import simulate as run_sim
 
+    from payloadid.sim.suite import SUITE, suite_size, write_suite
+
     if list_:
         for name, p in PROTOCOLS.items():
             print(f"{name}: {p.description}")
+        print(f"stress: the model-mismatch suite, {len(SUITE)} twins whose effects differ in form "
+              "(payloadid.sim.suite), 6 runs each")
         return
     if protocol is None:
         raise PayloadIDError("simulate needs a protocol name; see payloadid simulate --list.")
+    if protocol == "stress":
+        in_range("--limit", limit, 1)
+        writable_folder(out, "--out")
+        members = [m.name for m in SUITE][:limit]
+        with Progress(console=console) as bar:
+            task = bar.add_task(f"stress: {suite_size(members)} recordings", total=suite_size(members))
+            rows = write_suite(out, members, progress=lambda k=1: bar.advance(task, k))
+        console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
+        return
     if protocol not in PROTOCOLS:
         raise PayloadIDError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}.")
     in_range("--limit", limit, 1)

@@ -1,7 +1,8 @@
 """Excitation design: Fourier coefficients optimised for the regressor's condition number.
 
-Constraints: joint position, velocity and acceleration limits (a grid during the search, then
-checked at 1 kHz and enforced by scaling the amplitudes), and zero velocity and acceleration
+Constraints: joint position, velocity and acceleration limits and the workspace (a floor, a
+box, no link into another; see excitation.workspace), on a grid during the search, then
+checked at 1 kHz and enforced by scaling the amplitudes; and zero velocity and acceleration
 at the start and end (a whole number of periods, with sum_k k a_ik = 0 and sum_k k^2 b_ik = 0
 imposed exactly by solving for the first harmonic).
 
@@ -20,6 +21,7 @@ from payloadid.dynamics.base import BaseParameters, base_parameters
 from payloadid.dynamics.model import Dynamics, stack
 from payloadid.errors import PayloadIDError
 from payloadid.excitation.fourier import FourierTrajectory
+from payloadid.excitation.workspace import Capsules, Workspace
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,7 @@ class ExcitationConfig:
     seed: int = 0
     center: tuple | None = None  # joint centre; default the robot's home pose
     reciprocating: bool = False  # cosine terms only: the path is run forward, then back
+    workspace: Workspace = Workspace()  # floor at the base plane, no box, no self-collision
 
     def __post_init__(self):
         if self.harmonics < 2:
@@ -84,6 +87,13 @@ class _Problem:
         self.t_check = np.linspace(0, self.period, 400, endpoint=False)
         self.kk = np.arange(1, k + 1)
         self.base: BaseParameters | None = base_parameters(dyn, with_armature=True) if cfg.criterion == "base" else None
+        ws = cfg.workspace
+        active = ws.floor is not None or ws.box is not None or ws.self_collision
+        self.caps = Capsules(dyn, ws) if active else None
+        if self.caps is not None:
+            bad = self.caps.violations(center[None], np.zeros(1))
+            if bad:
+                raise PayloadIDError(f"the excitation's centre pose is already outside the workspace: {bad[0]}")
 
     @property
     def n_free(self) -> int:
@@ -115,10 +125,9 @@ class _Problem:
         """Per joint: [hi - max q, min q - lo, vmax - max|qd|, amax - max|qdd|], relative; >= 0 is feasible."""
         q, qd, qdd = traj.evaluate(t)
         span = self.hi - self.lo
-        return np.concatenate([
-            (self.hi - q.max(0)) / span, (q.min(0) - self.lo) / span,
-            1 - np.abs(qd).max(0) / self.vmax, 1 - np.abs(qdd).max(0) / self.amax,
-        ])
+        parts = [(self.hi - q.max(0)) / span, (q.min(0) - self.lo) / span,
+                 1 - np.abs(qd).max(0) / self.vmax, 1 - np.abs(qdd).max(0) / self.amax]
+        return np.concatenate(parts)
 
     def cond(self, traj: FourierTrajectory, t=None) -> float:
         q, qd, qdd = traj.evaluate(self.t_grid if t is None else t)
@@ -143,7 +152,30 @@ class _Problem:
             s_v = self.vmax / np.abs(qd).max(0)
             s_a = self.amax / np.abs(qdd).max(0)
         s = float(np.min(np.concatenate([s_hi, s_lo, s_v, s_a])))
-        return traj.scaled(min(1.0, 0.999 * s))
+        traj = traj.scaled(min(1.0, 0.999 * s))
+        return self.keep_in_workspace(traj, t)
+
+    def clear(self, traj: FourierTrajectory, t) -> bool:
+        return self.caps is None or all(np.all(c >= 0) for c in self.caps.clearances(traj.evaluate(t)[0]).values())
+
+    def keep_in_workspace(self, traj: FourierTrajectory, t) -> FourierTrajectory:
+        """The largest amplitude scale (bisection) at which every capsule stays clear."""
+        if self.clear(traj, t):
+            return traj
+        lo, hi = 0.0, 1.0
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            if self.clear(traj.scaled(mid), t):
+                lo = mid
+            else:
+                hi = mid
+        if lo < 0.05:
+            q = traj.evaluate(t)[0]
+            why = self.caps.violations(q, t)
+            raise PayloadIDError("no excitation around this centre stays in the workspace"
+                                 + (f": {why[0]}" if why else "") + " Choose another --center, a lower --span or a "
+                                 "smaller margin.")
+        return traj.scaled(lo)
 
 
 def initial_guess(dyn: Dynamics, cfg: ExcitationConfig) -> FourierTrajectory:
@@ -158,6 +190,9 @@ def _initial(p: _Problem) -> FourierTrajectory:
     return p.make_feasible(p.unpack(x), p.t_check)
 
 
+WORKSPACE_WEIGHT = 100.0  # penalty per (0.1 m)^2 of summed violation, against log(condition number)
+
+
 def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None) -> ExcitationResult:
     """Optimise the Fourier coefficients for the condition number under the limits."""
     cfg = cfg or ExcitationConfig()
@@ -166,20 +201,44 @@ def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None) -> Exc
     x0 = p.pack(init)
 
     def objective(x):
-        c = p.cond(p.unpack(x))
-        return np.log(c) if np.isfinite(c) else 1e3
+        traj = p.unpack(x)
+        c = p.cond(traj)
+        # the workspace as a smooth penalty (its clearances are minima over time and links,
+        # too rough for SLSQP as constraints); feasibility is enforced afterwards
+        pen = 0.0 if p.caps is None else WORKSPACE_WEIGHT * p.caps.penalty(traj.evaluate(p.t_grid)[0])
+        return (np.log(c) if np.isfinite(c) else 1e3) + pen
 
     cons = [{"type": "ineq", "fun": lambda x: p.margins(p.unpack(x), p.t_grid)}]
     bounds = [(lo, hi) for lo, hi in zip(p.lo, p.hi)] + [(None, None)] * (len(x0) - p.n)
+    # SLSQP's iterates may sit just outside the constraints: each is made feasible on the grid
+    # (amplitudes scaled) and the best of those is kept
+    feasible = {"traj": init, "f": np.log(p.cond(init))}
+
+    def track(x):
+        try:
+            traj = p.make_feasible(p.unpack(x), p.t_grid)
+        except PayloadIDError:
+            return
+        c = p.cond(traj)
+        if np.isfinite(c) and np.log(c) < feasible["f"]:
+            feasible.update(traj=traj, f=np.log(c))
+
     res = scipy.optimize.minimize(objective, x0, method="SLSQP", constraints=cons, bounds=bounds,
-                                  options={"maxiter": cfg.maxiter, "ftol": 1e-6})
-    best = p.unpack(res.x)
+                                  options={"maxiter": cfg.maxiter, "ftol": 1e-6}, callback=track)
+    track(res.x)
+    best = feasible["traj"]
     t_khz = np.arange(0, p.period, 1e-3)  # limits are verified at 1 kHz
     best = p.make_feasible(best, t_khz)
     cond_best, cond_init = p.cond(best), p.cond(init)
     if cond_best > cond_init:  # never hand back something worse than the start
         best, cond_best = init, cond_init
     return ExcitationResult(best, init, cond_best, cond_init, int(res.nit))
+
+
+def check_workspace(dyn: Dynamics, traj: FourierTrajectory, ws: Workspace, rate: float = 1000.0) -> list[str]:
+    """Sentences naming every part of the arm that leaves the workspace at rate Hz (empty if none)."""
+    t, q, _, _ = traj.sample(rate)
+    return Capsules(dyn, ws).violations(q, t)
 
 
 def check_limits(spec, traj: FourierTrajectory, rate: float = 1000.0, tol: float = 1e-9) -> list[str]:

@@ -3,9 +3,10 @@ reference-mass calibration and the Cramer-Rao bound."""
 
 from payloadid.identification.base import NotFittedError, PayloadEstimator
 from payloadid.identification.basefit import BaseFit, identify_base
-from payloadid.identification.calibration import Calibration, calibrate
+from payloadid.identification.calibration import Calibration
 from payloadid.identification.gp import GlobalParameters
 from payloadid.identification.pd import ParameterDifference
+from payloadid.identification.reference import calibrate
 from payloadid.identification.ts import TorqueSolution
 
 METHODS = {"ts": TorqueSolution, "gp": GlobalParameters, "pd": ParameterDifference}

@@ -91,7 +91,7 @@ class PayloadEstimator:
         self.com_, self.com_std_ = s[1:4], sd[1:4]
         if fit.full:
             self.inertia_, self.inertia_std_ = s[4:], sd[4:]
-            self.physical_ = is_physical(p)
+            self.physical_ = bool(is_physical(p))
         else:
             self.inertia_, self.inertia_std_ = None, None
             self.physical_ = True

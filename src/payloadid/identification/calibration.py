@@ -1,12 +1,18 @@
-"""Current-to-torque gain calibration from a reference mass.
+"""Current-to-torque gain calibration from reference masses.
 
-With the reference mass m known, the torque difference s_j k_j (i_L - i_U)_j on joint j
+With a reference mass m known, the torque difference s_j k_j (i_L - i_U)_j on joint j
 equals the payload's Y_j theta (theta[0] = m fixes the scale) plus friction-difference
 terms, with the per-joint scales s_j, the first moments (and inertia) and the friction
-terms unknown.
+terms unknown. Several reference pairs (other masses, other days) share the scales.
 
-A joint keeps its own scale where the data determines it (relative standard error below
-`per_joint_tol`); the others take the common scale fitted with one s for all joints.
+Every joint has its own scale. Where the data determines it, the data decides; where it
+does not (a joint the payload hardly loads), a prior holds the joint's scale near the
+common one, with the spread of gain ratios the robot's published drive figures allow
+(`ratio_prior`), and that uncertainty goes into every later result through the scale
+covariance. The nuisance terms are chosen by cross-validation over time blocks, as in TS.
+A torque-dependent friction term and a gain scale are nearly the same column on rows where
+a joint only drives, so TS keeps the calibration's choice of that term (an offset it
+chooses per pair).
 """
 
 from __future__ import annotations
@@ -19,9 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.solve import _lstsq, equilibrated_cond
+from payloadid.identification.choice import inflate
+from payloadid.signal.prepare import SignalConfig
 
-CALIBRATION_SCHEMA = 1
+CALIBRATION_SCHEMA = 2
 
 
 @dataclass
@@ -29,15 +36,21 @@ class Calibration:
     robot: str
     scales: list[float]  # multiply the robot's nominal torque per ampere
     scale_std: list[float]
-    per_joint: list[bool]  # True where the joint's own scale was kept
+    per_joint: list[bool]  # True where the data determines the joint's scale (std below per_joint_tol)
     common_scale: float
     common_scale_std: float
-    reference_mass: float
+    reference_mass: float  # the first pair's (all of them in reference_masses)
     method: str = "reference-mass"
     nominal_torque_per_amp: list[float] = field(default_factory=list)
     data_sha256: dict = field(default_factory=dict)
     schema_version: int = CALIBRATION_SCHEMA
     notes: list[str] = field(default_factory=list)
+    scale_cov: list[list[float]] | None = None  # (nv, nv); None in schema-1 files
+    nuisance: str = "load"  # the TS nuisance setting the scales were fitted with
+    ratio_prior: float | None = None
+    reference_masses: list[float] = field(default_factory=list)
+    signal: dict = field(default_factory=dict)  # the SignalConfig the calibration was made with
+    leave_one_out: list[dict] = field(default_factory=list)
 
     def __post_init__(self):
         n = len(self.scales)
@@ -47,10 +60,20 @@ class Calibration:
                                  "nominal_torque_per_amp must all have one entry per joint.")
         if not all(np.isfinite(self.scales)) or min(self.scales) <= 0:
             raise PayloadIDError(f"calibration for {self.robot!r}: every gain scale must be a positive number.")
+        if self.scale_cov is not None and np.shape(self.scale_cov) != (n, n):
+            raise PayloadIDError(f"calibration for {self.robot!r}: scale_cov must be {n} x {n}.")
 
     @property
     def gains(self) -> np.ndarray:
         return np.asarray(self.nominal_torque_per_amp) * np.asarray(self.scales)
+
+    @property
+    def load_friction(self) -> bool:
+        return "load" in self.nuisance
+
+    def signal_config(self) -> SignalConfig | None:
+        """The signal settings the calibration was made with (None in files that predate them)."""
+        return SignalConfig(**self.signal) if self.signal else None
 
     def check_robot(self, robot: str, source: str = "calibration") -> None:
         if robot != self.robot:
@@ -59,9 +82,14 @@ class Calibration:
 
     def scale_terms(self) -> list[tuple[np.ndarray, float]]:
         """Independent errors of the calibration as (f, variance) pairs: an error e of one
-        term changes every joint torque tau_j by tau_j f_j e. One term per joint that kept its
-        own scale, one shared term for the joints on the common scale."""
+        term changes every joint torque tau_j by tau_j f_j e. From the scale covariance, one
+        term per eigenvector of the relative covariance; a schema-1 file has one term per
+        joint that kept its own scale and one shared term for the joints on the common scale."""
         scales = np.asarray(self.scales, float)
+        if self.scale_cov is not None:
+            rel = np.asarray(self.scale_cov, float) / np.outer(scales, scales)
+            ev, vec = np.linalg.eigh(0.5 * (rel + rel.T))
+            return [(vec[:, k], float(ev[k])) for k in range(len(ev)) if ev[k] > 1e-16]
         own = np.asarray(self.per_joint, bool)
         terms = []
         for j in np.flatnonzero(own):
@@ -83,18 +111,20 @@ class Calibration:
         p = Path(path)
         try:
             d = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as e:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
             raise PayloadIDError(f"{p}: not a readable calibration file ({e}).") from None
         if not isinstance(d, dict) or "scales" not in d or "robot" not in d:
             raise PayloadIDError(f"{p}: not a payloadid calibration file (no 'robot' and 'scales' fields).")
-        if d.get("schema_version", 0) > CALIBRATION_SCHEMA:
+        if not isinstance(d.get("schema_version", 0), int) or d.get("schema_version", 0) > CALIBRATION_SCHEMA:
             raise PayloadIDError(f"{p}: calibration schema {d['schema_version']} is newer than this payloadid reads "
                                  f"({CALIBRATION_SCHEMA}).")
+        if d.get("schema_version", 1) < 2:
+            d.setdefault("nuisance", "offset+load" if "torque-dependent" in d.get("method", "") else "offset")
         known = set(cls.__dataclass_fields__)
         try:
             return cls(**{k: v for k, v in d.items() if k in known})
-        except TypeError as e:
-            raise PayloadIDError(f"{p}: calibration file is missing fields ({e}).") from None
+        except (TypeError, ValueError) as e:
+            raise PayloadIDError(f"{p}: calibration file has missing or malformed fields ({e}).") from None
         except PayloadIDError as e:
             raise PayloadIDError(f"{p}: {e}") from None
 
@@ -107,98 +137,132 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def fit_scales(y_pay, y_nuis, di, k_nom, mass: float, cols: list[int], per_joint_tol: float = 0.02,
-               correction=None, iterations: int = 30):
-    """Solve for the gain scales. y_pay (N, nv, 10), y_nuis (N, nv, k), di (N, nv) current
-    difference in A, k_nom (nv,) nominal torque per ampere, correction (N, nv) the nominal
-    model's torque difference from tracking (subtracted like TS does). Returns a dict.
+@dataclass
+class ScaleFit:
+    scales: np.ndarray  # (nv,)
+    cov: np.ndarray  # (nv, nv) of the scales
+    common: float
+    common_std: float
+    cv: np.ndarray  # (K,) held-out prediction error per time block
+    thetas: list  # per pair: the reference body's parameters (cols)
+    var_j: list  # per pair: residual variance per joint
 
-    The measured current stays on the left-hand side, k_nom di_j = g_j (Y_j theta) + f_j
-    with g_j = 1 / s_j, so that its noise does not bias the scales (errors in variables);
-    the bilinear problem is solved by Gauss-Newton from g = 1.
-    """
-    n, nv, _ = y_pay.shape
+
+def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio_prior: float,
+               thetas=None, n_blocks: int = 10, iterations: int = 40) -> ScaleFit:
+    """Gain scales from reference pairs (DifferenceDesign made with the nominal gains, so
+    b = k_nom di - tracking correction), by Gauss-Newton on
+
+        b_j = g_j (Y_j theta) + N_j phi,  g_j = 1 / s_j = exp(u_j),  theta[0] = the known mass,
+
+    with prior rows (u_j - u_c) / ratio_prior tying each joint's log gain to a common one
+    (and u_c to 0 within a factor e). In logs the scales stay positive and a joint the data
+    cannot see is held near the others however the bilinear fit pulls. The measured current stays on the left-hand side and the nuisance
+    columns come from the model's torque (thetas: per pair, the body the torque-dependent
+    columns are built for), so its noise does not bias the scales (errors in variables).
+    Block cross-validation and the jackknife are linearised at the solution."""
+    nv = designs[0].b.shape[1]
     rest = [c for c in cols if c != 0]
-    b = k_nom * di - (0.0 if correction is None else correction)  # (N, nv)
-    y0 = y_pay[:, :, 0] * mass  # (N, nv)
-    yr = y_pay[:, :, rest]  # (N, nv, r)
-    k = y_nuis.shape[-1]
     r = len(rest)
-    joint_rows = np.tile(np.arange(nv), n)
+    per = []  # per pair: b, y0, yr, nuisance, joint ids, block ids
+    for p, (d, m) in enumerate(zip(designs, masses)):
+        n = d.b.shape[0]
+        th = thetas[p] if thetas is not None else None
+        y_n = d.nuisance(offset, load, th)
+        k = max(2, min(n_blocks, n // 10))
+        per.append((d.b.reshape(-1), (d.y_pay[:, :, 0] * m).reshape(-1), d.y_pay[:, :, rest].reshape(n * nv, r),
+                    y_n.reshape(n * nv, -1), np.tile(np.arange(nv), n),
+                    np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)))
+    sizes = [r + q[3].shape[1] for q in per]
+    npar = nv + 1 + sum(sizes)
+    x = np.zeros(npar)  # u = 0: the nominal gains
+    starts = np.cumsum([nv + 1] + sizes)[:-1]
 
-    def solve(groups):
-        """groups[j]: index of the scale joint j uses (one for all: zeros)."""
-        ng = int(groups.max()) + 1
-        g = np.ones(ng)
-        w = np.ones(n * nv)
-        theta, phi = np.zeros(r), np.zeros(k)
-        for it in range(iterations):
-            gj = g[groups]  # (nv,)
-            model = y0 + yr @ theta  # (N, nv) payload torque
-            res = (b - gj * model - y_nuis @ phi).reshape(-1)
-            jac_g = np.zeros((n, nv, ng))
-            jac_g[:, np.arange(nv), groups] = model
-            jac = np.concatenate([jac_g, gj[None, :, None] * yr, y_nuis], axis=-1).reshape(n * nv, -1)
-            if it == 2:  # per-joint weights once the fit is close
-                var = np.array([np.mean(res[joint_rows == j] ** 2) for j in range(nv)]) + 1e-30
-                w = 1.0 / var[joint_rows]
-            step, inv, _ = _lstsq(jac, res, w)
-            g, theta, phi = g + step[:ng], theta + step[ng:ng + r], phi + step[ng + r:]
-            if np.max(np.abs(step[:ng])) < 1e-12:
+    def rows(x):
+        g = np.exp(x[:nv])
+        out = []
+        for (b, y0, yr, yn, joint, _), s0 in zip(per, starts):
+            th, ph = x[s0:s0 + r], x[s0 + r:s0 + r + yn.shape[1]]
+            pay = y0 + yr @ th
+            res = b - g[joint] * pay - yn @ ph
+            jac = np.zeros((len(b), npar))
+            jac[np.arange(len(b)), joint] = g[joint] * pay
+            jac[:, s0:s0 + r] = g[joint][:, None] * yr
+            jac[:, s0 + r:s0 + r + yn.shape[1]] = yn
+            out.append((res, jac))
+        return out
+
+    def prior(x):
+        u, uc = x[:nv], x[nv]
+        res = np.concatenate([-(u - uc) / ratio_prior, [-uc]])
+        jac = np.zeros((nv + 1, npar))
+        jac[np.arange(nv), np.arange(nv)] = 1.0 / ratio_prior
+        jac[np.arange(nv), nv] = -1.0 / ratio_prior
+        jac[nv, nv] = 1.0
+        return res, jac
+
+    # weights: each pair's joints by their residual variance, from the fit with g = 1 and then refreshed
+    weights = [np.ones(len(q[0])) for q in per]
+    for it in range(iterations):
+        data = rows(x)
+        if it in (0, 3):
+            weights = [1.0 / np.maximum(np.array([np.mean(res[q[4] == j] ** 2) for j in range(nv)]), 1e-30)[q[4]]
+                       for (res, _), q in zip(data, per)]
+        pr, pj = prior(x)
+        g_mat = sum((jac * w[:, None]).T @ jac for (_, jac), w in zip(data, weights)) + pj.T @ pj
+        rhs = sum((jac * w[:, None]).T @ res for (res, jac), w in zip(data, weights)) + pj.T @ pr
+        step, inv = _solve_scaled(g_mat, rhs)
+        cost = lambda y: (sum(float(np.sum(w * res**2)) for (res, _), w in zip(rows(y), weights))  # noqa: E731
+                          + float(np.sum(prior(y)[0] ** 2)))
+        c0, t = cost(x), 1.0
+        while t > 1e-6:  # backtrack: stay where every g is positive and the cost does not rise
+            y = x + t * step
+            if np.all(np.abs(y[:nv + 1]) < 3.0) and cost(y) <= c0 * (1 + 1e-12):
                 break
-        gj = g[groups]
-        res = (b - gj * (y0 + yr @ theta) - y_nuis @ phi).reshape(-1)
-        dof = max(n * nv - jac.shape[1], 1)
-        cov = inv * float(np.sum(res**2 * w) / dof)
-        s = 1.0 / g
-        s_std = np.sqrt(np.clip(np.diag(cov)[:ng], 0, None)) / g**2
-        return s, s_std, equilibrated_cond(jac)
+            t *= 0.5
+        else:
+            break
+        x = x + t * step
+        if np.max(np.abs(t * step[:nv + 1])) < 1e-12 and it > 3:
+            break
+    data = rows(x)
+    pr, pj = prior(x)
+    g_mat = sum((jac * w[:, None]).T @ jac for (_, jac), w in zip(data, weights)) + pj.T @ pj
+    _, inv = _solve_scaled(g_mat, np.zeros(npar))
+    n_rows = sum(len(q[0]) for q in per)
+    chi2 = sum(float(np.sum(w * res**2)) for (res, _), w in zip(data, weights)) / max(n_rows - npar, 1)
+    cov = inv * max(chi2, 1.0)
+    # linearised block folds: the held-out block's prediction error and the delete-one-block estimate
+    k = int(max(q[5].max() for q in per)) + 1
+    cv, jack = np.zeros(k), np.zeros((k, nv + 1))
+    for i in range(k):
+        gk = np.zeros_like(g_mat)
+        rk = np.zeros(npar)
+        parts = []
+        for (res, jac), w, q in zip(data, weights, per):
+            m = q[5] == i
+            gk += (jac[m] * w[m, None]).T @ jac[m]
+            rk += (jac[m] * w[m, None]).T @ res[m]
+            parts.append((res[m], jac[m], w[m]))
+        delta, _ = _solve_scaled(g_mat - gk, -rk)  # the full fit's gradient is zero: drop block i's part
+        cv[i] = sum(float(np.sum(w * (res - jac @ delta) ** 2)) for res, jac, w in parts)
+        jack[i] = x[:nv + 1] + delta[:nv + 1]
+    cov_u = inflate(cov[:nv + 1, :nv + 1], (k - 1) * np.cov(jack.T, bias=True))
+    scales = np.exp(-x[:nv + 1])  # s = 1 / g = exp(-u): ds/du = -s
+    cov_s = cov_u * np.outer(scales, scales)
+    thetas_out = []
+    for s0, m in zip(starts, masses):
+        th = np.zeros(10)
+        th[0] = m
+        th[rest] = x[s0:s0 + r]
+        thetas_out.append(th)
+    var_j = [np.array([np.mean(res[q[4] == j] ** 2) for j in range(nv)]) for (res, _), q in zip(data, per)]
+    return ScaleFit(scales[:nv], cov_s[:nv, :nv], float(scales[nv]), float(np.sqrt(cov_s[nv, nv])), cv, thetas_out,
+                    var_j)
 
-    common, common_std, cond_c = solve(np.zeros(nv, int))
-    s_joint, s_joint_std, cond_p = solve(np.arange(nv))
-    s_common, s_common_std = float(common[0]), float(common_std[0])
-    keep = (s_joint > 0) & (s_joint_std < per_joint_tol * np.abs(s_joint))
-    scales = np.where(keep, s_joint, s_common)
-    stds = np.where(keep, s_joint_std, s_common_std)
-    return {"scales": scales, "stds": stds, "keep": keep, "common": s_common, "common_std": s_common_std,
-            "cond_common": cond_c, "cond_joint": cond_p, "joint_raw": s_joint, "joint_raw_std": s_joint_std}
 
-
-def calibrate(robot, unloaded, loaded, mass: float, signal=None, inertia: str = "mass_com",
-              per_joint_tol: float = 0.02, tracking_correction: bool = True,
-              sources: dict | None = None, load_friction: bool = True) -> Calibration:
-    """Gain correction from one unloaded / loaded pair carrying a known reference mass (kg).
-
-    inertia 'mass_com' (default) fits only the reference body's centre of mass besides the
-    scales: a reference mass is usually compact, and its inertia columns would compete with
-    the scales for the same torque. 'full' fits its inertia too; 'point' takes it as a point
-    mass at the flange origin (for comparison with tools that assume so). load_friction: the
-    same torque-dependent friction term as TS (keep the two alike)."""
-    from payloadid.identification.design import as_spec, difference_design, dynamics_for
-    from payloadid.identification.solve import FULL, MASS_COM
-    from payloadid.signal.prepare import prepare_pair
-
-    if not mass > 0:
-        raise PayloadIDError(f"the reference mass must be positive, got {mass!r} kg.")
-    spec = as_spec(robot)
-    k_nom = spec.torque_per_amp()
-    u, lo, info = prepare_pair(unloaded, loaded, signal)
-    dyn = dynamics_for(spec)
-    # b = k_nom * di - correction; the design's b with unit gains gives di directly
-    y_pay, y_nuis, _ = difference_design(dyn, u, lo, np.ones(dyn.nv), True, False, load_friction)
-    di = lo.current - u.current
-    corr = dyn.rnea(lo.q, lo.qd, lo.qdd) - dyn.rnea(u.q, u.qd, u.qdd) if tracking_correction else None
-    if inertia not in ("mass_com", "full", "point"):
-        raise PayloadIDError(f"calibration inertia must be 'mass_com', 'full' or 'point', not {inertia!r}.")
-    cols = {"full": FULL, "mass_com": MASS_COM, "point": [0]}[inertia]
-    r = fit_scales(y_pay, y_nuis, di, k_nom, mass, cols, per_joint_tol, corr)
-    notes = [f"aligned with a lag of {info['lag_s']:.3f} s, position RMS {info['position_rms_rad']:.2g} rad"]
-    weak = [str(j + 1) for j in np.flatnonzero(~r["keep"])]
-    if weak:
-        notes.append(f"joints {', '.join(weak)} take the common scale (their own scale is not determined to "
-                     f"{per_joint_tol:.0%} by this pair)")
-    return Calibration(
-        robot=spec.name, scales=[float(x) for x in r["scales"]], scale_std=[float(x) for x in r["stds"]],
-        per_joint=[bool(x) for x in r["keep"]], common_scale=r["common"], common_scale_std=r["common_std"],
-        reference_mass=float(mass), nominal_torque_per_amp=[float(x) for x in k_nom],
-        data_sha256=dict(sources or {}), notes=notes, method=f"reference-mass ({inertia}{', torque-dependent friction' if load_friction else ''})")
+def _solve_scaled(g, r):
+    d = np.sqrt(np.clip(np.diag(g), 0, None))
+    d[d == 0] = 1.0
+    inv = np.linalg.pinv(g / np.outer(d, d), hermitian=True) / np.outer(d, d)
+    return inv @ r, inv

@@ -17,20 +17,21 @@ def crlb_difference(robot, loaded: Recording, current_std, torque_per_amp, cols=
     `runs` runs (2: loaded minus unloaded, each with white current noise of current_std A
     per joint), friction-difference terms as nuisance parameters. With the unloaded run
     given, TS's torque-dependent friction terms are nuisance parameters too (built from the
-    logged currents). Every logged sample counts (the bound ignores dropped samples)."""
+    commanded currents). Every logged sample counts (the bound ignores dropped samples)."""
     spec = as_spec(robot)
     dyn = dynamics_for(spec)
     q, qd, qdd = loaded["q_target"], loaded["qd_target"], loaded["qdd_target"]
     y = dyn.payload_regressor(q, qd, qdd)[:, :, cols]
     if friction:
         y = np.concatenate([y, friction_columns(dyn, qd)], axis=-1)
-        if unloaded is not None:
+        if unloaded is not None:  # TS's torque-dependent block, from the noise-free commanded currents
             k = np.asarray(torque_per_amp, float)
             t = loaded.t
-            tau_u = np.column_stack([np.interp(t, unloaded.t, unloaded["current"][:, j]) for j in range(spec.dof)]) * k
+            src = "control_current" if "control_current" in unloaded.signals else "current"
+            tau_u = np.column_stack([np.interp(t, unloaded.t, unloaded[src][:, j]) for j in range(spec.dof)]) * k
             qd_u = np.column_stack([np.interp(t, unloaded.t, unloaded["qd_target"][:, j]) for j in range(spec.dof)])
-            lf = torque_friction(loaded["current"] * k, qd) - torque_friction(tau_u, qd_u)
-            y = np.concatenate([y, lf], axis=-1)
+            tau_l = loaded["control_current" if "control_current" in loaded.signals else "current"] * k
+            y = np.concatenate([y, torque_friction(tau_l, qd), -torque_friction(tau_u, qd_u)], axis=-1)
     sigma2 = runs * (np.broadcast_to(np.asarray(current_std, float), (spec.dof,)) * torque_per_amp) ** 2
     info = np.einsum("nji,j,njk->ik", y, 1.0 / sigma2, y)
     return np.linalg.pinv(info)[: len(cols), : len(cols)]

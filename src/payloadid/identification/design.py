@@ -3,6 +3,7 @@ whole-robot base-parameter design (GP, PD)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -31,29 +32,58 @@ def base_for(spec: RobotSpec) -> BaseParameters:
     return base_parameters(dynamics_for(spec), n_samples=400, seed=0, with_armature=True, with_friction=True)
 
 
-def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, friction: bool = True,
-                      tracking_correction: bool = True, load_friction: bool = True):
-    """TS rows: tau_L - tau_U = Y_payload(x_L) theta + friction difference.
+@dataclass
+class DifferenceDesign:
+    """TS rows of one aligned pair: tau_L - tau_U = Y_payload(x_L) theta + friction difference.
 
-    Friction difference: per joint Coulomb, viscous and offset terms (the joints warm between
-    runs, so these change), and with load_friction a term that grows with the joint torque,
-    c_j (|tau_L| sign(qd_L) - |tau_U| sign(qd_U)): harmonic drives lose more to friction the
-    more torque they carry, and a drive that is less efficient when it brakes than when it
-    drives has exactly this signature, so it would otherwise pass for payload.
+    Nuisance blocks, each (N, nv, k), chosen per fit (see identification.choice):
+    - friction: per joint Coulomb and viscous difference (the joints warm between runs);
+    - offset: a constant per joint (a current-sensor offset that differs between runs). It
+      can also absorb the payload's gravity torque where that is nearly constant along the
+      trajectory, so it is not used unless the data asks for it;
+    - load: c_j |tau_L| sign(qd_L) - c'_j |tau_U| sign(qd_U): harmonic drives lose more to
+      friction the more torque they carry (and less as they warm, so c and c' may differ), and
+      a drive less efficient when it brakes than when it drives has exactly this signature.
+      The torques in it are the model's along the measured
+      motion (nominal arm plus the payload estimate), never the measured current: a column
+      built from the right-hand side would absorb it (errors in variables).
 
     With tracking_correction the nominal model's torque difference between the two actual
-    motions is subtracted: the loaded arm tracks slightly differently, and that change
-    in the arm's own torque is not the payload's.
-    Returns y_pay (N, nv, 10), y_nuis (N, nv, k), b (N, nv).
+    motions is subtracted: the loaded arm tracks slightly differently, and that change in the
+    arm's own torque is not the payload's.
     """
-    b = lo.torque(gains) - u.torque(gains)
-    if tracking_correction:
-        b = b - (dyn.rnea(lo.q, lo.qd, lo.qdd) - dyn.rnea(u.q, u.qd, u.qdd))
-    y_pay = dyn.payload_regressor(lo.q, lo.qd, lo.qdd)
-    y_nuis = friction_columns(dyn, lo.qd) if friction else np.zeros(b.shape + (0,))
-    if friction and load_friction:
-        y_nuis = np.concatenate([y_nuis, load_friction_columns(u, lo, gains)], axis=-1)
-    return y_pay, y_nuis, b
+    b: np.ndarray  # (N, nv) N.m
+    y_pay: np.ndarray  # (N, nv, 10)
+    friction: np.ndarray  # (N, nv, 2 nv)
+    offset: np.ndarray  # (N, nv, nv)
+    tau_u: np.ndarray  # (N, nv) the nominal model's torque along the unloaded motion
+    tau_l: np.ndarray  # (N, nv) ... along the loaded motion, without the payload
+    qd_u: np.ndarray
+    qd_l: np.ndarray
+    db_gain: np.ndarray  # (N, nv) the measured torque difference (what a gain scale error multiplies)
+
+    def load(self, theta: np.ndarray) -> np.ndarray:
+        """(N, nv, 2 nv) torque-dependent friction columns for a payload estimate theta (10,):
+        |tau_L| sign(qd_L) and |tau_U| sign(qd_U) with coefficients of their own, so that the
+        term may change between the runs (it falls as the joints warm)."""
+        th = np.where(np.isnan(theta), 0.0, theta)
+        return np.concatenate([torque_friction(self.tau_l + self.y_pay @ th, self.qd_l),
+                               -torque_friction(self.tau_u, self.qd_u)], axis=-1)
+
+    def nuisance(self, offset: bool, load: bool, theta=None) -> np.ndarray:
+        blocks = [self.friction] + ([self.offset] if offset else []) + ([self.load(theta)] if load else [])
+        return np.concatenate(blocks, axis=-1)
+
+
+def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True) -> DifferenceDesign:
+    tau_u, tau_l = dyn.rnea(u.q, u.qd, u.qdd), dyn.rnea(lo.q, lo.qd, lo.qdd)
+    db = lo.torque(gains) - u.torque(gains)
+    b = db - (tau_l - tau_u) if tracking_correction else db
+    fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
+    nv = dyn.nv
+    cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
+    return DifferenceDesign(b, dyn.payload_regressor(lo.q, lo.qd, lo.qdd), fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
+                            tau_u, tau_l, u.qd, lo.qd, db)
 
 
 def torque_friction(tau, qd) -> np.ndarray:
@@ -63,11 +93,6 @@ def torque_friction(tau, qd) -> np.ndarray:
     out = np.zeros(col.shape + (nv,))
     out[:, np.arange(nv), np.arange(nv)] = col
     return out
-
-
-def load_friction_columns(u: Motion, lo: Motion, gains) -> np.ndarray:
-    """(N, nv, nv): the torque-dependent friction, loaded minus unloaded, from the measured torque."""
-    return torque_friction(lo.torque(gains), lo.qd) - torque_friction(u.torque(gains), u.qd)
 
 
 def friction_columns(dyn: Dynamics, qd) -> np.ndarray:

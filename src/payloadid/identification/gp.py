@@ -43,6 +43,7 @@ class GlobalParameters(ClassicalEstimator):
                 raise PayloadIDError("the GP reference fit was identified with a different friction model "
                                      "(load_friction); identify both alike.")
             beta_ref, cov_ref = ref.beta, ref.cov
+            cov_ref_ls = ref.cov_ls if ref.cov_ls is not None else ref.cov
             if len(ref.sens) == len(terms):  # identified with the same calibration: its errors are shared
                 dd = [(d - r, var) for (d, var), r in zip(dd, ref.sens)]
         elif ref is None or isinstance(ref, RobotSpec):
@@ -50,7 +51,7 @@ class GlobalParameters(ClassicalEstimator):
                 raise PayloadIDError(f"reference robot {ref.name} has {ref.dof} joints, {spec.name} has {spec.dof}.")
             beta_ref = base_for(spec).from_standard(reference_vector(spec, ref))
             beta_ref = np.concatenate([beta_ref, np.zeros(len(fit_l.beta) - len(beta_ref))])  # friction: not compared
-            cov_ref = np.zeros_like(fit_l.cov)
+            cov_ref = cov_ref_ls = np.zeros_like(fit_l.cov)
             if ref is None:
                 warnings.append("GP compares the loaded arm with the nominal description, so any error of the "
                                 "nominal link parameters shows up in the payload.")
@@ -59,6 +60,7 @@ class GlobalParameters(ClassicalEstimator):
         if unloaded is not None:
             warnings.append("GP does not use the unloaded run; PD compares it with the loaded run.")
         fit = payload_from_delta(spec, fit_l.beta - beta_ref, fit_l.cov + cov_ref, inertia=self.inertia,
+                                 cov_weight=fit_l.cov_ls + cov_ref_ls,
                                  physical=self.physical, cond_limit=self.cond_limit,
                                  residual_std=fit_l.residual_std, delta_uncertainty=dd)
         self.gains_, self.base_fit_ = gains, fit_l

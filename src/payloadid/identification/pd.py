@@ -32,7 +32,7 @@ class ParameterDifference(ClassicalEstimator):
         dd = [(sl - su, var) for sl, su, (_, var) in zip(fl.sens, fu.sens, terms)]
         fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,
                                  physical=self.physical, cond_limit=self.cond_limit,
-                                 residual_std=fl.residual_std, delta_uncertainty=dd)
+                                 residual_std=fl.residual_std, delta_uncertainty=dd, cov_weight=fl.cov_ls + fu.cov_ls)
         self.gains_, self.base_fits_ = gains, (fu, fl)
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0

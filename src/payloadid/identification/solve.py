@@ -30,6 +30,7 @@ class Fit:
     n_rows: int
     physical_shift: float = 0.0  # Mahalanobis distance moved to reach a physical body
     warnings: list[str] = field(default_factory=list)
+    residual: np.ndarray | None = None  # (N, nv) N.m where the estimator regresses a torque difference
 
     @property
     def full(self) -> bool:
@@ -59,6 +60,7 @@ def _lstsq(a, b, w):
     return x, inv, b - a @ x
 
 
+PROJECT_LIMIT = 2.0  # Mahalanobis distance up to which a fit is projected onto a physical body
 WALD_99 = 16.81  # chi-square, 6 degrees of freedom, 99 %
 
 
@@ -112,10 +114,13 @@ def finish(theta, cov_t, cols, physical: bool, warnings: list[str]):
     """Physical projection (full payload only) and the 10-wide arrays with NaN where unknown."""
     shift = 0.0
     if physical and len(cols) == 10 and theta[0] > 0:
-        theta, shift = nearest_physical(theta, np.linalg.pinv(cov_t))
-        if shift > 2.0:
-            warnings.append(f"the least-squares payload was not a physical rigid body; the nearest physical one is "
-                            f"{shift:.1f} standard deviations away, so the inertia is unreliable.")
+        proj, shift = nearest_physical(theta, np.linalg.pinv(cov_t))
+        if shift <= PROJECT_LIMIT:  # nearly consistent: the projection is within the noise
+            theta = proj
+        else:  # a projection this far would move the mass and COM by several sigma: report the fit as it is
+            warnings.append(f"the least-squares payload is not a physical rigid body and the nearest physical one "
+                            f"is {shift:.1f} standard deviations away; it is reported unprojected, and its inertia "
+                            "is unreliable.")
     params = np.full(10, np.nan)
     params[cols] = theta
     full_cov = np.full((10, 10), np.nan)

@@ -11,7 +11,8 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.base import PayloadEstimator
 from payloadid.identification.calibration import Calibration
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
-from payloadid.identification.solve import equilibrated_cond, solve_payload
+from payloadid.identification.choice import NUISANCE, fit_difference
+from payloadid.identification.solve import equilibrated_cond
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
@@ -31,8 +32,13 @@ def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> 
         if g.shape != (spec.dof,) or np.any(g <= 0):
             raise PayloadIDError(f"gains must be {spec.dof} positive torques per ampere, got {gains!r}.")
         return g
-    warnings.append("torque per ampere is the catalog's nominal value; calibrate with a reference mass "
-                    "(payloadid calibrate) for an accurate mass.")
+    if spec.extra.get("drive") == "assumed":
+        warnings.append(f"torque per ampere is assumed ({spec.name} comes from a robot description, which has no "
+                        f"drive figures: placeholders of {spec.torque_per_amp()[0]:.3g} N.m/A); give the real ones "
+                        "(--drive FILE) or calibrate with a reference mass (payloadid calibrate).")
+    else:
+        warnings.append("torque per ampere is the catalog's nominal value; calibrate with a reference mass "
+                        "(payloadid calibrate) for an accurate mass.")
     return spec.torque_per_amp()
 
 
@@ -70,43 +76,86 @@ class ClassicalEstimator(PayloadEstimator):
 
 
 class TorqueSolution(ClassicalEstimator):
+    """nuisance: 'auto' (chosen per fit by cross-validation over time blocks, see
+    identification.choice), or one of 'none', 'load', 'offset', 'offset+load'.
+    uncertainty: include the jackknife and model-spread parts in the stated std."""
+
     method = "ts"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
-                 friction: bool = True, tracking_correction: bool = True, signal: SignalConfig | None = None,
+                 nuisance: str = "auto", tracking_correction: bool = True, signal: SignalConfig | None = None,
                  gains=None, calibration=None, cond_limit: float = 300.0, min_excitation: float = 1e4,
-                 load_friction: bool = True):
+                 uncertainty: bool = True):
         self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
-        self.load_friction = load_friction
-        self.friction, self.tracking_correction, self.signal = friction, tracking_correction, signal
+        self.nuisance, self.uncertainty = nuisance, uncertainty
+        self.tracking_correction, self.signal = tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "TorqueSolution":
         t0 = time.perf_counter()
-        spec, warnings, gains, cal, _ = self._start(loaded, unloaded)
-        u, lo, self.alignment_ = prepare_pair(unloaded, loaded, self.signal)
+        if self.nuisance not in NUISANCE:
+            raise PayloadIDError(f"nuisance must be one of {', '.join(NUISANCE)}, not {self.nuisance!r}.")
+        spec, warnings, gains, cal, terms = self._start(loaded, unloaded)
+        signal = self.signal or (cal.signal_config() if cal is not None else None)
+        u, lo, self.alignment_ = prepare_pair(unloaded, loaded, signal)
         if self.alignment_["position_rms_rad"] > 0.01:
             warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
                             "rad RMS from the unloaded one); TS corrects for it with the nominal model.")
         dyn = dynamics_for(spec)
-        y_pay, y_nuis, b = difference_design(dyn, u, lo, gains, self.friction, self.tracking_correction,
-                                             self.load_friction)
-        check_excitation(y_pay, self.min_excitation)
-        fit = solve_payload(y_pay, y_nuis, b, inertia=self.inertia, weighting=self.weighting,
-                            physical=self.physical, cond_limit=self.cond_limit,
-                            b_uncertainty=gain_uncertainty(cal, u, lo, gains))
+        design = difference_design(dyn, u, lo, gains, self.tracking_correction)
+        check_excitation(design.y_pay, self.min_excitation)
+        fit, self.choice_ = fit_difference(design, weighting=self.weighting, inertia=self.inertia,
+                                           physical=self.physical, cond_limit=self.cond_limit,
+                                           nuisance=self.nuisance, gain_terms=terms, uncertainty=self.uncertainty,
+                                           load=None if cal is None else cal.load_friction)
         self.gains_ = gains
+        # what a plot of the fit shows: the aligned runs, the torque difference and the model's part of it
+        self.samples_ = {"t": u.t, "q_unloaded": u.q, "q_loaded": lo.q, "torque_difference": design.b,
+                         "model": design.b - fit.residual}
+        self.goodness_ = goodness(fit.residual_std, design.b, gains, u, lo)
+        warnings += goodness_warnings(self.goodness_)
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0
         return self
 
+    def result(self) -> dict:
+        out = super().result()
+        out["nuisance"] = {"chosen": self.choice_.chosen, "candidates": self.choice_.table}
+        out["mass_std_parts_kg"] = self.choice_.std_parts
+        out["goodness_of_fit"] = self.goodness_
+        return out
 
-def gain_uncertainty(cal: Calibration | None, u, lo, gains) -> list:
-    """Right-hand-side sensitivities (d b, variance) to the calibration's errors."""
-    if cal is None:
+
+# Share of the torque difference's variance the model may leave unexplained before TS warns.
+# On the matching pairs of the model-mismatch suite it leaves at most 0.9 % (median 0.03 %;
+# benchmarks/bench_robust.py prints it); a UR log identified as a KUKA KR20 leaves 6-7 %.
+POOR_FIT = 0.03
+
+
+def goodness(residual_std, b, gains, *motions) -> dict:
+    """How well the model explains the torque difference b (N, nv): per joint the residual
+    std (N.m), the current noise of the runs moved to torque (what a perfect model would
+    leave) and their ratio, and the share of b's variance explained, per joint and over all
+    joints together."""
+    noise = np.sqrt(sum(m.noise**2 for m in motions)) * np.asarray(gains, float)
+    res = np.asarray(residual_std)
+    ratio = res / np.maximum(noise, 1e-12)
+    var_b = np.var(b, axis=0)
+    explained = 1 - res**2 / np.maximum(var_b, 1e-30)
+    total = 1 - float(np.sum(res**2) / max(np.sum(var_b), 1e-30))
+    return {"residual_std_nm": [float(x) for x in res], "noise_std_nm": [float(x) for x in noise],
+            "ratio": [float(x) for x in ratio], "explained": [float(x) for x in explained], "explained_total": total}
+
+
+def goodness_warnings(g: dict) -> list[str]:
+    unexplained = 1 - g["explained_total"]
+    if unexplained <= POOR_FIT:
         return []
-    db = lo.torque(gains) - u.torque(gains)
-    return [(db * f, var) for f, var in cal.scale_terms()]
+    worst = int(np.argmin(g["explained"]))
+    return [f"the model explains the torque difference badly: {unexplained:.1%} of its variance is left unexplained "
+            f"(at most {POOR_FIT:.0%} on matching pairs; joint {worst + 1} worst, residual "
+            f"{g['residual_std_nm'][worst]:.3g} N.m); check --robot, that both runs follow the same trajectory, "
+            "and the alignment."]
 
 
 def check_excitation(y_pay, limit: float) -> None:

@@ -69,6 +69,8 @@ def read_recording(path, format: str | None = None, mapping: dict | None = None,
     fmt = format or detect_format(p)
     if fmt not in FORMATS:
         raise PayloadIDError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}.")
+    if fmt in ("ur31", "rtde") or (fmt == "generic" and p.suffix.lower() != ".parquet"):
+        _first_line(p)  # exists, not empty, text
     if fmt == "payloadid":
         import pyarrow.parquet as pq
 
@@ -90,9 +92,16 @@ def read_recording(path, format: str | None = None, mapping: dict | None = None,
     return rec
 
 
-def _parse_rows(p: Path, lines: list[str], start: int, delim: str | None, n_fields: int):
-    """Float rows; line numbers are 1-based file lines. A short last line is reported and skipped."""
-    rows, problems = [], []
+ABSURD = 1e6  # no joint signal (rad, rad/s, A, N.m) or log time (s) reaches this: a corrupt value
+MIN_ROWS = 10
+
+
+def _parse_rows(p: Path, lines: list[str], start: int, delim: str | None, n_fields: int, time_col: int = 0):
+    """Float rows; line numbers are 1-based file lines. A row that does not parse, holds a
+    non-finite or absurd value, or whose time does not go past the last good row's (a clock
+    that jumps back and resumes) is dropped; each block of such rows is reported once with
+    its lines and the time gap it leaves. Fails only when too little good data remains."""
+    rows, linenos, bad = [], [], []  # bad: (line, reason)
     for i, line in enumerate(lines):
         lineno = start + i
         if not line.strip():
@@ -101,39 +110,73 @@ def _parse_rows(p: Path, lines: list[str], start: int, delim: str | None, n_fiel
         last = i == len(lines) - 1 or not any(l.strip() for l in lines[i + 1:])
         if len(parts) != n_fields:
             if last and len(parts) < n_fields:
-                problems.append(f"{p} line {lineno}: truncated last line ({len(parts)} of {n_fields} fields) skipped.")
+                bad.append((lineno, f"truncated last line ({len(parts)} of {n_fields} fields)"))
                 continue
-            hint = " (is the delimiter right?)" if len(parts) in (1, n_fields * 2 - 1) else ""
-            raise PayloadIDError(f"{p} line {lineno}: expected {n_fields} fields, found {len(parts)}{hint}.")
+            if not rows and not bad and len(parts) in (1, n_fields * 2 - 1):
+                raise PayloadIDError(f"{p} line {lineno}: expected {n_fields} fields, found {len(parts)} "
+                                     "(is the delimiter right?).")
+            bad.append((lineno, f"expected {n_fields} fields, found {len(parts)}"))
+            continue
         try:
             vals = [float(x) for x in parts]
         except ValueError:
-            bad = next(x for x in parts if not _isfloat(x))
-            if last:
-                problems.append(f"{p} line {lineno}: unreadable last line (value {bad!r}) skipped.")
-                continue
-            raise PayloadIDError(f"{p} line {lineno}: {bad!r} is not a number.") from None
-        if not all(np.isfinite(vals)):
-            col = next(k for k, v in enumerate(vals) if not np.isfinite(v)) + 1
-            raise PayloadIDError(f"{p} line {lineno}: column {col} is {parts[col - 1]!r}, not a finite number.")
+            word = next(x for x in parts if not _isfloat(x))
+            bad.append((lineno, f"unreadable last line (value {word!r})" if last else f"{word!r} is not a number"))
+            continue
+        arr = np.asarray(vals)
+        if not np.all(np.isfinite(arr)):
+            col = int(np.argmax(~np.isfinite(arr))) + 1
+            bad.append((lineno, f"column {col} is {parts[col - 1]!r}, not a finite number"))
+            continue
+        if np.any(np.abs(arr) > ABSURD):
+            col = int(np.argmax(np.abs(arr) > ABSURD)) + 1
+            bad.append((lineno, f"column {col} is {parts[col - 1]}, not a plausible value"))
+            continue
+        if rows and vals[time_col] <= rows[-1][time_col]:
+            bad.append((lineno, f"time {vals[time_col]:.6g} s does not increase (previous {rows[-1][time_col]:.6g} s)"))
+            continue
         rows.append(vals)
+        linenos.append(lineno)
+    n_all = len(rows) + len(bad)
+    if bad and (len(rows) < MIN_ROWS or len(rows) < 0.5 * n_all):
+        raise PayloadIDError(f"{p} line {bad[0][0]}: {bad[0][1]}; {len(bad)} of {n_all} rows are unusable and only "
+                             f"{len(rows)} good rows remain, too few to use.")
     if not rows:
         raise PayloadIDError(f"{p} holds no samples.")
-    return np.array(rows), problems, start
+    data = np.array(rows)
+    return data, _block_report(p, bad, data[:, time_col], np.asarray(linenos)), start
 
 
-def _check_time(p: Path, t: np.ndarray, first_line: int, line_of=None):
+def _block_report(p: Path, bad, t: np.ndarray, linenos: np.ndarray) -> list[str]:
+    """One sentence per block of consecutive dropped lines: which lines, why, the time gap."""
+    out, k = [], 0
+    while k < len(bad):
+        j = k
+        while j + 1 < len(bad) and bad[j + 1][0] <= bad[j][0] + 2:  # blank lines do not split a block
+            j += 1
+        a, b = bad[k][0], bad[j][0]
+        before, after = np.flatnonzero(linenos < a), np.flatnonzero(linenos > b)
+        gap = ""
+        if len(before) and len(after):
+            gap = f", leaving a gap of {t[after[0]] - t[before[-1]]:.3f} s"
+        where = f"line {a}" if a == b else f"lines {a}-{b}"
+        n = j - k + 1
+        out.append(f"{p} {where}: {n} row{'s' if n > 1 else ''} dropped ({bad[k][1]}{'; ...' if n > 1 else ''})"
+                   f"{gap}.")
+        k = j + 1
+    return out
+
+
+def _check_time(p: Path, t: np.ndarray, first_line: int):
     d = np.diff(t)
     if np.any(d <= 0):
         k = int(np.argmax(d <= 0)) + 1
-        line = line_of[k] if line_of is not None else first_line + k
-        raise PayloadIDError(f"{p} line {line}: time {t[k]:.6g} s does not increase (previous {t[k - 1]:.6g} s).")
+        raise PayloadIDError(f"{p} line {first_line + k}: time {t[k]:.6g} s does not increase (previous {t[k - 1]:.6g} s).")
 
 
 def _read_ur31(p: Path) -> Recording:
     lines = p.read_text(errors="replace").splitlines()
     data, problems, start = _parse_rows(p, lines, 1, ",", 31)
-    _check_time(p, data[:, 0], start)
     sig = {name: data[:, c:c + 6] for name, c in UR31_LAYOUT}
     rec = Recording(data[:, 0] - data[0, 0], sig, {"t0": float(data[0, 0])}, problems)
     return rec
@@ -149,9 +192,8 @@ def _read_rtde(p: Path) -> Recording:
     if "timestamp" not in cols:
         raise PayloadIDError(f"{p} line 1: an RTDE recording needs a 'timestamp' column; found {', '.join(cols[:6])}"
                              + (" ..." if len(cols) > 6 else "") + ".")
-    data, problems, _ = _parse_rows(p, lines[1:], 2, delim, len(cols))
+    data, problems, _ = _parse_rows(p, lines[1:], 2, delim, len(cols), cols.index("timestamp"))
     t = data[:, cols.index("timestamp")]
-    _check_time(p, t, 2)
     sig, unknown = {}, []
     groups: dict[str, dict[int, int]] = {}
     for k, c in enumerate(cols):

@@ -100,8 +100,37 @@ def spec_from_file(path, flange: str | None = None) -> RobotSpec:
         name=p.stem, title=f"{p.name} (user description)", vendor="user", joints=tuple(joints), links=tuple(links),
         flange_xyz=tuple(float(x) for x in fr.placement.translation), flange_rpy=_rpy(fr.placement.rotation),
         rated_payload=5.0, sample_rate=125.0, approximate=True,
-        sources=f"user description {p.name}; drive figures are placeholders.",
+        sources=f"user description {p.name}; drive figures and rated payload are placeholders.",
+        extra={"drive": "assumed"},
     )
+
+
+DRIVE_FIELDS = ("gear_ratio", "torque_constant", "efficiency")
+
+
+def with_drive(spec: RobotSpec, path) -> RobotSpec:
+    """The spec with the drive figures of a JSON file: {"gear_ratio": [...], "torque_constant":
+    [...] (N.m/A at the motor), "efficiency": [...]} one value per joint, and optionally
+    "rated_payload" (kg)."""
+    import json
+    from dataclasses import replace
+
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise PayloadIDError(f"--drive {p}: not a readable JSON file ({e}).") from None
+    if not isinstance(d, dict) or not all(k in d for k in DRIVE_FIELDS):
+        raise PayloadIDError(f"--drive {p}: needs the fields {', '.join(DRIVE_FIELDS)}, one value per joint.")
+    for k in DRIVE_FIELDS:
+        v = d[k]
+        if not isinstance(v, list) or len(v) != spec.dof or not all(isinstance(x, (int, float)) for x in v):
+            raise PayloadIDError(f"--drive {p}: {k} must be a list of {spec.dof} numbers.")
+    joints = tuple(replace(j, **{k: float(d[k][i]) for k in DRIVE_FIELDS}) for i, j in enumerate(spec.joints))
+    rated = d.get("rated_payload", spec.rated_payload)
+    if not isinstance(rated, (int, float)) or not rated > 0:
+        raise PayloadIDError(f"--drive {p}: rated_payload must be a positive number of kg.")
+    return replace(spec, joints=joints, rated_payload=float(rated), extra={**spec.extra, "drive": f"given in {p.name}"})
 
 
 def resolve_robot(name_or_path: str) -> RobotSpec:

@@ -82,8 +82,11 @@ def rloess(x, span: int = 25, iterations: int = 2) -> np.ndarray:
 
 
 def _bisquare(r: np.ndarray) -> np.ndarray:
-    rr = r / (6 * np.median(np.abs(r)) + 1e-300)
-    return np.where(np.abs(rr) < 1, (1 - rr**2) ** 2, 0.0)
+    scale = 6 * np.median(np.abs(r))
+    if not scale > 0:  # at least half the residuals exactly zero (a quantised, resting signal): only those count
+        return (r == 0).astype(float)
+    rr = np.clip(r / scale, -1.0, 1.0)
+    return (1 - rr**2) ** 2
 
 
 def central_difference(x, dt: float) -> np.ndarray:

@@ -29,18 +29,30 @@ class SignalConfig:
     decimate_to: float | None = 2.0  # sample at about this multiple of the cut-off (2: uncorrelated noise); None: all
     current: str = "current"  # which current signal is the torque source
     max_misalignment: float = 0.05  # rad RMS after alignment; beyond it the runs are different trajectories
+    rest_speed: float = 0.01  # rad/s: all joints slower than this for `rest_min` s is a rest
+    rest_min: float = 0.1  # s
+    guard: float | None = None  # s dropped around a rest's start/end and a gap; None: 3 / cutoff
+    gap_factor: float = 3.0  # a time step longer than this many median steps is a gap
 
     def __post_init__(self):
         if self.filter not in FILTERS:
             raise PayloadIDError(f"unknown filter {self.filter!r}; choose one of {', '.join(FILTERS)}.")
         if self.cutoff <= 0 or self.trim < 0:
             raise PayloadIDError("signal cutoff must be positive and trim not negative.")
+        if self.rest_speed < 0 or self.rest_min < 0 or (self.guard is not None and self.guard < 0):
+            raise PayloadIDError("signal rest_speed, rest_min and guard must not be negative.")
+        if not self.gap_factor > 1:
+            raise PayloadIDError(f"signal gap_factor must be above 1, got {self.gap_factor}.")
         if self.current not in ("current", "control_current", "current_target"):
             raise PayloadIDError(f"signal current must be current, control_current or current_target, "
                                  f"not {self.current!r}.")
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def guard_s(self) -> float:
+        return 3.0 / self.cutoff if self.guard is None else self.guard
 
 
 @dataclass
@@ -52,12 +64,13 @@ class Motion:
     qdd: np.ndarray
     current: np.ndarray  # A, smoothed
     rate: float  # Hz after decimation
+    noise: np.ndarray | None = None  # (nv,) A: the current's noise left in the smoothed signal
 
     def torque(self, gains) -> np.ndarray:
         return self.current * np.asarray(gains, float)
 
     def select(self, idx) -> "Motion":
-        return Motion(self.t[idx], self.q[idx], self.qd[idx], self.qdd[idx], self.current[idx], self.rate)
+        return Motion(self.t[idx], self.q[idx], self.qd[idx], self.qdd[idx], self.current[idx], self.rate, self.noise)
 
 
 def _needed(cfg: SignalConfig) -> list[str]:
@@ -69,22 +82,69 @@ def _required(rec: Recording, cfg: SignalConfig):
         rec[s]  # raises one sentence naming the recording
 
 
-def _motion(rec: Recording, cfg: SignalConfig) -> Motion:
+def gaps(rec: Recording, factor: float) -> list[tuple[float, float]]:
+    """(start, end) times of steps longer than factor x the median step (dropped or corrupt rows)."""
+    dt = np.diff(rec.t)
+    if len(dt) < 2:
+        return []
+    k = np.flatnonzero(dt > factor * np.median(dt))
+    return [(float(rec.t[i]), float(rec.t[i + 1])) for i in k]
+
+
+def usable(t: np.ndarray, qd: np.ndarray, cfg: SignalConfig, gap_list=()) -> np.ndarray:
+    """Rows fit to regress on: not at rest (every joint slower than rest_speed for rest_min),
+    not within `guard` of a rest's start or end (a velocity step there rings through the
+    filter and the differentiation), not within `guard` of a gap in the log."""
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    still = np.max(np.abs(qd), axis=1) < cfg.rest_speed
+    ok = np.ones(len(t), bool)
+    edges = [g for gap in gap_list for g in gap]
+    # runs of `still` at least rest_min long
+    d = np.diff(np.concatenate([[0], still.astype(int), [0]]))
+    for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+        if (b - a) * dt >= cfg.rest_min:
+            ok[a:b] = False
+            edges += [t[a], t[b - 1]]
+    g = cfg.guard_s
+    for e in edges:
+        ok &= ~((t >= e - g) & (t <= e + g))
+    for a, b in gap_list:
+        ok &= ~((t > a) & (t < b))
+    return ok
+
+
+def _noise(raw, smoothed, keep, rate, cfg) -> np.ndarray:
+    """Noise of the smoothed current: the raw minus smoothed spread, scaled to the filter's
+    bandwidth (white noise through a low-pass of cut-off fc keeps 2 fc / rate of its variance)."""
+    rows = keep if keep.sum() > 10 else slice(None)
+    hf = np.std((raw - smoothed)[rows], axis=0)
+    band = min(1.0, 2 * cfg.cutoff / rate) if cfg.filter == "butterworth" else 1.0
+    return hf * np.sqrt(band)
+
+
+def _motion(rec: Recording, cfg: SignalConfig, valid: np.ndarray | None = None) -> Motion:
     rate = rec.rate
     f = lambda x: smooth(x, rate, cfg.filter, cfg.cutoff, cfg.window, cfg.span)  # noqa: E731
     nv = rec.dof
     both = f(np.hstack([rec["q"], rec["qd"], rec[cfg.current]]))  # one filter pass for all three
     q, qd, cur = both[:, :nv], both[:, nv:2 * nv], both[:, 2 * nv:]
     qdd = f(central_difference(qd, 1.0 / rate))
-    m = Motion(rec.t, q, qd, qdd, cur, rate)
     keep = (rec.t >= rec.t[0] + cfg.trim) & (rec.t <= rec.t[-1] - cfg.trim)
+    if valid is not None:
+        keep &= valid
+    m = Motion(rec.t, q, qd, qdd, cur, rate, _noise(rec[cfg.current], cur, keep, rate, cfg))
     step = 1
     if cfg.decimate_to and cfg.filter == "butterworth":
         step = max(1, int(rate // (cfg.decimate_to * cfg.cutoff)))
     idx = np.flatnonzero(keep)[::step]
+    src = rec.meta.get("source", "recording")
     if len(idx) < 20:
-        raise PayloadIDError(f"{rec.meta.get('source', 'recording')}: only {len(idx)} samples remain after trimming "
-                             f"{cfg.trim:g} s at each end.")
+        raise PayloadIDError(f"too little excitation in {src}: only {len(idx)} samples remain after trimming "
+                             f"{cfg.trim:g} s at each end and dropping rests, gaps and the rows next to them.")
+    if keep.sum() < 0.25 * len(keep):
+        raise PayloadIDError(f"too little excitation in {src}: only {keep.sum() / rate:.1f} s of "
+                             f"{len(keep) / rate:.1f} s are usable (the rest is at rest, in gaps of the log or next "
+                             "to them).")
     out = m.select(idx)
     out.rate = rate / step
     return out
@@ -94,7 +154,8 @@ def prepare(rec: Recording, cfg: SignalConfig | None = None) -> Motion:
     """One run on a uniform clock, smoothed, differentiated, trimmed."""
     cfg = cfg or SignalConfig()
     _required(rec, cfg)
-    return _motion(resample(rec, cfg.rate, signals=_needed(cfg)), cfg)
+    r = resample(rec, cfg.rate, signals=_needed(cfg))
+    return _motion(r, cfg, usable(r.t, r["qd"], cfg, gaps(rec, cfg.gap_factor)))
 
 
 def prepare_pair(unloaded: Recording, loaded: Recording, cfg: SignalConfig | None = None):
@@ -104,7 +165,11 @@ def prepare_pair(unloaded: Recording, loaded: Recording, cfg: SignalConfig | Non
     _required(unloaded, cfg)
     _required(loaded, cfg)
     u, lo, info = align_pair(unloaded, loaded, cfg.rate, cfg.max_misalignment, _needed(cfg))
-    return _motion(u, cfg), _motion(lo, cfg), info
+    shift = info["lag_s"]  # loaded time t maps to t - shift on the unloaded clock
+    g = gaps(unloaded, cfg.gap_factor) + [(a - shift, b - shift) for a, b in gaps(loaded, cfg.gap_factor)]
+    valid = usable(u.t, u["qd"], cfg, g) & usable(lo.t, lo["qd"], cfg)
+    info["usable_s"] = float(valid.sum() / u.rate)
+    return _motion(u, cfg, valid), _motion(lo, cfg, valid), info
 
 
 def split_halves(unloaded: Recording, loaded: Recording, cfg: SignalConfig | None = None):
@@ -117,4 +182,4 @@ def split_halves(unloaded: Recording, loaded: Recording, cfg: SignalConfig | Non
     return (cut(u, slice(0, h)), cut(lo, slice(0, h))), (cut(u, slice(h, None)), cut(lo, slice(h, None)))
 
 
-__all__ = ["Motion", "SignalConfig", "prepare", "prepare_pair", "split_halves", "trim"]
+__all__ = ["Motion", "SignalConfig", "gaps", "prepare", "prepare_pair", "split_halves", "trim", "usable"]

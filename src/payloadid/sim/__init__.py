@@ -3,9 +3,9 @@
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.protocols import PROTOCOLS, Protocol, load_config, protocol_runs, simulate
 from payloadid.sim.scenarios import Scenario, flange_acceleration, scale_to_peak_acceleration
-from payloadid.sim.twin import Twin, payload_link, perturbed_spec
+from payloadid.sim.twin import Twin, WithRest, payload_link, perturbed_spec
 
 __all__ = [
-    "PROTOCOLS", "Protocol", "Scenario", "Twin", "TwinConfig", "flange_acceleration", "load_config", "payload_link",
+    "PROTOCOLS", "Protocol", "Scenario", "Twin", "TwinConfig", "WithRest", "flange_acceleration", "load_config", "payload_link",
     "perturbed_spec", "protocol_runs", "scale_to_peak_acceleration", "simulate",
 ]

@@ -60,6 +60,13 @@ class TwinConfig:
     elastic_deflection: float = 0.002  # rad of gear wind-up at rated torque: K = rated torque / this
     elastic_damping: float = 0.1  # damping ratio of the motor against the gear spring
     elastic_joints: int = 3  # the first N joints (the main axes) are elastic
+    # Effects of other forms (the mismatch suite, payloadid.sim.suite); all off by default.
+    gain_distribution: str = "normal"  # gain_error is the std (normal) or the half-width (uniform)
+    friction_asymmetry: float = 0.0  # Coulomb friction (1 + a) in the positive direction, (1 - a) in the negative
+    temp_within_run: float = 0.0  # K the joints warm during one run (friction falls along it)
+    noise_ar1: float = 0.0  # lag-1 autocorrelation of the current noise at the log rate
+    current_offset: float = 0.0  # A, std of a constant offset per joint and run
+    current_lag: float = 0.0  # s, the current signal lags the positions by this much
 
     def __post_init__(self):
         for k in ("perturbation", "gain_error", "coulomb", "stribeck", "viscous", "load_friction", "current_noise",
@@ -70,6 +77,12 @@ class TwinConfig:
             raise PayloadIDError("twin control_rate and pd_frequency must be positive.")
         if self.elasticity and not (self.elastic_deflection > 0 and self.elastic_joints >= 1):
             raise PayloadIDError("twin elastic_deflection must be positive and elastic_joints at least 1.")
+        if self.gain_distribution not in ("normal", "uniform"):
+            raise PayloadIDError(f"twin gain_distribution must be 'normal' or 'uniform', not {self.gain_distribution!r}.")
+        if not -1 < self.friction_asymmetry < 1 or not 0 <= self.noise_ar1 < 1:
+            raise PayloadIDError("twin friction_asymmetry must lie in (-1, 1) and noise_ar1 in [0, 1).")
+        if self.current_offset < 0 or self.current_lag < 0 or self.temp_within_run < 0:
+            raise PayloadIDError("twin current_offset, current_lag and temp_within_run must not be negative.")
         if not 0 <= self.drop_rate < 0.5:
             raise PayloadIDError(f"twin drop_rate must lie in [0, 0.5), got {self.drop_rate}.")
 

@@ -17,6 +17,9 @@ from payloadid.robots.spec import Link, RobotSpec
 from payloadid.sim.config import TwinConfig
 
 
+STABLE_LIMIT = 1.1  # largest eigenvalue of dt Kd M^-1 the twin's controller is allowed (2 diverges)
+
+
 def payload_link(mass: float, com=(0.0, 0.0, 0.05), radius: float = 0.04, height: float = 0.1) -> Link:
     """A solid cylinder about the flange z axis, COM at com (flange frame)."""
     ixx = mass * (3 * radius**2 + height**2) / 12
@@ -58,6 +61,27 @@ def _inverse(m, d, q, qd, qdd) -> np.ndarray:
     return out
 
 
+class WithRest:
+    """A trajectory held for `rest` seconds at its pose at time `phase`, then run from there.
+    With a phase where the excitation is moving, the velocity steps at the onset, as on a
+    robot whose program does not start at rest."""
+
+    def __init__(self, traj: FourierTrajectory, rest: float, phase: float = 0.0):
+        self.traj, self.rest, self.phase = traj, float(rest), float(phase)
+        self.duration = traj.duration + self.rest
+
+    def evaluate(self, t):
+        t = np.asarray(t, float)
+        q, qd, qdd = self.traj.evaluate(np.maximum(t - self.rest, 0.0) + self.phase)
+        before = t < self.rest
+        q0 = self.traj.evaluate(np.array([self.phase]))[0][0]
+        q[before], qd[before], qdd[before] = q0, 0.0, 0.0
+        return q, qd, qdd
+
+    def to_dict(self) -> dict:
+        return dict(self.traj.to_dict(), rest_before_s=self.rest, phase_s=self.phase)
+
+
 class Twin:
     """One true robot (spec perturbed with seed) that can run excitations with payloads."""
 
@@ -68,7 +92,10 @@ class Twin:
         n = spec.dof
         self.k_nominal = spec.torque_per_amp()
         kt = np.array([j.torque_constant * j.gear_ratio for j in spec.joints])
-        self.kt_true = kt * (1 + self.cfg.gain_error * rng.standard_normal(n).clip(-3, 3))
+        draw = rng.standard_normal(n).clip(-3, 3)
+        if self.cfg.gain_distribution == "uniform":
+            draw = rng.uniform(-1.0, 1.0, n)
+        self.kt_true = kt * (1 + self.cfg.gain_error * draw)
         eff = np.array([j.efficiency for j in spec.joints])
         self.eta_motoring = eff if self.cfg.efficiency_motoring is None else np.full(n, self.cfg.efficiency_motoring)
         self.eta_braking = eff if self.cfg.efficiency_braking is None else np.full(n, self.cfg.efficiency_braking)
@@ -85,6 +112,20 @@ class Twin:
         mujoco.mj_fullM(self.nominal_m, d, mm)
         w, z = self.cfg.pd_frequency, self.cfg.pd_damping
         self.kp, self.kd = np.diag(mm) * w**2, np.diag(mm) * 2 * z * w
+        # Stable by construction: the control rate is raised (by a whole factor, so logging
+        # stays on control steps) until dt Kd M^-1 stays below STABLE_LIMIT on the home pose
+        # and on poses drawn across the joint ranges.
+        self.control_rate = self.cfg.control_rate
+        if not self.cfg.perfect_tracking:
+            lim = spec.limits()
+            lo, hi = np.maximum(lim["lower"], -np.pi), np.minimum(lim["upper"], np.pi)
+            poses = np.vstack([spec.home, np.random.default_rng([seed, 65537]).uniform(lo, hi, (20, n))])
+            lam = self._loop_eigenvalue(poses)
+            if lam > STABLE_LIMIT:
+                self.control_rate *= int(np.ceil(lam / STABLE_LIMIT))
+                self.dt = 1.0 / self.control_rate
+                self.substeps = int(np.ceil(self.dt / 0.002 - 1e-9))
+                self.nominal_m, self.nominal_d = _mj(spec, None, self.dt / self.substeps)
         if self.cfg.elasticity and not self.cfg.perfect_tracking:
             self._setup_elasticity()
 
@@ -120,6 +161,21 @@ class Twin:
         omega = np.sqrt(self.k_spring * (1 / self.rotor + 1 / np.diag(mm)[:ne])).max()
         self.substeps = max(self.substeps, int(np.ceil(omega * self.dt / 0.5)))
 
+    def _loop_eigenvalue(self, poses) -> float:
+        """Largest |eigenvalue| of dt Kd M(q)^-1 over the poses: explicit velocity feedback
+        diverges above 2 and rings well before."""
+        m, d = self.nominal_m, self.nominal_d
+        n = self.spec.dof
+        mm = np.zeros((n, n))
+        worst = 0.0
+        for q in poses:
+            d.qpos[:] = q
+            mujoco.mj_forward(m, d)
+            mujoco.mj_fullM(m, d, mm)
+            ev = np.linalg.eigvals(self.dt * np.diag(self.kd) @ np.linalg.inv(mm))
+            worst = max(worst, float(np.max(np.abs(ev))))
+        return worst
+
     def temperature(self, run: int) -> float:
         if not self.cfg.temperature_drift:
             return self.cfg.temp_ambient
@@ -139,9 +195,12 @@ class Twin:
         return 1 - self.cfg.temp_coefficient * (temp - self.cfg.temp_ambient)
 
     def run(self, traj: FourierTrajectory, payload: Link | None, run: int = 0, rate: float | None = None,
-            scenario: str = "custom", flange_force=None) -> Recording:
+            scenario: str = "custom", flange_force=None, rest: float = 0.0, phase: float = 0.0) -> Recording:
         """One run. flange_force: None or a function of time (s) giving a world-frame force (N, (3,))
-        applied at the flange, e.g. a polishing contact."""
+        applied at the flange, e.g. a polishing contact. rest: seconds held at the first pose
+        before the trajectory starts, from its pose at time phase (see WithRest)."""
+        if rest > 0 or phase:
+            traj = WithRest(traj, rest, phase)
         return self.run_batch(traj, [payload], [run], rate, scenario, [flange_force])[0]
 
     def run_batch(self, traj: FourierTrajectory, payloads: list, runs: list[int], rate: float | None = None,
@@ -152,7 +211,7 @@ class Twin:
         rate = rate or spec.sample_rate
         nb = len(payloads)
         forces = flange_forces or [None] * nb
-        steps_per_log = max(1, int(round(self.cfg.control_rate / rate)))
+        steps_per_log = max(1, int(round(self.control_rate / rate)))
         n_log = int(round(traj.duration * rate))
         t_ctrl = np.arange(n_log * steps_per_log) * self.dt
         qt, qdt, qddt = traj.evaluate(t_ctrl)
@@ -206,6 +265,11 @@ class Twin:
         k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
         stri, inv_vs, lf = fs * self.rated * c.stribeck, 1.0 / c.stribeck_velocity, fs * c.load_friction
         fric = c.friction
+        asym = fs * self.rated * c.coulomb * c.friction_asymmetry  # (nb, n): sign-independent part while moving
+        # warming within the run: friction falls along it (MuJoCo's Coulomb and viscous are set for its start)
+        warm = (c.temp_coefficient * c.temp_within_run * t_ctrl / max(t_ctrl[-1], 1e-9)
+                if fric and c.temp_within_run else None)
+        cv_c, cv_v = self.rated * c.coulomb, self.rated * c.viscous
         tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
         datas = [d for _, d in sims]
         models = [m for m, _ in sims]
@@ -232,7 +296,12 @@ class Twin:
             tau_m = i * where(i * fvel >= 0, k_mot, k_brk)
             if fric:
                 x = qvel * inv_vs
-                tau = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * tanh(qvel * 20.0)
+                sg = tanh(qvel * 20.0)
+                tau = tau_m - (stri * exp(-x * x) + lf * abs(tau_m)) * sg
+                if c.friction_asymmetry:
+                    tau = tau - asym * abs(sg)
+                if warm is not None:  # friction lowered by warm[s] (relative) since the start
+                    tau = tau + warm[s] * (cv_c * sg + cv_v * qvel)
             else:
                 tau = tau_m
             if s % steps_per_log == 0:
@@ -272,7 +341,19 @@ class Twin:
         n_log = q_log.shape[0]
         rng = np.random.default_rng([self.seed, run, 15485863])
         i_act = i_cmd
-        current = i_act + (c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0)
+        t_nom = np.arange(n_log) / rate
+        if c.current_lag:  # the current signal lags the positions
+            i_act = np.column_stack([np.interp(t_nom - c.current_lag, t_nom, i_act[:, j]) for j in range(spec.dof)])
+        noise = c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0
+        if c.current_noise and c.noise_ar1:
+            e, rho = noise, c.noise_ar1
+            noise = np.empty_like(e)
+            noise[0] = e[0]
+            for k in range(1, n_log):
+                noise[k] = rho * noise[k - 1] + np.sqrt(1 - rho**2) * e[k]
+        current = i_act + noise
+        if c.current_offset:
+            current = current + c.current_offset * rng.standard_normal(spec.dof)
         if c.current_quantum:
             current = np.round(current / c.current_quantum) * c.current_quantum
         if c.encoder_bits:
@@ -295,6 +376,7 @@ class Twin:
             "trajectory": traj.to_dict(), "temperature_c": temp, "twin": c.to_dict(),
             "true_links": [{"mass": l.mass, "com": list(l.com), "inertia": list(l.inertia)} for l in self.true_spec.links],
             "true_torque_per_amp": (self.kt_true * self.eta_motoring).tolist(),
+            "control_rate": self.control_rate,
         }
         return Recording(t[keep], {k: v[keep] for k, v in sig.items()}, meta)
 

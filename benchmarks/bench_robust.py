@@ -1,0 +1,148 @@
+"""The model-mismatch suite (payloadid.sim.suite): every member calibrated once on its
+reference mass, then its four unknown payloads identified, per method and setting.
+
+    .venv/bin/python benchmarks/bench_robust.py [--members N] [--workers 2] [--json out.json]
+
+Prints, per setting: the worst and RMS mass error, the share within max(0.5 %, 5 g), the
+coverage of the stated interval (share with |error| <= 2 std), the median stated std and
+the COM error; then the default's errors member by member.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification import GlobalParameters, ParameterDifference, TorqueSolution, calibrate
+from payloadid.sim.suite import SUITE, run_member
+
+# name: (estimator class, its settings, calibration settings)
+SETTINGS = {
+    "TS (default)": (TorqueSolution, {}, {}),
+    "TS ols": (TorqueSolution, {"weighting": "ols"}, {}),
+    "TS nuisance none": (TorqueSolution, {"nuisance": "none"}, {"nuisance": "none"}),
+    "TS nuisance load": (TorqueSolution, {"nuisance": "load"}, {"nuisance": "load"}),
+    "TS nuisance offset": (TorqueSolution, {"nuisance": "offset"}, {"nuisance": "offset"}),
+    "TS nuisance offset+load": (TorqueSolution, {"nuisance": "offset+load"}, {"nuisance": "offset+load"}),
+    "TS least-squares std only": (TorqueSolution, {"uncertainty": False}, {}),
+    "PD": (ParameterDifference, {}, {}),
+    "GP (nominal model)": (GlobalParameters, {}, {}),
+}
+
+
+def member_rows(name_and_index):
+    """Run one member and identify its unknowns with every setting: one row per (setting, payload)."""
+    k, settings = name_and_index
+    m = SUITE[k]
+    t0 = time.perf_counter()
+    runs = run_member(m)
+    sim_s = time.perf_counter() - t0
+    rows, cals = [], {}
+    for label, (cls, kw, cal_kw) in settings.items():
+        key = json.dumps(cal_kw, sort_keys=True)
+        try:
+            if key not in cals:
+                cals[key] = calibrate(m.robot, runs.unloaded, runs.reference, runs.reference_mass, **cal_kw)
+            cal = cals[key]
+        except PayloadIDError as e:
+            rows.append({"member": m.name, "setting": label, "error": f"calibration: {e}"})
+            continue
+        for rec, mass, com in zip(runs.unknown, runs.masses, runs.coms):
+            try:
+                est = cls(m.robot, calibration=cal, **kw).fit(rec, runs.unloaded)
+            except PayloadIDError as e:
+                rows.append({"member": m.name, "setting": label, "mass": mass, "error": str(e)})
+                continue
+            row = {"member": m.name, "setting": label, "mass": mass, "estimate": est.mass_, "std": est.mass_std_,
+                   "com_error_mm": float(np.linalg.norm(est.com_ - np.array(com)) * 1e3),
+                   "fit_ms": est.fit_time_s_ * 1e3, "sim_s": sim_s}
+            if isinstance(est, TorqueSolution):
+                row["nuisance"] = est.choice_.chosen
+                row["fit_ratio_max"] = max(est.goodness_["ratio"])
+                row["unexplained"] = 1 - est.goodness_["explained_total"]
+                row["std_parts"] = est.choice_.std_parts
+            rows.append(row)
+    return rows
+
+
+def summary(rows, setting):
+    ok = [r for r in rows if r["setting"] == setting and "estimate" in r]
+    failed = sum(1 for r in rows if r["setting"] == setting and "error" in r)
+    if not ok:
+        return None
+    err = np.array([r["estimate"] - r["mass"] for r in ok])
+    mass = np.array([r["mass"] for r in ok])
+    std = np.array([r["std"] for r in ok])
+    rel = err / mass
+    tol = np.maximum(0.005 * mass, 0.005)
+    return {"n": len(ok), "failed": failed, "worst_pct": float(np.max(np.abs(rel)) * 100),
+            "rms_pct": float(np.sqrt(np.mean(rel**2)) * 100), "within_tol": float(np.mean(np.abs(err) <= tol)),
+            "coverage_2std": float(np.mean(np.abs(err) <= 2 * std)), "median_std_pct": float(np.median(std / mass) * 100),
+            "com_rms_mm": float(np.sqrt(np.mean([r["com_error_mm"] ** 2 for r in ok]))),
+            "median_fit_ms": float(np.median([r["fit_ms"] for r in ok]))}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--members", type=int, default=len(SUITE), help="only the first N members")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--settings", default="all", help="comma-separated setting names, or all")
+    ap.add_argument("--only", default=None, help="comma-separated member names (instead of --members)")
+    ap.add_argument("--json", default=None, help="write every row here")
+    a = ap.parse_args(argv)
+    settings = SETTINGS if a.settings == "all" else {k: SETTINGS[k] for k in a.settings.split(",")}
+    t0 = time.perf_counter()
+    ks = range(min(a.members, len(SUITE)))
+    if a.only:
+        ks = [k for k, m in enumerate(SUITE) if m.name in a.only.split(",")]
+    jobs = [(k, settings) for k in ks]
+    rows = []
+    with ProcessPoolExecutor(a.workers) as ex:
+        for part in ex.map(member_rows, jobs):
+            rows += part
+    print(f"model-mismatch suite: {len(jobs)} members x 4 unknown payloads, calibrated on 40 % of the rated payload "
+          f"({time.perf_counter() - t0:.0f} s)")
+    print(f"{'setting':28s} {'n':>3s} {'fail':>4s} {'worst %':>8s} {'RMS %':>7s} {'in tol':>7s} {'cover':>6s} "
+          f"{'med std %':>9s} {'COM mm':>7s} {'fit ms':>7s}")
+    for s in settings:
+        r = summary(rows, s)
+        if r is None:
+            print(f"{s:28s} all failed")
+            continue
+        print(f"{s:28s} {r['n']:3d} {r['failed']:4d} {r['worst_pct']:8.3f} {r['rms_pct']:7.3f} {r['within_tol']:7.0%} "
+              f"{r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} {r['median_fit_ms']:7.1f}")
+    default = next(iter(settings))
+    print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen)")
+    for m in [SUITE[k] for k, _ in jobs]:
+        mine = [r for r in rows if r["member"] == m.name and r["setting"] == default]
+        cells = []
+        for r in mine:
+            if "estimate" not in r:
+                cells.append("failed")
+                continue
+            e = r["estimate"] - r["mass"]
+            cells.append(f"{e / r['mass'] * 100:+.2f}{'*' if abs(e) > 2 * r['std'] else ' '}")
+        chosen = sorted({r.get("nuisance", "") for r in mine if "estimate" in r})
+        unexpl = max((r.get("unexplained", 0) for r in mine if "estimate" in r), default=float("nan"))
+        print(f"  {m.name:24s} {' '.join(f'{c:>8s}' for c in cells)}  {'/'.join(chosen):18s} unexplained {unexpl:.2%}")
+    u = [r["unexplained"] for r in rows if r["setting"] == default and "unexplained" in r]
+    if u:
+        print(f"share of the torque difference the default's model leaves unexplained on these matching pairs: "
+              f"median {np.median(u):.2%}, largest {max(u):.2%}")
+    errors = [r for r in rows if "error" in r]
+    for r in errors[:10]:
+        print(f"failed: {r['member']} {r['setting']}: {r['error']}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(rows, f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

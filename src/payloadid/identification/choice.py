@@ -1,0 +1,213 @@
+"""Nuisance terms chosen from the data, and an uncertainty that includes what the fit does
+not model.
+
+Every candidate nuisance model (see design.DifferenceDesign) is fitted on the same rows and
+scored by K-fold cross-validation over contiguous time blocks: each block is predicted by
+the fit to the others, so a term that only follows the noise or the payload's own torque
+does not lower the score. The simplest candidate whose score is within one standard error
+of the best is taken (the one-standard-error rule), and the choice is reported.
+
+The stated covariance of the payload is the sum of
+- the statistical part: the least-squares covariance, each parameter's variance raised to
+  its delete-one-block jackknife variance where that is larger (residuals correlated in
+  time, or a model error that changes along the trajectory, show up there);
+- the model part: the spread of the payload over the admissible candidates (those whose
+  score is within two standard errors of the best);
+- the calibration part: the calibrated gain scales' errors moved through the solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from payloadid.identification.solve import (
+    FULL, MASS_COM, Fit, choose_columns, equilibrated_cond, finish, inertia_resolved,
+)
+
+N_BLOCKS = 10
+# Candidates, simplest first: (offset, torque-dependent friction).
+CANDIDATES = ((False, False), (False, True), (True, False), (True, True))
+NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "offset": ((True, False),),
+            "offset+load": ((True, True),)}
+
+
+def candidate_name(offset: bool, load: bool) -> str:
+    return "+".join(n for n, on in (("offset", offset), ("load", load)) if on) or "none"
+
+
+def _solve(g, r):
+    """x = G^-1 r and G^-1 for a symmetric positive semi-definite G, column-equilibrated
+    (Cholesky; the pseudo-inverse where G is singular, e.g. a joint that never moves)."""
+    d = np.sqrt(np.clip(np.diag(g), 0, None))
+    d[d == 0] = 1.0
+    gs = g / np.outer(d, d)
+    try:
+        c = np.linalg.cholesky(gs)
+        ci = np.linalg.inv(c)
+        inv_s = ci.T @ ci
+        if not np.all(np.isfinite(inv_s)) or np.max(np.abs(inv_s)) > 1e12:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        inv_s = np.linalg.pinv(gs, hermitian=True)
+    inv = inv_s / np.outer(d, d)
+    return inv @ r, inv
+
+
+@dataclass
+class BlockFit:
+    cols: list[int]  # payload columns
+    x: np.ndarray  # [payload (len(cols)) | nuisance]
+    cov: np.ndarray  # statistical covariance of x
+    inv: np.ndarray  # (A^T W A)^-1
+    aw: np.ndarray  # (A W)^T rows, for moving right-hand-side errors through the solve
+    residual: np.ndarray  # (R,)
+    var_j: np.ndarray  # (nv,) residual variance per joint
+    cv: np.ndarray  # (K,) weighted squared prediction error of each held-out block
+    jack: np.ndarray  # (K, p) delete-one-block estimates
+    cond: float
+
+
+def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True) -> BlockFit:
+    """Weighted least squares of b on a (rows weighted by w), with the held-out prediction
+    error of each time block (weighted by w_cv, the same for every candidate) and the
+    delete-one-block estimates."""
+    k = int(blk.max()) + 1
+    aw = a * w[:, None]
+    edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
+    sl = [slice(edges[i], edges[i + 1]) for i in range(k)]
+    gk = np.stack([aw[s].T @ a[s] for s in sl])
+    rk = np.stack([aw[s].T @ b[s] for s in sl])
+    g, r = gk.sum(0), rk.sum(0)
+    x, inv = _solve(g, r)
+    res = b - a @ x
+    dof = max(len(b) - a.shape[1], 1)
+    var_j = np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * len(b) / dof, 1e-30)
+    if weighting == "wls":
+        cov = inv * float(np.sum(res**2 * w) / dof)
+    else:  # sandwich: the rows are weighted alike, their noise is not alike
+        cov = inv @ ((aw * var_j[joint][:, None]).T @ aw) @ inv
+    cv, jack = np.zeros(k), np.zeros((k, a.shape[1]))
+    for i, m in enumerate(sl if folds else []):
+        xi, _ = _solve(g - gk[i], r - rk[i])
+        cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ xi) ** 2))
+        jack[i] = xi
+    return BlockFit(list(cols), x, cov, inv, aw.T, res, var_j, cv, jack, equilibrated_cond(a))
+
+
+def jackknife_cov(jack: np.ndarray) -> np.ndarray:
+    k = jack.shape[0]
+    d = jack - jack.mean(0)
+    return (k - 1) / k * d.T @ d
+
+
+def inflate(cov: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """cov with each variance raised to floor's where that is larger, correlations kept."""
+    s = np.sqrt(np.maximum(1.0, np.diag(floor) / np.maximum(np.diag(cov), 1e-300)))
+    return cov * np.outer(s, s)
+
+
+@dataclass
+class Choice:
+    chosen: str
+    table: list[dict] = field(default_factory=list)  # one row per candidate: name, cv, mass, admissible
+    std_parts: dict = field(default_factory=dict)  # mass std of each part, kg
+
+
+def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", physical: bool = True,
+                   cond_limit: float = 300.0, nuisance: str = "auto", gain_terms=(), n_blocks: int = N_BLOCKS,
+                   uncertainty: bool = True, load: bool | None = None) -> tuple[Fit, Choice]:
+    """TS on a DifferenceDesign: candidates fitted and scored, one chosen, the payload with
+    its full covariance. gain_terms: (f (nv,), variance) pairs, the calibration's errors (an
+    error e changes the measured torque difference by db_gain * f * e). load: keep only the
+    candidates with (True) or without (False) the torque-dependent term: a calibration fixes
+    it, since that term and a gain scale are nearly the same column where a joint only drives."""
+    if nuisance not in NUISANCE:
+        raise ValueError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
+    cands = NUISANCE[nuisance] or CANDIDATES
+    if load is not None and nuisance == "auto":
+        cands = tuple(c for c in cands if c[1] == load)
+    n, nv, _ = design.y_pay.shape
+    rhs = design.b.reshape(-1)
+    joint = np.tile(np.arange(nv), n)
+    k = max(2, min(n_blocks, n // 10))
+    blk = np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)
+    warnings: list[str] = []
+
+    # Common weights: the noise level of each joint from the simplest model's residual, so
+    # that every candidate is scored on the same scale.
+    base_a = np.concatenate([design.y_pay, design.friction], axis=-1).reshape(n * nv, -1)
+    ones = np.ones(n * nv)
+    base = block_fit(base_a, rhs, ones, ones, blk, joint, nv, FULL, "ols", folds=False)
+    w_cv = 1.0 / base.var_j[joint]
+    w = w_cv if weighting == "wls" else ones
+
+    def fit_one(offset, load, theta):
+        y_n = design.nuisance(offset, load, theta)
+        a_full = np.concatenate([design.y_pay, y_n], axis=-1).reshape(n * nv, -1)
+        cond_full = equilibrated_cond(a_full)
+        wl: list[str] = []
+        cols = choose_columns(cond_full, inertia, cond_limit, wl)
+        nn = y_n.shape[-1]
+        sel = lambda c: list(c) + list(range(10, 10 + nn))  # noqa: E731
+        f = block_fit(a_full[:, sel(cols)], rhs, w, w_cv, blk, joint, nv, cols, weighting)
+        if inertia == "auto" and cols is FULL and not inertia_resolved(f.x, f.cov, wl):
+            cols = MASS_COM
+            f = block_fit(a_full[:, sel(cols)], rhs, w, w_cv, blk, joint, nv, cols, weighting)
+        return f, cond_full, wl
+
+    fits = {}
+    first = {}  # the payload of each offset setting without the torque term seeds its columns
+    for offset, load in sorted(cands, key=lambda c: c[1]):
+        theta = None
+        if load:
+            if offset not in first:
+                first[offset] = fit_one(offset, False, None)
+            f0 = first[offset][0]
+            theta = np.full(10, np.nan)
+            theta[f0.cols] = f0.x[: len(f0.cols)]
+        fits[(offset, load)] = fit_one(offset, load, theta)
+        if not load:
+            first[offset] = fits[(offset, load)]
+
+    scores = {c: fits[c][0].cv for c in cands}
+    best = min(cands, key=lambda c: scores[c].sum())
+    se = {c: float(np.std(scores[c] - scores[best], ddof=1) * np.sqrt(len(scores[c]))) for c in cands}
+    within = lambda c, m: scores[c].sum() <= scores[best].sum() + m * se[c]  # noqa: E731
+    chosen = next(c for c in cands if within(c, 1.0))
+    f, cond_full, wl = fits[chosen]
+    warnings += wl
+    m = len(f.cols)
+    theta = f.x[:m]
+
+    cov_ls = f.cov[:m, :m]
+    cov_stat = inflate(cov_ls, jackknife_cov(f.jack)[:m, :m]) if uncertainty else cov_ls
+    cov_model = np.zeros((m, m))
+    admissible = [c for c in cands if within(c, 2.0)] if uncertainty else [chosen]
+    for c in admissible:
+        g = fits[c][0]
+        common = [i for i, col in enumerate(f.cols) if col in g.cols]
+        d = np.zeros(m)
+        d[common] = g.x[[g.cols.index(f.cols[i]) for i in common]] - theta[common]
+        cov_model += np.outer(d, d) / len(admissible)
+    cov_cal = np.zeros((m, m))
+    for fj, var in gain_terms:
+        dx = (f.inv @ (f.aw @ (design.db_gain * fj).reshape(-1)))[:m]
+        cov_cal += var * np.outer(dx, dx)
+    cov = cov_stat + cov_model + cov_cal
+
+    params, full_cov, shift = finish(theta, cov, f.cols, physical, warnings)
+    residual_std = np.sqrt(f.var_j)
+    fit = Fit(params, full_cov, list(f.cols), cond_full, f.x[m:], residual_std, n * nv, shift, warnings,
+              residual=f.residual.reshape(n, nv))
+    table = [{"nuisance": candidate_name(*c), "cv_score": float(scores[c].sum() / len(rhs)),
+              "mass_kg": float(fits[c][0].x[0]), "admissible": c in admissible, "chosen": c == chosen}
+             for c in cands]
+    parts = {"least_squares": float(np.sqrt(cov_ls[0, 0])), "statistical": float(np.sqrt(cov_stat[0, 0])),
+             "model": float(np.sqrt(cov_model[0, 0])), "calibration": float(np.sqrt(cov_cal[0, 0]))}
+    return fit, Choice(candidate_name(*chosen), table, parts)
+
+
+__all__ = ["CANDIDATES", "Choice", "N_BLOCKS", "NUISANCE", "block_fit", "candidate_name", "fit_difference",
+           "inflate", "jackknife_cov"]

@@ -1,0 +1,107 @@
+"""`calibrate`: gain scales from one or more reference-mass pairs, the nuisance terms chosen
+by block cross-validation, and a leave-one-out check when several pairs are given."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification.calibration import Calibration, fit_scales
+from payloadid.identification.choice import CANDIDATES, NUISANCE, candidate_name
+from payloadid.identification.design import as_spec, difference_design, dynamics_for
+from payloadid.identification.solve import FULL, MASS_COM
+from payloadid.identification.ts import TorqueSolution
+from payloadid.recording.record import Recording  # noqa: F401 (the runs' type)
+from payloadid.signal.prepare import SignalConfig, prepare_pair
+
+# Spread of the gain ratios between joints that a robot's drive figures leave open: the
+# published torque constants and gear ratios of catalog robots, and a wider one where the
+# figures are estimates (approximate specs, URDF robots).
+RATIO_PRIOR = {"published": 0.10, "approximate": 0.25}
+
+
+def _as_list(x):
+    return list(x) if isinstance(x, (list, tuple)) else [x]
+
+
+def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None, inertia: str = "mass_com",
+              per_joint_tol: float = 0.02, tracking_correction: bool = True, sources: dict | None = None,
+              nuisance: str = "auto", ratio_prior: float | None = None, leave_one_out: bool = True) -> Calibration:
+    """Gain correction from reference pairs carrying known masses (kg): unloaded, loaded and
+    mass each one value or lists of equal length (one pair per entry, e.g. several masses or
+    days). inertia: the reference bodies' parameters besides the mass: 'mass_com' (a compact
+    reference), 'full', or 'point' (a point mass at the flange origin)."""
+    us, ls, ms = _as_list(unloaded), _as_list(loaded), [float(m) for m in _as_list(mass)]
+    if not (len(us) == len(ls) == len(ms)) or not us:
+        raise PayloadIDError(f"calibrate needs one unloaded run, one loaded run and one mass per pair; got "
+                             f"{len(us)}, {len(ls)} and {len(ms)}.")
+    if not all(m > 0 for m in ms):
+        raise PayloadIDError(f"every reference mass must be positive, got {ms} kg.")
+    if inertia not in ("mass_com", "full", "point"):
+        raise PayloadIDError(f"calibration inertia must be 'mass_com', 'full' or 'point', not {inertia!r}.")
+    if nuisance not in NUISANCE:
+        raise PayloadIDError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
+    spec = as_spec(robot)
+    prior = ratio_prior if ratio_prior is not None else RATIO_PRIOR["approximate" if spec.approximate else "published"]
+    if not prior > 0:
+        raise PayloadIDError(f"ratio_prior must be positive, got {prior}.")
+    cfg = signal or SignalConfig()
+    k_nom = spec.torque_per_amp()
+    dyn = dynamics_for(spec)
+    designs, notes = [], []
+    for u_rec, l_rec in zip(us, ls):
+        u, lo, info = prepare_pair(u_rec, l_rec, cfg)
+        designs.append(difference_design(dyn, u, lo, k_nom, tracking_correction))
+        notes.append(f"{u_rec.meta.get('source', 'unloaded')} / {l_rec.meta.get('source', 'loaded')}: aligned with a "
+                     f"lag of {info['lag_s']:.3f} s, position RMS {info['position_rms_rad']:.2g} rad")
+    cols = {"full": FULL, "mass_com": MASS_COM, "point": [0]}[inertia]
+    cands = NUISANCE[nuisance] or CANDIDATES
+    fits = {}
+    for offset, load in sorted(cands, key=lambda c: c[1]):
+        thetas = None
+        if load:  # the torque-dependent columns are built for the body found without them
+            if (offset, False) not in fits:
+                fits[(offset, False)] = fit_scales(designs, ms, cols, offset, False, prior)
+            thetas = fits[(offset, False)].thetas
+        fits[(offset, load)] = fit_scales(designs, ms, cols, offset, load, prior, thetas)
+    best = min(cands, key=lambda c: fits[c].cv.sum())
+    se = {c: float(np.std(fits[c].cv - fits[best].cv, ddof=1) * np.sqrt(len(fits[c].cv))) for c in cands}
+    chosen = next(c for c in cands if fits[c].cv.sum() <= fits[best].cv.sum() + se[c])
+    f = fits[chosen]
+    std = np.sqrt(np.diag(f.cov))
+    keep = std < per_joint_tol * f.scales
+    weak = [str(j + 1) for j in np.flatnonzero(~keep)]
+    if weak:
+        notes.append(f"joints {', '.join(weak)}: this data does not determine their scale to {per_joint_tol:.0%}; "
+                     f"the prior (gain ratios within {prior:.0%} of the common scale) holds them, and their "
+                     "uncertainty is carried into every result")
+    name = candidate_name(*chosen)
+    notes.append("nuisance terms chosen by block cross-validation: " + ", ".join(
+        f"{candidate_name(*c)} {fits[c].cv.sum():.4g}" for c in cands) + f"; chosen {name}")
+    cal = Calibration(
+        robot=spec.name, scales=[float(x) for x in f.scales], scale_std=[float(x) for x in std],
+        per_joint=[bool(x) for x in keep], common_scale=f.common, common_scale_std=f.common_std,
+        reference_mass=ms[0], nominal_torque_per_amp=[float(x) for x in k_nom], data_sha256=dict(sources or {}),
+        notes=notes, method=f"reference-mass ({inertia}, {len(ms)} pair{'s' if len(ms) > 1 else ''})",
+        scale_cov=[[float(x) for x in row] for row in f.cov], nuisance=name, ratio_prior=prior,
+        reference_masses=ms, signal=cfg.to_dict())
+    if leave_one_out and len(ms) > 1:
+        cal.leave_one_out = _leave_one_out(spec, us, ls, ms, cfg, inertia, per_joint_tol, tracking_correction,
+                                           name, prior)
+    return cal
+
+
+def _leave_one_out(spec, us, ls, ms, cfg, inertia, tol, tracking, nuisance, prior) -> list[dict]:
+    """Each pair identified by TS with the calibration made from the others."""
+    out = []
+    for p in range(len(ms)):
+        rest = [i for i in range(len(ms)) if i != p]
+        cal = calibrate(spec, [us[i] for i in rest], [ls[i] for i in rest], [ms[i] for i in rest], cfg, inertia, tol,
+                        tracking, nuisance=nuisance, ratio_prior=prior, leave_one_out=False)
+        est = TorqueSolution(spec, signal=cfg, calibration=cal, tracking_correction=tracking).fit(ls[p], us[p])
+        out.append({"pair": p, "mass_kg": ms[p], "estimate_kg": est.mass_, "std_kg": est.mass_std_,
+                    "error_kg": est.mass_ - ms[p]})
+    return out
+
+
+__all__ = ["RATIO_PRIOR", "Recording", "calibrate"]
