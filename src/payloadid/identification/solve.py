@@ -128,51 +128,5 @@ def finish(theta, cov_t, cols, physical: bool, warnings: list[str]):
     return params, full_cov, shift
 
 
-def _per_joint_var(res, joint, nv, scale):
-    return np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * scale, 1e-30)
-
-
-def solve_payload(y_pay: np.ndarray, y_nuis: np.ndarray, b: np.ndarray, *, inertia: str = "auto",
-                  weighting: str = "wls", physical: bool = True, cond_limit: float = 300.0,
-                  b_uncertainty=()) -> Fit:
-    """y_pay (N, nv, 10), y_nuis (N, nv, k), b (N, nv): solve b = y_pay theta + y_nuis phi.
-
-    weighting 'ols' weights every row alike (its covariance is the sandwich form with each
-    joint's residual variance); 'wls' re-solves with weights 1 / sigma_j^2 from the OLS
-    residuals, the efficient estimate when joints differ in noise.
-    b_uncertainty: (db (N, nv), variance) pairs, independent errors of the right-hand side
-    such as calibrated gain scales (b + e * db, e of that variance); their effect on the
-    estimate is added to its covariance.
-    """
-    n, nv, _ = y_pay.shape
-    k = y_nuis.shape[-1]
-    a_full = np.concatenate([y_pay, y_nuis], axis=-1).reshape(n * nv, 10 + k)
-    rhs = b.reshape(-1)
-    joint = np.tile(np.arange(nv), n)
-    cond_full = equilibrated_cond(a_full)
-    warnings: list[str] = []
-
-    def solve(cols):
-        a = a_full[:, cols + list(range(10, 10 + k))]
-        dof = max(n * nv - a.shape[1], 1)
-        x, inv, res = _lstsq(a, rhs, np.ones(n * nv))
-        var_j = _per_joint_var(res, joint, nv, n * nv / dof)
-        if weighting == "wls":
-            w = 1.0 / var_j[joint]
-            x, inv, res = _lstsq(a, rhs, w)
-            var_j = _per_joint_var(res, joint, nv, n * nv / dof)
-            cov = inv * float(np.sum(res**2 * w) / dof)
-        else:  # sandwich covariance: OLS weights all joints alike, their noise is not alike
-            w = np.ones(n * nv)
-            cov = inv @ ((a * var_j[joint][:, None]).T @ a) @ inv
-        cov = add_known_errors(cov, inv, (a * w[:, None]).T, [(db.reshape(-1), var) for db, var in b_uncertainty])
-        return x, cov, var_j
-
-    cols, (x, cov, var_j) = choose_and_solve(solve, cond_full, inertia, cond_limit, warnings)
-    m = len(cols)
-    params, full_cov, shift = finish(x[:m], cov[:m, :m], cols, physical, warnings)
-    return Fit(params, full_cov, list(cols), cond_full, x[m:], np.sqrt(var_j), n * nv, shift, warnings)
-
-
 __all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "add_known_errors", "choose_and_solve", "choose_columns",
-           "equilibrated_cond", "finish", "inertia_resolved", "solve_payload"]
+           "equilibrated_cond", "finish", "inertia_resolved"]

@@ -42,10 +42,24 @@ def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> 
     return spec.torque_per_amp()
 
 
-def recording_warnings(*recs: Recording) -> list[str]:
+def recording_warnings(spec, *recs: Recording) -> list[str]:
+    """Reader problems, interpolated gaps, and motion the robot cannot make (a recording of
+    another robot than the one named)."""
     out = []
+    lim = spec.limits()
     for r in recs:
         src = r.meta.get("source", "a recording")
+        q, qd = r.signals.get("q"), r.signals.get("qd")
+        if q is not None and q.shape[1] == spec.dof:
+            over = np.maximum(lim["lower"] - q.min(0), q.max(0) - lim["upper"])
+            fast = np.abs(qd).max(0) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
+            bad = [j for j in range(spec.dof) if over[j] > 0.05 or fast[j] > 1.2]
+            if bad:
+                j = bad[0]
+                why = (f"{over[j]:.2f} rad beyond its position range" if over[j] > 0.05
+                       else f"{fast[j]:.1f} x its velocity limit")
+                out.append(f"{src} moves joint {j + 1} {why} on {spec.name}: is it a recording of this robot "
+                           "(--robot)?")
         if r.problems:
             out.append(f"{src}: {len(r.problems)} reader problem(s), first: {r.problems[0]}")
         dt = np.diff(r.t)
@@ -69,7 +83,7 @@ class ClassicalEstimator(PayloadEstimator):
         if self.needs_unloaded and unloaded is None:
             raise PayloadIDError(f"{type(self).__name__} needs an unloaded run of the same trajectory.")
         spec = as_spec(self.robot)
-        warnings = recording_warnings(*(r for r in (unloaded, loaded) if r is not None))
+        warnings = recording_warnings(spec, *(r for r in (unloaded, loaded) if r is not None))
         cal = load_calibration(self.calibration)  # read once: gains and error terms come from it
         gains = resolve_gains(spec, self.gains, cal, warnings)
         return spec, warnings, gains, cal, (cal.scale_terms() if cal is not None else [])
@@ -127,9 +141,11 @@ class TorqueSolution(ClassicalEstimator):
 
 
 # Share of the torque difference's variance the model may leave unexplained before TS warns.
-# On the matching pairs of the model-mismatch suite it leaves at most 0.9 % (median 0.03 %;
-# benchmarks/bench_robust.py prints it); a UR log identified as a KUKA KR20 leaves 6-7 %.
-POOR_FIT = 0.03
+# It is large where the payload's torque is small against friction and noise: on the matching
+# pairs of the model-mismatch suite up to 18 % (0.7 kg on a GP7 with asymmetric friction;
+# median 0.05 %, benchmarks/bench_robust.py prints it), so this catches only gross mismatch.
+# A recording from another robot is caught by its joint ranges (recording_warnings).
+POOR_FIT = 0.30
 
 
 def goodness(residual_std, b, gains, *motions) -> dict:
