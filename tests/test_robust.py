@@ -206,3 +206,15 @@ def test_a_log_with_too_little_good_data_fails_saying_how_much(ur10e_data, tmp_p
 
     with pytest.raises(PayloadIDError, match=r"35 of 40 rows are unusable and only 5 good rows remain"):
         read_recording(bad, format="ur31")
+
+
+def test_a_recording_the_named_robot_cannot_make_is_warned(ur5_traj):
+    from payloadid.identification.ts import recording_warnings
+    from payloadid.recording import Recording
+
+    spec, traj = ur5_traj
+    rec = Twin(spec, TwinConfig.ideal(), seed=0).run(traj, None, run=0)
+    assert recording_warnings(spec, rec) == []
+    fast = Recording(rec.t, dict(rec.signals, qd=rec["qd"] * 10), dict(rec.meta))
+    w = recording_warnings(spec, fast)
+    assert len(w) == 1 and "x its velocity limit" in w[0] and "(--robot)" in w[0]

@@ -344,7 +344,8 @@ def calibrate(
     stop: Optional[float] = typer.Option(None, help="use the unloaded runs up to this time (s, their own clock)"),
     per_joint_tol: float = typer.Option(0.02, help="a joint's scale counts as determined by the data when its "
                                                    "relative std is below this"),
-    inertia: str = typer.Option("mass_com", help="reference body: mass_com | full | point (mass at the flange)"),
+    inertia: str = typer.Option("mass_com", help="reference body: auto or mass_com (mass and COM; a reference is "
+                                                 "compact) | full | point (mass at the flange origin)"),
     nuisance: str = typer.Option("auto", help="auto (chosen by cross-validation) | none | load | offset | offset+load"),
     drive: Optional[Path] = DRIVE_OPTION,
 ):
@@ -369,7 +370,7 @@ def calibrate(
     hashes = {f"{role}{k if len(mass) > 1 else ''}": file_sha256(p) for k, (pu, pl) in enumerate(zip(unloaded, loaded))
               for role, p in (("unloaded", pu), ("loaded", pl))}
     cal = run_calibration(spec, us, ls, list(mass), sig, per_joint_tol=per_joint_tol, sources=hashes,
-                          inertia=inertia, nuisance=nuisance)
+                          inertia="mass_com" if inertia == "auto" else inertia, nuisance=nuisance)
     cal.write(out)
     table = Table(title=f"gain calibration, {spec.name}, reference {', '.join(f'{m:g}' for m in mass)} kg")
     for col in ("joint", "nominal N.m/A", "scale", "std", "determined by", "calibrated N.m/A"):
