@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.choice import inflate
+from payloadid.identification.choice import inflate, solve_normal
 from payloadid.signal.prepare import SignalConfig
 
 CALIBRATION_SCHEMA = 2
@@ -211,7 +211,7 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         pr, pj = prior(x)
         g_mat = sum((jac * w[:, None]).T @ jac for (_, jac), w in zip(data, weights)) + pj.T @ pj
         rhs = sum((jac * w[:, None]).T @ res for (res, jac), w in zip(data, weights)) + pj.T @ pr
-        step, inv = _solve_scaled(g_mat, rhs)
+        step, inv = solve_normal(g_mat, rhs)
         cost = lambda y: (sum(float(np.sum(w * res**2)) for (res, _), w in zip(rows(y), weights))  # noqa: E731
                           + float(np.sum(prior(y)[0] ** 2)))
         c0, t = cost(x), 1.0
@@ -228,7 +228,7 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
     data = rows(x)
     pr, pj = prior(x)
     g_mat = sum((jac * w[:, None]).T @ jac for (_, jac), w in zip(data, weights)) + pj.T @ pj
-    _, inv = _solve_scaled(g_mat, np.zeros(npar))
+    _, inv = solve_normal(g_mat, np.zeros(npar))
     n_rows = sum(len(q[0]) for q in per)
     chi2 = sum(float(np.sum(w * res**2)) for (res, _), w in zip(data, weights)) / max(n_rows - npar, 1)
     cov = inv * max(chi2, 1.0)
@@ -244,7 +244,7 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
             gk += (jac[m] * w[m, None]).T @ jac[m]
             rk += (jac[m] * w[m, None]).T @ res[m]
             parts.append((res[m], jac[m], w[m]))
-        delta, _ = _solve_scaled(g_mat - gk, -rk)  # the full fit's gradient is zero: drop block i's part
+        delta, _ = solve_normal(g_mat - gk, -rk)  # the full fit's gradient is zero: drop block i's part
         cv[i] = sum(float(np.sum(w * (res - jac @ delta) ** 2)) for res, jac, w in parts)
         jack[i] = x[:nv + 1] + delta[:nv + 1]
     cov_u = inflate(cov[:nv + 1, :nv + 1], (k - 1) * np.cov(jack.T, bias=True))
@@ -259,10 +259,3 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
     var_j = [np.array([np.mean(res[q[4] == j] ** 2) for j in range(nv)]) for (res, _), q in zip(data, per)]
     return ScaleFit(scales[:nv], cov_s[:nv, :nv], float(scales[nv]), float(np.sqrt(cov_s[nv, nv])), cv, thetas_out,
                     var_j)
-
-
-def _solve_scaled(g, r):
-    d = np.sqrt(np.clip(np.diag(g), 0, None))
-    d[d == 0] = 1.0
-    inv = np.linalg.pinv(g / np.outer(d, d), hermitian=True) / np.outer(d, d)
-    return inv @ r, inv

@@ -37,7 +37,7 @@ def candidate_name(offset: bool, load: bool) -> str:
     return "+".join(n for n, on in (("offset", offset), ("load", load)) if on) or "none"
 
 
-def _solve(g, r):
+def solve_normal(g, r):
     """x = G^-1 r and G^-1 for a symmetric positive semi-definite G, column-equilibrated
     (Cholesky; the pseudo-inverse where G is singular, e.g. a joint that never moves)."""
     d = np.sqrt(np.clip(np.diag(g), 0, None))
@@ -80,7 +80,7 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
     gk = np.stack([aw[s].T @ a[s] for s in sl])
     rk = np.stack([aw[s].T @ b[s] for s in sl])
     g, r = gk.sum(0), rk.sum(0)
-    x, inv = _solve(g, r)
+    x, inv = solve_normal(g, r)
     res = b - a @ x
     dof = max(len(b) - a.shape[1], 1)
     var_j = np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * len(b) / dof, 1e-30)
@@ -90,7 +90,7 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
         cov = inv @ ((aw * var_j[joint][:, None]).T @ aw) @ inv
     cv, jack = np.zeros(k), np.zeros((k, a.shape[1]))
     for i, m in enumerate(sl if folds else []):
-        xi, _ = _solve(g - gk[i], r - rk[i])
+        xi, _ = solve_normal(g - gk[i], r - rk[i])
         cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ xi) ** 2))
         jack[i] = xi
     return BlockFit(list(cols), x, cov, inv, aw.T, res, var_j, cv, jack, equilibrated_cond(a))
@@ -210,4 +210,4 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
 
 
 __all__ = ["CANDIDATES", "Choice", "N_BLOCKS", "NUISANCE", "block_fit", "candidate_name", "fit_difference",
-           "inflate", "jackknife_cov"]
+           "inflate", "jackknife_cov", "solve_normal"]
