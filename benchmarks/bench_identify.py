@@ -48,7 +48,9 @@ def ideal_table(folder):
     for m in sorted(ds.index["mass"].dropna().unique()):
         lo = pick(ds, m, 1)
         truth = lo.meta["payload"]
-        for est in (TorqueSolution(spec), GlobalParameters(spec, reference=true_spec(spec, u)), ParameterDifference(spec)):
+        exact = spec.torque_per_amp()  # the ideal twin's drive is the nominal one
+        for est in (TorqueSolution(spec, gains=exact), GlobalParameters(spec, reference=true_spec(spec, u), gains=exact),
+                    ParameterDifference(spec, gains=exact)):
             est.fit(lo, u)
             w = worst[est.method]
             w[0] = max(w[0], abs(est.mass_ - truth["mass"]))

@@ -55,7 +55,9 @@ def test_every_method_recovers_the_payload_on_the_ideal_twin(ideal_seed2):
     for m in loads:
         rec = pick(ideal_seed2, m, 1)
         truth = rec.meta["payload"]
-        for est in (TorqueSolution(spec), ParameterDifference(spec), GlobalParameters(spec, reference=reference)):
+        exact = spec.torque_per_amp()  # the ideal twin's drive is the nominal one
+        for est in (TorqueSolution(spec, gains=exact), ParameterDifference(spec, gains=exact),
+                    GlobalParameters(spec, reference=reference, gains=exact)):
             est.fit(rec, unloaded)
             assert abs(est.mass_ - truth["mass"]) < 1e-4, (est.method, m, est.mass_)  # 0.1 g
             assert np.max(np.abs(est.com_ - truth["com"])) < 1e-4, (est.method, m, est.com_)  # 0.1 mm
@@ -109,7 +111,7 @@ def test_standard_error_matches_the_scatter_and_approaches_the_cramer_rao_bound(
     for seed in range(4):
         twin = Twin(spec, cfg, seed=seed)
         u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
-        est = TorqueSolution(spec).fit(lo, u)
+        est = TorqueSolution(spec, gains=spec.torque_per_amp()).fit(lo, u)  # the ideal twin's drive is exact
         errs.append(est.mass_ - 2.0)
         stds.append(est.mass_std_)
     bound = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp(), unloaded=u)[0, 0])
@@ -124,8 +126,9 @@ def test_wls_beats_ols_when_joints_have_different_noise():
     traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5)).trajectory
     twin = Twin(spec, TwinConfig.ideal().with_(current_noise=0.05), seed=1)
     u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
-    ols = TorqueSolution(spec, weighting="ols").fit(lo, u)
-    wls = TorqueSolution(spec, weighting="wls").fit(lo, u)
+    exact = spec.torque_per_amp()  # the ideal twin's drive: no gain uncertainty in the comparison
+    ols = TorqueSolution(spec, weighting="ols", gains=exact).fit(lo, u)
+    wls = TorqueSolution(spec, weighting="wls", gains=exact).fit(lo, u)
     assert ols.mass_ != wls.mass_
     assert wls.mass_std_ < 0.9 * ols.mass_std_  # 15 g against 19 g here
     assert abs(wls.mass_ - 2.0) < 4 * wls.mass_std_
@@ -207,7 +210,7 @@ def test_calibration_uncertainty_enters_the_standard_error(cls, ideal_seed2):
     n = spec.dof
     cal = Calibration("ur5", [1.0] * n, [0.01] * n, [False] * n, 1.0, 0.01, 1.0,
                       nominal_torque_per_amp=list(spec.torque_per_amp()))
-    bare = cls(spec, inertia="mass_com").fit(rec, u)
+    bare = cls(spec, inertia="mass_com", gains=spec.torque_per_amp()).fit(rec, u)  # exact gains: no gain term
     with_cal = cls(spec, inertia="mass_com", calibration=cal).fit(rec, u)
     assert with_cal.mass_ == pytest.approx(bare.mass_, abs=1e-9)
     expected = np.hypot(bare.mass_std_, 0.01 * bare.mass_)
@@ -244,7 +247,9 @@ def test_real_ur10e_cross_validation(ur10e_data):
         for cls in (TorqueSolution, ParameterDifference):
             est = cls("ur10e", calibration=cal).fit(halves[b][1], halves[b][0])
             assert abs(est.mass_ / 2.805 - 1) < 0.02, (cls.method, a, est.mass_)
-            assert est.physical_
+            assert abs(est.mass_ - 2.805) <= 2 * est.mass_std_  # the stated std covers the error
+            # a fit far from any rigid body is reported as it is, and says so
+            assert est.physical_ or any("reported unprojected" in w for w in est.warnings_)
         # PD needs no common trajectory: an unloaded run of another day and excitation
         other = read_recording(ur10e_data / "ur-20_02_12-50sec_12harm.csv")
         est = ParameterDifference("ur10e", calibration=cal).fit(halves[b][1], other)

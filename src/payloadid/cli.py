@@ -296,15 +296,15 @@ def _read_run(spec, path: Path, format: Optional[str], mapping: Optional[dict], 
     return cut(rec, start, stop) if start is not None or stop is not None else rec
 
 
-def _loaded_files(paths: list[Path]) -> list[Path]:
-    """--loaded given once or more; a folder stands for the recordings in it."""
+def _loaded_files(paths: list[Path], unloaded: Path) -> list[Path]:
+    """--loaded given once or more; a folder stands for the recordings in it (but the unloaded run)."""
     from payloadid.recording.dataset import INDEX
 
     out = []
     for p in paths:
         if p.is_dir():
             files = sorted(f for f in p.iterdir() if f.is_file() and f.name != INDEX
-                           and f.suffix.lower() in (".csv", ".parquet", ".txt"))
+                           and f.suffix.lower() in (".csv", ".parquet", ".txt") and f.resolve() != unloaded.resolve())
             if not files:
                 raise PayloadIDError(f"--loaded folder {p} holds no .csv or .parquet recordings.")
             out += files
@@ -448,7 +448,7 @@ def identify(
             g = [float(x) for x in gains.split(",")]
         except ValueError:
             raise PayloadIDError(f"--gains {gains!r}: expected {spec.dof} comma-separated numbers.") from None
-    files = _loaded_files(loaded)
+    files = _loaded_files(loaded, unloaded)
     u = _read_run(spec, unloaded, format, mapping, start, stop)
     used = set(cal.data_sha256.values()) if cal is not None else set()
     u_hash = file_sha256(unloaded) if used else None

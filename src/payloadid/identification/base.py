@@ -115,4 +115,5 @@ class PayloadEstimator:
             "condition_number": self.fit_.cond_full,
             "residual_std_nm": f(self.fit_.residual_std),
             "warnings": list(self.warnings_),
+            **({"goodness_of_fit": self.goodness_} if hasattr(self, "goodness_") else {}),
         }

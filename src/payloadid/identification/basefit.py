@@ -80,14 +80,14 @@ def payload_from_delta(spec: RobotSpec, delta: np.ndarray, cov: np.ndarray, *, i
         a = a_full[:, cols]
         # the solve's covariance from the delta's own (sandwich; equals inv when cov_weight is cov)
         cov_x = inv @ a.T @ (wh @ c_true @ wh.T) @ a @ inv
-        cov_x = cov_x * max(1.0, chi2)  # inflate when the change is not payload-shaped
-        cov_x = add_known_errors(cov_x, inv, a_full[:, cols].T, [(wh @ dd[rows], var) for dd, var in delta_uncertainty])
-        return x, cov_x, chi2
+        cov_s = cov_x * max(1.0, chi2)  # inflate when the change is not payload-shaped
+        cov_x = add_known_errors(cov_s, inv, a_full[:, cols].T, [(wh @ dd[rows], var) for dd, var in delta_uncertainty])
+        return x, cov_s, chi2, cov_x  # the Wald test of the inertia sees the data's own covariance
 
-    cols, (x, cov_t, chi2) = choose_and_solve(solve, cond_full, inertia, cond_limit, warnings)
+    cols, (x, cov_s, chi2, cov_t) = choose_and_solve(solve, cond_full, inertia, cond_limit, warnings)
     if chi2 > 4.0 and np.sqrt(cov_t[0, 0]) > 0.005 * abs(x[0]):
         warnings.append(f"the change of base parameters is not explained by a payload alone (chi-square per degree "
                         f"of freedom {chi2:.1f}); the arm's own model changed between the runs.")
-    params, full_cov, shift = finish(x, cov_t, cols, physical, warnings)
+    params, full_cov, shift = finish(x, cov_t, cols, physical, warnings, metric=cov_s)
     rs = np.zeros(0) if residual_std is None else np.asarray(residual_std)
     return Fit(params, full_cov, list(cols), cond_full, np.zeros(0), rs, len(b), shift, warnings)

@@ -30,6 +30,23 @@ from payloadid.signal.prepare import SignalConfig
 
 CALIBRATION_SCHEMA = 2
 
+# How far a joint's torque per ampere may be from the robot's drive figures: the published
+# torque constants and gear ratios of catalog robots, and a wider spread where the figures
+# are estimates (approximate specs, URDF robots). The calibration's prior on gain ratios, and
+# the uncertainty of the nominal gains when no calibration is given.
+RATIO_PRIOR = {"published": 0.10, "approximate": 0.25}
+
+
+def drive_prior(spec) -> float:
+    return RATIO_PRIOR["approximate" if spec.approximate else "published"]
+
+
+def nominal_gain_terms(spec) -> list[tuple[np.ndarray, float]]:
+    """The nominal gains' errors as independent (f, variance) terms, one per joint, as
+    Calibration.scale_terms gives them for a calibration."""
+    var = drive_prior(spec) ** 2
+    return [(np.eye(spec.dof)[j], var) for j in range(spec.dof)]
+
 
 @dataclass
 class Calibration:

@@ -66,34 +66,59 @@ class BlockFit:
     var_j: np.ndarray  # (nv,) residual variance per joint
     cv: np.ndarray  # (K,) weighted squared prediction error of each held-out block
     jack: np.ndarray  # (K, p) delete-one-block estimates
-    cond: float
 
 
-def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True) -> BlockFit:
-    """Weighted least squares of b on a (rows weighted by w), with the held-out prediction
-    error of each time block (weighted by w_cv, the same for every candidate) and the
-    delete-one-block estimates."""
+def block_grams(a, b, w, blk):
+    """Per time block: (A_k^T W_k A_k, A_k^T W_k b_k) and the blocks' row slices."""
     k = int(blk.max()) + 1
     aw = a * w[:, None]
     edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
     sl = [slice(edges[i], edges[i + 1]) for i in range(k)]
-    gk = np.stack([aw[s].T @ a[s] for s in sl])
-    rk = np.stack([aw[s].T @ b[s] for s in sl])
+    return np.stack([aw[s].T @ a[s] for s in sl]), np.stack([aw[s].T @ b[s] for s in sl]), sl
+
+
+def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True, grams=None,
+              idx=None) -> BlockFit:
+    """Weighted least squares of b on a (rows weighted by w), with the held-out prediction
+    error of each time block (weighted by w_cv, the same for every candidate) and the
+    delete-one-block estimates. grams: block_grams of a (all its columns), to fit only the
+    columns idx without recomputing them."""
+    if grams is None:
+        gk, rk, sl = block_grams(a, b, w, blk)
+    else:
+        gk, rk, sl = grams
+        if idx is not None:
+            gk, rk, a = gk[:, idx][:, :, idx], rk[:, idx], a[:, idx]
+    k = len(sl)
+    aw = a * w[:, None]
     g, r = gk.sum(0), rk.sum(0)
     x, inv = solve_normal(g, r)
     res = b - a @ x
     dof = max(len(b) - a.shape[1], 1)
-    var_j = np.maximum(np.array([np.mean(res[joint == j] ** 2) for j in range(nv)]) * len(b) / dof, 1e-30)
+    var_j = np.maximum(np.mean(res.reshape(-1, nv) ** 2, axis=0) * len(b) / dof, 1e-30)  # rows sample-major
     if weighting == "wls":
         cov = inv * float(np.sum(res**2 * w) / dof)
     else:  # sandwich: the rows are weighted alike, their noise is not alike
         cov = inv @ ((aw * var_j[joint][:, None]).T @ aw) @ inv
     cv, jack = np.zeros(k), np.zeros((k, a.shape[1]))
     for i, m in enumerate(sl if folds else []):
-        xi, _ = solve_normal(g - gk[i], r - rk[i])
+        xi = _solve_only(g - gk[i], r - rk[i])
         cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ xi) ** 2))
         jack[i] = xi
-    return BlockFit(list(cols), x, cov, inv, aw.T, res, var_j, cv, jack, equilibrated_cond(a))
+    return BlockFit(list(cols), x, cov, inv, aw.T, res, var_j, cv, jack)
+
+
+def _solve_only(g, r):
+    """G^-1 r without the inverse (the folds need only the estimate)."""
+    d = np.sqrt(np.clip(np.diag(g), 0, None))
+    d[d == 0] = 1.0
+    try:
+        x = np.linalg.solve(g / np.outer(d, d), r / d) / d
+        if np.all(np.isfinite(x)):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return solve_normal(g, r)[0]
 
 
 def jackknife_cov(jack: np.ndarray) -> np.ndarray:
@@ -151,10 +176,11 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         cols = choose_columns(cond_full, inertia, cond_limit, wl)
         nn = y_n.shape[-1]
         sel = lambda c: list(c) + list(range(10, 10 + nn))  # noqa: E731
-        f = block_fit(a_full[:, sel(cols)], rhs, w, w_cv, blk, joint, nv, cols, weighting)
+        grams = block_grams(a_full, rhs, w, blk)
+        f = block_fit(a_full, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=sel(cols))
         if inertia == "auto" and cols is FULL and not inertia_resolved(f.x, f.cov, wl):
             cols = MASS_COM
-            f = block_fit(a_full[:, sel(cols)], rhs, w, w_cv, blk, joint, nv, cols, weighting)
+            f = block_fit(a_full, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=sel(cols))
         return f, cond_full, wl
 
     fits = {}
@@ -197,7 +223,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         cov_cal += var * np.outer(dx, dx)
     cov = cov_stat + cov_model + cov_cal
 
-    params, full_cov, shift = finish(theta, cov, f.cols, physical, warnings)
+    params, full_cov, shift = finish(theta, cov, f.cols, physical, warnings, metric=cov_stat + cov_model)
     residual_std = np.sqrt(f.var_j)
     fit = Fit(params, full_cov, list(f.cols), cond_full, f.x[m:], residual_std, n * nv, shift, warnings,
               residual=f.residual.reshape(n, nv))

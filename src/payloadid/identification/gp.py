@@ -11,7 +11,7 @@ import numpy as np
 from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
 from payloadid.identification.design import base_for, reference_vector
-from payloadid.identification.ts import ClassicalEstimator
+from payloadid.identification.ts import ClassicalEstimator, goodness
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import SignalConfig, prepare
@@ -64,6 +64,7 @@ class GlobalParameters(ClassicalEstimator):
                                  physical=self.physical, cond_limit=self.cond_limit,
                                  residual_std=fit_l.residual_std, delta_uncertainty=dd)
         self.gains_, self.base_fit_ = gains, fit_l
+        self.goodness_ = goodness(fit_l.residual_std, lo.torque(gains), gains, lo)  # the loaded run's whole-arm fit
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0
         return self

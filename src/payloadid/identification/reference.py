@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.calibration import Calibration, fit_scales
+from payloadid.identification.calibration import RATIO_PRIOR, Calibration, drive_prior, fit_scales
 from payloadid.identification.choice import CANDIDATES, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
 from payloadid.identification.solve import FULL, MASS_COM
@@ -14,10 +14,6 @@ from payloadid.identification.ts import TorqueSolution
 from payloadid.recording.record import Recording  # noqa: F401 (the runs' type)
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
-# Spread of the gain ratios between joints that a robot's drive figures leave open: the
-# published torque constants and gear ratios of catalog robots, and a wider one where the
-# figures are estimates (approximate specs, URDF robots).
-RATIO_PRIOR = {"published": 0.10, "approximate": 0.25}
 
 
 def _as_list(x):
@@ -42,7 +38,7 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
     if nuisance not in NUISANCE:
         raise PayloadIDError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
     spec = as_spec(robot)
-    prior = ratio_prior if ratio_prior is not None else RATIO_PRIOR["approximate" if spec.approximate else "published"]
+    prior = ratio_prior if ratio_prior is not None else drive_prior(spec)
     if not prior > 0:
         raise PayloadIDError(f"ratio_prior must be positive, got {prior}.")
     cfg = signal or SignalConfig()

@@ -110,11 +110,13 @@ def add_known_errors(cov, inv, at_w, terms):
     return cov
 
 
-def finish(theta, cov_t, cols, physical: bool, warnings: list[str]):
-    """Physical projection (full payload only) and the 10-wide arrays with NaN where unknown."""
+def finish(theta, cov_t, cols, physical: bool, warnings: list[str], metric=None):
+    """Physical projection (full payload only) and the 10-wide arrays with NaN where unknown.
+    metric: the covariance whose inverse measures the projection (default cov_t): the data's
+    own, without shared gain errors, which would let the projection move the mass freely."""
     shift = 0.0
     if physical and len(cols) == 10 and theta[0] > 0:
-        proj, shift = nearest_physical(theta, np.linalg.pinv(cov_t))
+        proj, shift = nearest_physical(theta, np.linalg.pinv(cov_t if metric is None else metric))
         if shift <= PROJECT_LIMIT:  # nearly consistent: the projection is within the noise
             theta = proj
         else:  # a projection this far would move the mass and COM by several sigma: report the fit as it is

@@ -9,7 +9,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import PayloadEstimator
-from payloadid.identification.calibration import Calibration
+from payloadid.identification.calibration import Calibration, drive_prior, nominal_gain_terms
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
 from payloadid.identification.choice import NUISANCE, fit_difference
 from payloadid.identification.solve import equilibrated_cond
@@ -37,7 +37,8 @@ def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> 
                         f"drive figures: placeholders of {spec.torque_per_amp()[0]:.3g} N.m/A); give the real ones "
                         "(--drive FILE) or calibrate with a reference mass (payloadid calibrate).")
     else:
-        warnings.append("torque per ampere is the catalog's nominal value; calibrate with a reference mass "
+        warnings.append(f"torque per ampere is the catalog's nominal value (taken as known to "
+                        f"{drive_prior(spec):.0%} per joint in the std); calibrate with a reference mass "
                         "(payloadid calibrate) for an accurate mass.")
     return spec.torque_per_amp()
 
@@ -86,7 +87,13 @@ class ClassicalEstimator(PayloadEstimator):
         warnings = recording_warnings(spec, *(r for r in (unloaded, loaded) if r is not None))
         cal = load_calibration(self.calibration)  # read once: gains and error terms come from it
         gains = resolve_gains(spec, self.gains, cal, warnings)
-        return spec, warnings, gains, cal, (cal.scale_terms() if cal is not None else [])
+        if cal is not None:
+            terms = cal.scale_terms()
+        elif self.gains is None:  # the drive figures' own uncertainty: the std says what a calibration would fix
+            terms = nominal_gain_terms(spec)
+        else:  # gains the user gives are taken as exact
+            terms = []
+        return spec, warnings, gains, cal, terms
 
 
 class TorqueSolution(ClassicalEstimator):
@@ -136,7 +143,6 @@ class TorqueSolution(ClassicalEstimator):
         out = super().result()
         out["nuisance"] = {"chosen": self.choice_.chosen, "candidates": self.choice_.table}
         out["mass_std_parts_kg"] = self.choice_.std_parts
-        out["goodness_of_fit"] = self.goodness_
         return out
 
 
