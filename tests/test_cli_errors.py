@@ -50,6 +50,8 @@ def call(*args):
     (["identify", "--robot", "ur5", "--unloaded", "a", "--loaded", "b", "--start", "5", "--stop", "2"], 2,
      "--stop (2 s) must be after --start (5 s)"),
     (["identify", "--robot", "ur5", "--unloaded", "a", "--loaded", "b", "--map", "t"], 2, "is not signal=column"),
+    (["simulate", "seed2-ur5", "--box", "1,2"], 2, "expected six numbers"),
+    (["simulate", "seed2-ur5", "--margin", "-1"], 2, "--margin must be at least 0 m"),
 ])
 def test_usage_and_value_errors_exit_2_without_traceback(args, code, needle, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -57,6 +59,15 @@ def test_usage_and_value_errors_exit_2_without_traceback(args, code, needle, tmp
     assert rc == code, (args, rc, out, err)
     assert needle in out + err, (args, out, err)
     assert "Traceback" not in out + err
+
+
+def test_simulate_takes_a_workspace(tmp_path):
+    from payloadid.recording import Dataset
+
+    rc, out, err = call("simulate", "seed2-ur5", "--limit", "1", "--workers", "1", "--box",
+                        "-0.7,-0.7,0,0.7,0.7,1.2", "--out", str(tmp_path / "ds"))
+    assert rc == 0, err
+    assert len(Dataset(tmp_path / "ds")) == 1
 
 
 def test_version_and_protocol_list():

@@ -112,6 +112,31 @@ def _design(robot, harmonics, duration, periods, span, velocity_scale, seed, cri
     return spec, dyn, res, time.perf_counter() - t0
 
 
+FLOOR_OPTION = typer.Option(0.0, help="floor height in the base frame, m (default: the base plane)")
+NO_FLOOR_OPTION = typer.Option(False, "--no-floor", help="no floor (a ceiling- or wall-mounted arm)")
+BOX_OPTION = typer.Option(None, help="workspace box xmin,ymin,zmin,xmax,ymax,zmax in m, base frame")
+MARGIN_OPTION = typer.Option(0.05, help="clearance kept from the floor, the box and between links, m")
+SELF_OPTION = typer.Option(True, "--self-collision/--no-self-collision", help="keep links that are not neighbours apart")
+
+
+def _workspace(floor, no_floor, box, margin, self_collision):
+    """The workspace options of excite and simulate, checked."""
+    from payloadid.excitation import Workspace
+
+    in_range("--margin", margin, 0, 1, "m")
+    box_v = None
+    if box is not None:
+        try:
+            box_v = tuple(float(x) for x in box.split(","))
+        except ValueError:
+            raise PayloadIDError(f"--box {box!r}: expected six comma-separated numbers in m.") from None
+        if len(box_v) != 6:
+            raise PayloadIDError(f"--box {box!r}: expected six numbers xmin,ymin,zmin,xmax,ymax,zmax, got {len(box_v)}.")
+    if floor is not None:
+        in_range("--floor", floor, -10, 10, "m")
+    return Workspace(floor=None if no_floor else floor, box=box_v, margin=margin, self_collision=self_collision)
+
+
 @app.command()
 def excite(
     robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF file"),
@@ -129,17 +154,16 @@ def excite(
     urscript: Optional[Path] = typer.Option(None, help="write a URScript program here"),
     mode: str = typer.Option("servoj", help="URScript mode: servoj | movej"),
     save: Optional[Path] = typer.Option(None, help="write the Fourier coefficients as JSON"),
-    floor: Optional[float] = typer.Option(0.0, help="floor height in the base frame, m (default: the base plane)"),
-    no_floor: bool = typer.Option(False, "--no-floor", help="no floor (a ceiling- or wall-mounted arm)"),
-    box: Optional[str] = typer.Option(None, help="workspace box xmin,ymin,zmin,xmax,ymax,zmax in m, base frame"),
-    margin: float = typer.Option(0.05, help="clearance kept from the floor, the box and between links, m"),
-    self_collision: bool = typer.Option(True, "--self-collision/--no-self-collision",
-                                        help="keep links that are not neighbours apart"),
+    floor: Optional[float] = FLOOR_OPTION,
+    no_floor: bool = NO_FLOOR_OPTION,
+    box: Optional[str] = BOX_OPTION,
+    margin: float = MARGIN_OPTION,
+    self_collision: bool = SELF_OPTION,
     plot: Optional[Path] = typer.Option(None, help="draw the joint paths and the flange path (PNG)"),
 ):
     """Design an optimal Fourier excitation and export it. Every link stays above the floor,
     inside the box and clear of the others (capsule model), checked at 1 kHz."""
-    from payloadid.excitation import Workspace, check_limits, check_workspace, write_csv, write_urscript
+    from payloadid.excitation import check_limits, check_workspace, write_csv, write_urscript
 
     if mode not in ("servoj", "movej"):
         raise PayloadIDError(f"--mode must be 'servoj' or 'movej', got {mode!r}.")
@@ -149,20 +173,9 @@ def excite(
     in_range("--span", span, 0, 2 * np.pi, "rad", lo_open=True)
     in_range("--maxiter", maxiter, 1)
     in_range("--rate", rate, 0, 100000, "Hz", lo_open=True)
-    in_range("--margin", margin, 0, 1, "m")
     for path, what in ((csv, "--csv"), (urscript, "--urscript"), (save, "--save"), (plot, "--plot")):
         writable(path, what)
-    box_v = None
-    if box is not None:
-        try:
-            box_v = tuple(float(x) for x in box.split(","))
-        except ValueError:
-            raise PayloadIDError(f"--box {box!r}: expected six comma-separated numbers in m.") from None
-        if len(box_v) != 6:
-            raise PayloadIDError(f"--box {box!r}: expected six numbers xmin,ymin,zmin,xmax,ymax,zmax, got {len(box_v)}.")
-    if floor is not None:
-        in_range("--floor", floor, -10, 10, "m")
-    ws = Workspace(floor=None if no_floor else floor, box=box_v, margin=margin, self_collision=self_collision)
+    ws = _workspace(floor, no_floor, box, margin, self_collision)
     spec, dyn, res, secs = _design(robot, harmonics, duration, periods, span, velocity_scale, seed, criterion, maxiter,
                                    reciprocating, ws)
     problems = check_limits(spec, res.trajectory) + check_workspace(dyn, res.trajectory, ws)
@@ -541,6 +554,11 @@ def simulate(
     full: bool = typer.Option(False, help="the seeds' full sizes instead of the small defaults"),
     workers: int = typer.Option(0, help="processes (0: all cores)"),
     limit: Optional[int] = typer.Option(None, help="only the first N recordings (stress: the first N members)"),
+    floor: Optional[float] = FLOOR_OPTION,
+    no_floor: bool = NO_FLOOR_OPTION,
+    box: Optional[str] = BOX_OPTION,
+    margin: float = MARGIN_OPTION,
+    self_collision: bool = SELF_OPTION,
 ):
     """Make a dataset of twin recordings from a named protocol."""
     from rich.progress import Progress
@@ -572,13 +590,14 @@ def simulate(
     in_range("--limit", limit, 1)
     in_range("--workers", workers, 0, 1024)
     writable_folder(out, "--out")
+    ws = _workspace(floor, no_floor, box, margin, self_collision)
     proto = PROTOCOLS[protocol]
     cfg = load_config(config) if config else None
     n = len(protocol_runs(proto, full)[:limit])
     with Progress(console=console) as bar:
         task = bar.add_task(f"{protocol}: {n} recordings", total=n)
         rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
-                       progress=lambda k=1: bar.advance(task, k))
+                       progress=lambda k=1: bar.advance(task, k), workspace=ws)
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
 
 

@@ -131,8 +131,9 @@ def _worker(args):
 
 
 def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None, full: bool = False,
-             workers: int | None = None, progress=None, limit: int | None = None) -> list[dict]:
-    """Run every recording of the protocol into folder out (Parquet + index.parquet)."""
+             workers: int | None = None, progress=None, limit: int | None = None, workspace=None) -> list[dict]:
+    """Run every recording of the protocol into folder out (Parquet + index.parquet).
+    workspace: where the excitations may take the arm (default: above the base plane)."""
     from payloadid.dynamics.model import Dynamics
     from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.recording.dataset import write_index
@@ -146,7 +147,8 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     designed = {}
     for robot in proto.robots:
         for recip in sorted({sc.reciprocating for sc in proto.scenarios}):
-            ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed, reciprocating=recip)
+            ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed, reciprocating=recip,
+                                    **({} if workspace is None else {"workspace": workspace}))
             designed[robot, recip] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
     # Runs of one robot are numbered in time order so joints warm up across the dataset.
     counters: dict[str, int] = {}
