@@ -239,3 +239,26 @@ def test_commands_on_broken_files_exit_2(tmp_path_factory, rows, cmd):
     rc, out, err = call(*args)
     assert rc in (0, 2), (rc, err)
     assert "Traceback" not in out + err
+
+
+def test_cli_defaults_are_the_configs_defaults():
+    """No default copied by hand and drifted: the CLI's options against the dataclasses."""
+    import typer
+
+    from payloadid.cli import app
+    from payloadid.excitation import ExcitationConfig, Workspace
+    from payloadid.signal import SignalConfig
+
+    cmds = typer.main.get_command(app).commands
+    defaults = {name: {p.name: p.default for p in c.params} for name, c in cmds.items()}
+    ws, sig, ex = Workspace(), SignalConfig(), ExcitationConfig()
+    for cmd in ("excite", "simulate"):
+        assert defaults[cmd]["floor"] == ws.floor and defaults[cmd]["margin"] == ws.margin
+        assert defaults[cmd]["self_collision"] == ws.self_collision
+    for cmd in ("calibrate", "identify"):
+        d = defaults[cmd]
+        assert (d["filter"], d["cutoff"], d["trim"]) == (sig.filter, sig.cutoff, sig.trim)
+    e = defaults["excite"]
+    for k in ("harmonics", "duration", "periods", "span", "velocity_scale", "seed", "criterion", "maxiter",
+              "reciprocating"):
+        assert e[k] == getattr(ex, k), k
