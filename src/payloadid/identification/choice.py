@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from payloadid.identification.solve import (
-    FULL, MASS_COM, Fit, choose_columns, equilibrated_cond, finish, inertia_resolved,
+    FULL, MASS_COM, Fit, choose_columns, finish, gram_cond, inertia_resolved,
 )
 
 N_BLOCKS = 10
@@ -171,12 +171,12 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     def fit_one(offset, load, theta):
         y_n = design.nuisance(offset, load, theta)
         a_full = np.concatenate([design.y_pay, y_n], axis=-1).reshape(n * nv, -1)
-        cond_full = equilibrated_cond(a_full)
+        grams = block_grams(a_full, rhs, w, blk)
+        cond_full = gram_cond(grams[0].sum(0))  # of the weighted regressor: each joint counts by its noise
         wl: list[str] = []
         cols = choose_columns(cond_full, inertia, cond_limit, wl)
         nn = y_n.shape[-1]
         sel = lambda c: list(c) + list(range(10, 10 + nn))  # noqa: E731
-        grams = block_grams(a_full, rhs, w, blk)
         f = block_fit(a_full, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=sel(cols))
         if inertia == "auto" and cols is FULL and not inertia_resolved(f.x, f.cov, wl):
             cols = MASS_COM

@@ -40,7 +40,11 @@ class Fit:
 def equilibrated_cond(a: np.ndarray) -> float:
     """Condition number of a with its columns scaled to unit norm (unit-free); columns that
     are identically zero (e.g. friction of a joint that never moves) are left out."""
-    g = a.T @ a
+    return gram_cond(a.T @ a)
+
+
+def gram_cond(g: np.ndarray) -> float:
+    """equilibrated_cond of a regressor given its Gram matrix A^T W A."""
     d = np.sqrt(np.diag(g))
     live = d > 1e-12 * d.max()
     g, d = g[np.ix_(live, live)], d[live]
@@ -131,4 +135,4 @@ def finish(theta, cov_t, cols, physical: bool, warnings: list[str], metric=None)
 
 
 __all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "add_known_errors", "choose_and_solve", "choose_columns",
-           "equilibrated_cond", "finish", "inertia_resolved"]
+           "equilibrated_cond", "finish", "gram_cond", "inertia_resolved"]
