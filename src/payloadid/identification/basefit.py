@@ -7,9 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payloadid.identification.choice import N_BLOCKS, block_fit, inflate, jackknife_cov
+from payloadid.identification.choice import block_fit, inflate, jackknife_cov
 from payloadid.identification.design import base_design, payload_to_base, rigid_rows, torque_friction
-from payloadid.identification.solve import Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish
+from payloadid.identification.solve import (
+    Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish, time_blocks,
+)
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import Motion
 
@@ -43,8 +45,7 @@ def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", sca
     wt = 1.0 / var[joint] if weighting == "wls" else np.ones_like(tau)
     # the final solve with delete-one-time-block estimates: the stated covariance is raised to
     # the jackknife's where that is larger (residuals correlated in time, model errors)
-    k = max(2, min(N_BLOCKS, n // 10))
-    blk = np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)
+    blk = time_blocks(n, nv)
     f = block_fit(w, tau, wt, wt, blk, joint, nv, [], weighting)
     x, inv = f.x, f.inv
     cov = inflate(f.cov, jackknife_cov(f.jack))

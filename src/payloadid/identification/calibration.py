@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.choice import inflate, solve_normal
+from payloadid.identification.choice import inflate
+from payloadid.identification.solve import solve_normal, time_blocks
 from payloadid.signal.prepare import SignalConfig
 
 CALIBRATION_SCHEMA = 2
@@ -186,10 +187,8 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         n = d.b.shape[0]
         th = thetas[p] if thetas is not None else None
         y_n = d.nuisance(offset, load, th)
-        k = max(2, min(n_blocks, n // 10))
         per.append((d.b.reshape(-1), (d.y_pay[:, :, 0] * m).reshape(-1), d.y_pay[:, :, rest].reshape(n * nv, r),
-                    y_n.reshape(n * nv, -1), np.tile(np.arange(nv), n),
-                    np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)))
+                    y_n.reshape(n * nv, -1), np.tile(np.arange(nv), n), time_blocks(n, nv, n_blocks)))
     sizes = [r + q[3].shape[1] for q in per]
     npar = nv + 1 + sum(sizes)
     x = np.zeros(npar)  # u = 0: the nominal gains

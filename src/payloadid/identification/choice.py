@@ -23,10 +23,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from payloadid.identification.solve import (
-    FULL, MASS_COM, Fit, choose_columns, finish, gram_cond, inertia_resolved,
+    FULL, MASS_COM, N_BLOCKS, Fit, choose_columns, finish, gram_cond, inertia_resolved, solve_normal, time_blocks,
 )
 
-N_BLOCKS = 10
 # Candidates, simplest first: (offset, torque-dependent friction).
 CANDIDATES = ((False, False), (False, True), (True, False), (True, True))
 NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "offset": ((True, False),),
@@ -35,24 +34,6 @@ NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "
 
 def candidate_name(offset: bool, load: bool) -> str:
     return "+".join(n for n, on in (("offset", offset), ("load", load)) if on) or "none"
-
-
-def solve_normal(g, r):
-    """x = G^-1 r and G^-1 for a symmetric positive semi-definite G, column-equilibrated
-    (Cholesky; the pseudo-inverse where G is singular, e.g. a joint that never moves)."""
-    d = np.sqrt(np.clip(np.diag(g), 0, None))
-    d[d == 0] = 1.0
-    gs = g / np.outer(d, d)
-    try:
-        c = np.linalg.cholesky(gs)
-        ci = np.linalg.inv(c)
-        inv_s = ci.T @ ci
-        if not np.all(np.isfinite(inv_s)) or np.max(np.abs(inv_s)) > 1e12:
-            raise np.linalg.LinAlgError
-    except np.linalg.LinAlgError:
-        inv_s = np.linalg.pinv(gs, hermitian=True)
-    inv = inv_s / np.outer(d, d)
-    return inv @ r, inv
 
 
 @dataclass
@@ -156,8 +137,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     n, nv, _ = design.y_pay.shape
     rhs = design.b.reshape(-1)
     joint = np.tile(np.arange(nv), n)
-    k = max(2, min(n_blocks, n // 10))
-    blk = np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)
+    blk = time_blocks(n, nv, n_blocks)
     warnings: list[str] = []
 
     # Common weights: the noise level of each joint from the simplest model's residual, so
@@ -235,5 +215,5 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     return fit, Choice(candidate_name(*chosen), table, parts)
 
 
-__all__ = ["CANDIDATES", "Choice", "N_BLOCKS", "NUISANCE", "block_fit", "candidate_name", "fit_difference",
-           "inflate", "jackknife_cov", "solve_normal"]
+__all__ = ["CANDIDATES", "Choice", "NUISANCE", "block_fit", "candidate_name", "fit_difference", "inflate",
+           "jackknife_cov"]

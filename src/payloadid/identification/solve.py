@@ -52,16 +52,40 @@ def gram_cond(g: np.ndarray) -> float:
     return float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
 
 
-def _lstsq(a, b, w):
-    """Weighted least squares by the column-scaled normal equations (the designs here are
-    well conditioned after scaling); returns x, (A^T W A)^-1, residuals."""
-    aw = a * w[:, None]
-    g = aw.T @ a
-    d = np.sqrt(np.diag(g))
+def solve_normal(g, r):
+    """x = G^-1 r and G^-1 for a symmetric positive semi-definite G, column-equilibrated
+    (Cholesky; the pseudo-inverse where G is singular, e.g. a joint that never moves)."""
+    d = np.sqrt(np.clip(np.diag(g), 0, None))
     d[d == 0] = 1.0
-    inv = np.linalg.pinv(g / np.outer(d, d), hermitian=True) / np.outer(d, d)
-    x = inv @ (aw.T @ b)
+    gs = g / np.outer(d, d)
+    try:
+        c = np.linalg.cholesky(gs)
+        ci = np.linalg.inv(c)
+        inv_s = ci.T @ ci
+        if not np.all(np.isfinite(inv_s)) or np.max(np.abs(inv_s)) > 1e12:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        inv_s = np.linalg.pinv(gs, hermitian=True)
+    inv = inv_s / np.outer(d, d)
+    return inv @ r, inv
+
+
+def _lstsq(a, b, w):
+    """Weighted least squares by the column-scaled normal equations; returns x,
+    (A^T W A)^-1, residuals."""
+    aw = a * w[:, None]
+    x, inv = solve_normal(aw.T @ a, aw.T @ b)
     return x, inv, b - a @ x
+
+
+N_BLOCKS = 10  # contiguous time blocks for cross-validation and the jackknife
+
+
+def time_blocks(n: int, nv: int, n_blocks: int = N_BLOCKS) -> np.ndarray:
+    """(n nv,) block index of each sample-major row: n samples cut into contiguous blocks
+    (at least 10 samples each, at least 2 blocks)."""
+    k = max(2, min(n_blocks, n // 10))
+    return np.repeat(np.minimum(np.arange(n) * k // n, k - 1), nv)
 
 
 PROJECT_LIMIT = 2.0  # Mahalanobis distance up to which a fit is projected onto a physical body
@@ -135,4 +159,4 @@ def finish(theta, cov_t, cols, physical: bool, warnings: list[str], metric=None)
 
 
 __all__ = ["FULL", "Fit", "MASS_COM", "NAMES", "add_known_errors", "choose_and_solve", "choose_columns",
-           "equilibrated_cond", "finish", "gram_cond", "inertia_resolved"]
+           "N_BLOCKS", "equilibrated_cond", "finish", "gram_cond", "solve_normal", "time_blocks", "inertia_resolved"]
