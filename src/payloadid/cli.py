@@ -559,11 +559,18 @@ def simulate(
     box: Optional[str] = BOX_OPTION,
     margin: float = MARGIN_OPTION,
     self_collision: bool = SELF_OPTION,
+    trajectory_from: Optional[Path] = typer.Option(None, "--trajectory-from",
+                                                   help="replay: the recording whose motion the twin runs"),
+    robot: Optional[str] = typer.Option(None, help="replay: catalog name (default: the twin file's robot)"),
+    masses: str = typer.Option("0", help="replay: payload masses, kg, comma-separated"),
+    repetitions: int = typer.Option(1, help="replay: runs of each mass"),
+    format: Optional[str] = typer.Option(None, help="replay: reader format of --trajectory-from"),
 ):
-    """Make a dataset of twin recordings from a named protocol."""
+    """Make a dataset of twin recordings from a named protocol, or (protocol replay) of a real
+    run's motion: simulate replay --trajectory-from RUN.csv --config twin.json --masses 0,1,2."""
     from rich.progress import Progress
 
-    from payloadid.sim import PROTOCOLS, load_config, protocol_runs
+    from payloadid.sim import PROTOCOLS, protocol_runs, read_twin
     from payloadid.sim import simulate as run_sim
 
     from payloadid.sim.suite import SUITE, suite_size, write_suite
@@ -571,6 +578,7 @@ def simulate(
     if list_:
         for name, p in PROTOCOLS.items():
             print(f"{name}: {p.description}")
+        print("replay: a recording's motion (--trajectory-from) run by the twin with --masses, --repetitions times")
         print(f"stress: the model-mismatch suite, {len(SUITE)} twins whose effects differ in form "
               "(payloadid.sim.suite), 6 runs each")
         return
@@ -585,20 +593,165 @@ def simulate(
             rows = write_suite(out, members, progress=lambda k=1: bar.advance(task, k))
         console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
         return
+    twin_robot, cfg = (None, None) if config is None else read_twin(config)[:2]
+    if protocol == "replay":
+        _simulate_replay(trajectory_from, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format)
+        return
+    if trajectory_from is not None:
+        raise PayloadIDError("--trajectory-from goes with protocol replay: payloadid simulate replay --trajectory-from "
+                             "RUN.csv ...")
     if protocol not in PROTOCOLS:
-        raise PayloadIDError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}.")
+        raise PayloadIDError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}, replay, stress.")
     in_range("--limit", limit, 1)
     in_range("--workers", workers, 0, 1024)
     writable_folder(out, "--out")
     ws = _workspace(floor, no_floor, box, margin, self_collision)
     proto = PROTOCOLS[protocol]
-    cfg = load_config(config) if config else None
+    if twin_robot is not None and twin_robot not in proto.robots:
+        raise PayloadIDError(f"{config} is a twin of robot {twin_robot!r}; protocol {protocol} runs "
+                             f"{', '.join(proto.robots)}.")
     n = len(protocol_runs(proto, full)[:limit])
     with Progress(console=console) as bar:
         task = bar.add_task(f"{protocol}: {n} recordings", total=n)
         rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
                        progress=lambda k=1: bar.advance(task, k), workspace=ws)
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
+
+
+def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format):
+    from rich.progress import Progress
+
+    from payloadid.sim import simulate_replay, trajectory_from
+
+    if path is None:
+        raise PayloadIDError("simulate replay needs --trajectory-from RUN (the recording whose motion to run).")
+    name = robot or twin_robot
+    if name is None:
+        raise PayloadIDError("simulate replay needs --robot (or a --config twin file that names its robot).")
+    if robot is not None and twin_robot is not None and robot != twin_robot:
+        raise PayloadIDError(f"--config is a twin of robot {twin_robot!r}, not {robot!r}.")
+    try:
+        ms = [float(x) for x in masses.split(",") if x.strip()]
+    except ValueError:
+        raise PayloadIDError(f"--masses {masses!r}: expected comma-separated numbers in kg.") from None
+    if not ms:
+        raise PayloadIDError("--masses names no mass.")
+    spec = _robot(name)
+    for m in ms:
+        in_range("--masses", m, 0, spec.rated_payload, "kg")
+    in_range("--repetitions", repetitions, 1, 10000)
+    in_range("--workers", workers, 0, 1024)
+    writable_folder(out, "--out")
+    rec = _read_run(spec, path, format, None)
+    traj, rep = trajectory_from(rec)
+    console.print(f"trajectory from {path}: {rep['duration_s']:.1f} s, quintic spline with {rep['knots']} knots; "
+                  f"position error RMS {max(rep['position_rms_rad']) * 1e3:.3f} mrad (worst joint), largest "
+                  f"{max(rep['position_max_rad']) * 1e3:.2f} mrad"
+                  + (f"; velocity RMS {max(rep['velocity_rms_rad_s']):.4f} rad/s" if "velocity_rms_rad_s" in rep else ""))
+    rate = 1.0 / float(np.median(np.diff(rec.t)))
+    n = len(ms) * repetitions
+    with Progress(console=console) as bar:
+        task = bar.add_task(f"replay: {n} recordings", total=n)
+        rows = simulate_replay(spec.name, traj, ms, repetitions, out, seed=seed, cfg=cfg, rate=rate,
+                               workers=workers or None, progress=lambda k=1: bar.advance(task, k))
+    console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
+
+
+def _f(x, scale=1.0, digits=2):
+    return "n/a" if x is None or not np.isfinite(x) else f"{x * scale:.{digits}f}"
+
+
+@app.command("fit-twin")
+def fit_twin(
+    runs: list[Path] = typer.Argument(..., help="unloaded runs of the robot (any trajectory; several days welcome)"),
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    out: Path = typer.Option(..., help="twin file to write (JSON; simulate --config takes it)"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration file (payloadid calibrate): the torque per "
+                                                          "ampere from a reference-mass pair"),
+    format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
+    drive: Optional[Path] = DRIVE_OPTION,
+):
+    """Fit a twin of your own robot from its unloaded logs: friction per joint, current noise
+    and its correlation, standstill hold, position ripple, the controller's target current,
+    the log's clock and decimals. Without --calibration the torque per ampere is the
+    controller's own (from its target current and torque)."""
+    from payloadid.identification import Calibration
+    from payloadid.identification.twinfit import fit_twin as run_fit, write_twin
+
+    writable(out, "--out")
+    spec = _robot(robot, drive)
+    gains = None
+    if calibration is not None:
+        cal = Calibration.read(calibration)
+        cal.check_robot(spec.name, str(calibration))
+        gains = cal.gains
+    mapping = parse_map(map)
+    recs = [_read_run(spec, p, format, mapping) for p in runs]
+    t0 = time.perf_counter()
+    cfg, rep = run_fit(spec, recs, gains=gains, names=[str(p) for p in runs])
+    write_twin(out, spec, cfg, rep)
+    table = Table(title=f"twin of {spec.name} from {len(runs)} run(s), {time.perf_counter() - t0:.1f} s; torque per "
+                        f"ampere: {rep['gain_source']}")
+    for col in ("joint", "Coulomb N.m", "viscous N.m s/rad", "load share", "friction explained", "noise rest mA",
+                "noise moving mA", "AR1", "ripple N.m", "k / nominal", "ctrl comp N.m"):
+        table.add_column(col)
+    expl = np.nanmedian(np.array([r["friction_explained"] for r in rep["runs"]], float), 0)
+    rip = np.asarray(cfg.ripple_nm).reshape(spec.dof, -1, 2)
+    for j in range(spec.dof):
+        table.add_row(str(j + 1), _f(cfg.coulomb_nm[j]), _f(cfg.viscous_nms[j]), _f(cfg.load_friction_joints[j], 1, 3),
+                      _f(expl[j], 100, 1) + " %", _f(cfg.noise_rest[j], 1e3, 0), _f(cfg.noise_moving[j], 1e3, 0),
+                      _f(cfg.noise_ar1_joints[j]), _f(float(np.hypot(rip[j, :, 0], rip[j, :, 1]).max())),
+                      _f(cfg.gain_scales[j], 1, 3),
+                      "none" if cfg.target_coulomb_nm is None else f"{cfg.target_coulomb_nm[j]:.1f}")
+    console.print(table)
+    clock = ("uniform" if cfg.clock_period is None else
+             f"{cfg.clock_period * 1e3:.2f} ms mean on {cfg.clock_tick * 1e3:g} ms ticks (jitter "
+             f"{cfg.clock_jitter * 1e3:.2f} ms)")
+    console.print(f"clock: {clock}; dropped {cfg.drop_rate * 100:.2f} %; decimals {cfg.log_decimals}; drive integral "
+                  f"{cfg.pd_integral:g} rad/s; friction spread across runs {cfg.friction_spread * 100:.0f} %")
+    console.print(f"wrote {out}")
+
+
+@app.command("validate-twin")
+def validate_twin(
+    run: Path = typer.Argument(..., help="a real run (best one the twin was not fitted on)"),
+    twin: Path = typer.Option(..., help="twin file from payloadid fit-twin"),
+    robot: Optional[str] = typer.Option(None, help="catalog name (default: the twin file's robot)"),
+    seed: int = typer.Option(0, help="seed of the twin's run"),
+    as_json: bool = typer.Option(False, "--json", help="print the rows as one JSON object"),
+    format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
+):
+    """Run the real run's motion on the twin and compare, statistic by statistic and joint by
+    joint: a row passes within 25 % of the real value or inside the range of the runs the
+    twin was fitted on."""
+    from payloadid.identification.twinfit import compare
+    from payloadid.sim import read_twin
+
+    twin_robot, cfg, rep = read_twin(twin)
+    if robot is not None and twin_robot is not None and robot != twin_robot:
+        raise PayloadIDError(f"{twin} is a twin of robot {twin_robot!r}, not {robot!r}.")
+    if robot is None and twin_robot is None:
+        raise PayloadIDError(f"{twin} names no robot; give --robot.")
+    spec = _robot(robot or twin_robot)
+    rec = _read_run(spec, run, format, parse_map(map))
+    rows = compare(spec, cfg, rec, {**rep.get("range", {}), **rep.get("range_clock", {})}, seed=seed)
+    told = [r for r in rows if r["ok"] is not None]
+    passed = sum(r["ok"] for r in told)
+    if as_json:
+        print(json.dumps({"run": str(run), "twin": str(twin), "robot": spec.name, "rows": rows, "passed": passed,
+                          "compared": len(told)}))
+        return
+    table = Table(title=f"{run.name}: real vs twin ({passed} of {len(told)} within 25 % or the fitted runs' range)")
+    for col in ("statistic", "joint", "real", "twin", "fitted runs", "unit", "ok"):
+        table.add_column(col)
+    for r in rows:
+        rg = "" if r["run_range"] is None else f"{r['run_range'][0]:.4g} - {r['run_range'][1]:.4g}"
+        table.add_row(r["what"], "" if r["joint"] is None else str(r["joint"]),
+                      "n/a" if r["real"] is None else f"{r['real']:.4g}", "n/a" if r["twin"] is None else f"{r['twin']:.4g}",
+                      rg, r["unit"], {True: "yes", False: "NO", None: "-"}[r["ok"]])
+    console.print(table)
 
 
 @app.command()

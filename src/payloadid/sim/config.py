@@ -24,7 +24,7 @@ Figures not from a datasheet are engineering estimates for these classes of driv
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 from payloadid.errors import PayloadIDError
 
@@ -36,6 +36,7 @@ class TwinConfig:
     control_rate: float = 500.0
     pd_frequency: float = 60.0
     pd_damping: float = 1.0
+    pd_integral: float = 0.0  # rad/s: integral action ki = kp x this, frozen while the target rests (0: PD only)
     gain_error: float = 0.02
     efficiency_motoring: float | None = None  # None: the spec's efficiency
     efficiency_braking: float | None = 0.95  # None: the spec's efficiency
@@ -67,8 +68,55 @@ class TwinConfig:
     noise_ar1: float = 0.0  # lag-1 autocorrelation of the current noise at the log rate
     current_offset: float = 0.0  # A, std of a constant offset per joint and run
     current_lag: float = 0.0  # s, the current signal lags the positions by this much
+    # A real arm's effects, per joint (payloadid fit-twin writes them; None / off by default).
+    coulomb_nm: tuple | None = None  # N.m, instead of coulomb x rated torque
+    viscous_nms: tuple | None = None  # N.m s/rad, instead of viscous x rated torque
+    stribeck_nm: tuple | None = None  # N.m extra at zero speed, instead of stribeck x rated torque
+    load_friction_joints: tuple | None = None  # share of |joint torque|, instead of load_friction
+    friction_spread: float = 0.0  # relative std of each joint's friction, drawn per run
+    stick: bool = False  # hard static friction (MuJoCo's no-slip pass): the arm stays where friction holds it
+    noise_rest: tuple | None = None  # A, current noise std at standstill (instead of current_noise)
+    noise_moving: tuple | None = None  # A, current noise std while the joint moves (default: noise_rest)
+    noise_ar1_joints: tuple | None = None  # lag-1 autocorrelation per joint at the log rate (instead of noise_ar1)
+    ripple_orders: tuple = (1.0, 2.0)  # torque ripple at these multiples of the gear ratio (cycles per joint rev)
+    ripple_nm: tuple | None = None  # per joint: (sin, cos) N.m for each order, at phase gear ratio x order x q
+    gain_scales: tuple | None = None  # true torque per ampere / nominal, per joint (instead of gain_error draws)
+    controller_gain_scales: tuple | None = None  # the controller's own torque per ampere / nominal
+    target_coulomb_nm: tuple | None = None  # the controller's friction compensation in its target current
+    target_viscous_nms: tuple | None = None
+    clock_period: float | None = None  # s: a logger of this mean period reading a controller of clock_tick
+    clock_tick: float | None = None  # s, the controller period the time stamps fall on
+    clock_jitter: float = 0.0  # s, std of the logger's wake-up time
+    log_decimals: int | None = None  # every logged signal rounded to this many decimals (instead of the quanta)
 
     def __post_init__(self):
+        for f in fields(self):  # JSON gives lists: store tuples (hashable, frozen)
+            v = getattr(self, f.name)
+            if isinstance(v, list):
+                object.__setattr__(self, f.name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+        for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
+                  "target_coulomb_nm", "target_viscous_nms"):
+            v = getattr(self, k)
+            if v is not None and any(not x >= 0 for x in v):
+                raise PayloadIDError(f"twin setting {k} must hold numbers that are not negative, got {list(v)}.")
+        for k in ("gain_scales", "controller_gain_scales"):
+            v = getattr(self, k)
+            if v is not None and any(not 0.2 < x < 5 for x in v):
+                raise PayloadIDError(f"twin setting {k} must hold ratios between 0.2 and 5, got {list(v)}.")
+        if self.noise_ar1_joints is not None and any(not 0 <= x < 1 for x in self.noise_ar1_joints):
+            raise PayloadIDError("twin setting noise_ar1_joints must hold numbers in [0, 1).")
+        if self.ripple_nm is not None and any(len(r) != 2 * len(self.ripple_orders) for r in self.ripple_nm):
+            raise PayloadIDError(f"twin setting ripple_nm needs a (sin, cos) pair per order in ripple_orders "
+                                 f"({len(self.ripple_orders)}) for each joint.")
+        if (self.clock_period is None) != (self.clock_tick is None):
+            raise PayloadIDError("twin settings clock_period and clock_tick go together.")
+        if self.clock_period is not None and not 0 < self.clock_tick <= self.clock_period:
+            raise PayloadIDError("twin clock_tick must be positive and at most clock_period.")
+        if self.friction_spread < 0 or self.clock_jitter < 0 or not 0 <= self.pd_integral <= self.pd_frequency:
+            raise PayloadIDError("twin friction_spread and clock_jitter must not be negative, and pd_integral must "
+                                 "lie between 0 and pd_frequency.")
+        if self.log_decimals is not None and not 0 <= self.log_decimals <= 12:
+            raise PayloadIDError(f"twin log_decimals must lie in 0-12, got {self.log_decimals}.")
         for k in ("perturbation", "gain_error", "coulomb", "stribeck", "viscous", "load_friction", "current_noise",
                   "current_quantum", "timing_jitter", "drop_rate", "temp_rise"):
             if getattr(self, k) < 0:
@@ -98,3 +146,12 @@ class TwinConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def per_joint(self, dof: int) -> None:
+        """Check that every per-joint setting has one entry per joint."""
+        for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
+                  "noise_ar1_joints", "ripple_nm", "gain_scales", "controller_gain_scales", "target_coulomb_nm",
+                  "target_viscous_nms"):
+            v = getattr(self, k)
+            if v is not None and len(v) != dof:
+                raise PayloadIDError(f"twin setting {k} has {len(v)} entries; the robot has {dof} joints.")

@@ -184,14 +184,79 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     return rows
 
 
-def load_config(path) -> TwinConfig:
+def read_twin(path) -> tuple[str | None, TwinConfig, dict]:
+    """A twin file: TwinConfig fields as JSON, or what payloadid fit-twin writes (robot, config,
+    report). Returns (robot or None, config, report)."""
     p = Path(path)
     try:
         d = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PayloadIDError(f"{p}: not a readable JSON twin configuration ({e}).") from None
+    if not isinstance(d, dict):
+        raise PayloadIDError(f"{p}: a twin configuration is a JSON object of settings.")
+    robot, report = None, {}
+    if d.get("kind") == "payloadid twin":
+        robot, report, d = d.get("robot"), d.get("report", {}), d.get("config", {})
     known = set(TwinConfig.__dataclass_fields__)
     bad = set(d) - known
     if bad:
         raise PayloadIDError(f"{p}: unknown twin settings {', '.join(sorted(bad))}.")
-    return TwinConfig(**d)
+    try:
+        return robot, TwinConfig(**d), report
+    except TypeError as e:
+        raise PayloadIDError(f"{p}: {e}.") from None
+
+
+def load_config(path) -> TwinConfig:
+    return read_twin(path)[1]
+
+
+def _replay_worker(args):
+    from payloadid.recording.dataset import index_row
+    from payloadid.robots import get_robot
+    from payloadid.sim.replay import SplineTrajectory
+    from payloadid.sim.twin import Twin, payload_link
+
+    jobs, robot, traj_d, cfg_d, seed, out, rate = args
+    twin = Twin(get_robot(robot), TwinConfig(**cfg_d), seed=seed)
+    traj = SplineTrajectory.from_dict(traj_d)
+    payloads = [payload_link(j["mass"], j["com"]) if j["mass"] > 0 else None for j in jobs]
+    recs = twin.run_batch(traj, payloads, [j["run"] for j in jobs], rate=rate, scenario="replay")
+    rows = []
+    for j, rec in zip(jobs, recs):
+        name = f"{robot}_replay_m{j['mass']:07.3f}_r{j['rep']:03d}.parquet"
+        rec.write_parquet(Path(out) / name)
+        rows.append(index_row(name, rec))
+    return rows
+
+
+def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int = 0, cfg: TwinConfig | None = None,
+                    rate: float | None = None, com=(0.0, 0.0, 0.05), workers: int | None = None,
+                    progress=None) -> list[dict]:
+    """A dataset of one trajectory (e.g. fitted to a real run) carrying each mass `repetitions`
+    times, runs numbered in time order; Parquet + index.parquet in folder out."""
+    from payloadid.recording.dataset import write_index
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = cfg or TwinConfig()
+    jobs = [{"mass": float(m), "rep": r, "com": tuple(com)} for r in range(repetitions) for m in masses]
+    for k, j in enumerate(jobs):
+        j["run"] = k
+    batches = [(jobs[k:k + BATCH], robot, traj.to_dict(), cfg.to_dict(), seed, str(out), rate)
+               for k in range(0, len(jobs), BATCH)]
+    rows = []
+    workers = min(workers or os.cpu_count() or 1, len(batches))
+    if workers <= 1:
+        for a in batches:
+            rows.extend(_replay_worker(a))
+            if progress:
+                progress(len(a[0]))
+    else:
+        with ProcessPoolExecutor(workers) as ex:
+            for a, part in zip(batches, ex.map(_replay_worker, batches)):
+                rows.extend(part)
+                if progress:
+                    progress(len(a[0]))
+    write_index(out, rows, {"protocol": "replay", "seed": seed, "twin": cfg.to_dict(), "trajectory": "spline"})
+    return rows

@@ -17,6 +17,7 @@ from payloadid.robots.spec import Link, RobotSpec
 from payloadid.sim.config import TwinConfig
 
 
+MOVING_SPEED = 0.05  # rad/s: from here on a joint counts as moving (its current noise is noise_moving)
 STABLE_LIMIT = 1.1  # largest eigenvalue of dt Kd M^-1 the twin's controller is allowed (2 diverges)
 
 
@@ -90,16 +91,33 @@ class Twin:
         self.true_spec = perturbed_spec(spec, self.cfg.perturbation, seed)
         rng = np.random.default_rng([seed, 104729])
         n = spec.dof
+        self.cfg.per_joint(n)
+        c = self.cfg
         self.k_nominal = spec.torque_per_amp()
+        eff = np.array([j.efficiency for j in spec.joints])
+        self.eta_motoring = eff if c.efficiency_motoring is None else np.full(n, c.efficiency_motoring)
+        self.eta_braking = eff if c.efficiency_braking is None else np.full(n, c.efficiency_braking)
         kt = np.array([j.torque_constant * j.gear_ratio for j in spec.joints])
         draw = rng.standard_normal(n).clip(-3, 3)
-        if self.cfg.gain_distribution == "uniform":
+        if c.gain_distribution == "uniform":
             draw = rng.uniform(-1.0, 1.0, n)
-        self.kt_true = kt * (1 + self.cfg.gain_error * draw)
-        eff = np.array([j.efficiency for j in spec.joints])
-        self.eta_motoring = eff if self.cfg.efficiency_motoring is None else np.full(n, self.cfg.efficiency_motoring)
-        self.eta_braking = eff if self.cfg.efficiency_braking is None else np.full(n, self.cfg.efficiency_braking)
+        self.kt_true = kt * (1 + c.gain_error * draw)
+        if c.gain_scales is not None:  # motoring torque per ampere = nominal x scale
+            self.kt_true = self.k_nominal * np.asarray(c.gain_scales) / self.eta_motoring
+        # what the controller believes the torque per ampere is (its target current uses it)
+        self.k_control = self.k_nominal * (1.0 if c.controller_gain_scales is None else np.asarray(c.controller_gain_scales))
         self.rated = spec.limits()["effort"]
+        pick = lambda v, share: self.rated * share if v is None else np.asarray(v, float)  # noqa: E731
+        self.fc_nm, self.fv_nm = pick(c.coulomb_nm, c.coulomb), pick(c.viscous_nms, c.viscous)
+        self.fs_nm = pick(c.stribeck_nm, c.stribeck)
+        self.lf = np.full(n, c.load_friction) if c.load_friction_joints is None else np.asarray(c.load_friction_joints)
+        gear = np.array([j.gear_ratio for j in spec.joints])
+        self.ripple_h = np.outer(c.ripple_orders, gear)  # (orders, n) cycles per joint revolution
+        if c.ripple_nm is not None:
+            r = np.asarray(c.ripple_nm, float).reshape(n, len(c.ripple_orders), 2)
+            self.ripple_sin, self.ripple_cos = r[:, :, 0].T, r[:, :, 1].T  # (orders, n)
+        else:
+            self.ripple_sin = self.ripple_cos = None
         self.current_limit = self.cfg.current_limit_factor * self.rated / self.k_nominal
         self.dt = 1.0 / self.cfg.control_rate
         self.substeps = int(np.ceil(self.dt / 0.002 - 1e-9))  # RK4 at >= 500 Hz
@@ -188,8 +206,35 @@ class Twin:
         c = self.cfg
         if not c.friction:
             return np.zeros_like(qd)
-        fc = self.rated * (c.coulomb + c.stribeck * np.exp(-(qd / c.stribeck_velocity) ** 2)) + c.load_friction * np.abs(load)
-        return self.friction_scale(temp) * (fc * np.tanh(qd / 0.01) + self.rated * c.viscous * qd)
+        fc = self.fc_nm + self.fs_nm * np.exp(-(qd / c.stribeck_velocity) ** 2) + self.lf * np.abs(load)
+        return self.friction_scale(temp) * (fc * np.tanh(qd / 0.01) + self.fv_nm * qd)
+
+    def ripple(self, q: np.ndarray) -> np.ndarray:
+        """Position-periodic torque the motor must overcome (cogging and gear meshing), (..., n)."""
+        if self.ripple_sin is None:
+            return np.zeros_like(q)
+        ph = self.ripple_h * q[..., None, :]  # (..., orders, n)
+        return (self.ripple_sin * np.sin(ph) + self.ripple_cos * np.cos(ph)).sum(-2)
+
+    def compensation(self, qd: np.ndarray) -> np.ndarray:
+        """The controller's friction compensation added to its feedforward (N.m at the joint)."""
+        c = self.cfg
+        out = np.zeros_like(qd)
+        if c.target_coulomb_nm is not None:
+            out = out + np.asarray(c.target_coulomb_nm) * np.tanh(qd / 0.01)
+        if c.target_viscous_nms is not None:
+            out = out + np.asarray(c.target_viscous_nms) * qd
+        return out
+
+    def run_friction_scales(self, runs, temps) -> np.ndarray:
+        """(runs, n): temperature and, with friction_spread, a per-run draw for each joint."""
+        n = self.spec.dof
+        out = np.array([[self.friction_scale(t)] * n for t in temps])
+        if self.cfg.friction_spread:
+            for r, run in enumerate(runs):
+                z = np.random.default_rng([self.seed, run, 30011]).standard_normal(n).clip(-3, 3)
+                out[r] *= np.maximum(1 + self.cfg.friction_spread * z, 0.05)
+        return out
 
     def friction_scale(self, temp: float) -> float:
         return 1 - self.cfg.temp_coefficient * (temp - self.cfg.temp_ambient)
@@ -211,12 +256,18 @@ class Twin:
         rate = rate or spec.sample_rate
         nb = len(payloads)
         forces = flange_forces or [None] * nb
-        steps_per_log = max(1, int(round(self.control_rate / rate)))
-        n_log = int(round(traj.duration * rate))
+        if c.clock_period is not None:  # log on the controller's ticks; each run's logger picks its stamps
+            steps_per_log = max(1, int(round(c.clock_tick / self.dt)))
+            n_log = int(traj.duration / (steps_per_log * self.dt))
+        else:
+            steps_per_log = max(1, int(round(self.control_rate / rate)))
+            n_log = int(round(traj.duration * rate))
         t_ctrl = np.arange(n_log * steps_per_log) * self.dt
         qt, qdt, qddt = traj.evaluate(t_ctrl)
         tau_nom = _inverse(self.nominal_m, self.nominal_d, qt, qdt, qddt)  # what the controller knows
+        tau_ff = tau_nom + self.compensation(qdt)  # its feedforward: rigid body and its friction model
         temps = [self.temperature(r) for r in runs]
+        fscale = self.run_friction_scales(runs, temps)
         sims = [_mj(self.true_spec, p, self.dt / self.substeps) for p in payloads]
         n = spec.dof
         log_idx = np.arange(n_log) * steps_per_log
@@ -226,24 +277,28 @@ class Twin:
                 f = forces[r]
                 if f is not None:
                     raise ValueError("flange forces need the tracking controller (perfect_tracking=False).")
-                tau_rigid = _inverse(m, d, qt[log_idx], qdt[log_idx], qddt[log_idx])
-                tau = tau_rigid + self.friction(qdt[log_idx], tau_rigid, temps[r])
-                q_log[r], qd_log[r], i_cmd[r] = qt[log_idx], qdt[log_idx], self._current_for(tau, qdt[log_idx])
+                ql, qdl = qt[log_idx], qdt[log_idx]
+                tau_rigid = _inverse(m, d, ql, qdl, qddt[log_idx])
+                fr = self.friction(qdl, tau_rigid, temps[r]) / self.friction_scale(temps[r]) * fscale[r]
+                tau = tau_rigid + fr + self.ripple(ql)
+                q_log[r], qd_log[r], i_cmd[r] = ql, qdl, self._current_for(tau, qdl)
         else:
-            self._track(sims, forces, temps, t_ctrl, qt, qdt, tau_nom, steps_per_log, q_log, qd_log, i_cmd)
-        tn = tau_nom[log_idx]
-        return [self._record(traj, payloads[r], runs[r], rate, scenario, temps[r], q_log[r], qd_log[r], i_cmd[r],
-                             qt[log_idx], qdt[log_idx], qddt[log_idx], tn) for r in range(nb)]
+            self._track(sims, forces, fscale, t_ctrl, qt, qdt, tau_ff, steps_per_log, q_log, qd_log, i_cmd)
+        grid = steps_per_log * self.dt
+        targets = (qt[log_idx], qdt[log_idx], qddt[log_idx], tau_nom[log_idx], tau_ff[log_idx])
+        return [self._record(traj, payloads[r], runs[r], rate, grid, scenario, temps[r], q_log[r], qd_log[r],
+                             i_cmd[r], *targets) for r in range(nb)]
 
-    def _track(self, sims, forces, temps, t_ctrl, qt, qdt, tau_nom, steps_per_log, q_log, qd_log, i_cmd):
+    def _track(self, sims, forces, fs, t_ctrl, qt, qdt, tau_ff, steps_per_log, q_log, qd_log, i_cmd):
         c = self.cfg
         nb, n = len(sims), self.spec.dof
-        fs = np.array([self.friction_scale(t) for t in temps])[:, None]  # (nb, 1)
         elastic = c.elasticity
-        for (m, d), f in zip(sims, fs[:, 0]):
-            if c.friction:  # implicit Coulomb (constraint solver) and viscous damping
-                m.dof_frictionloss[:] = f * self.rated * c.coulomb
-                m.dof_damping[:] = f * self.rated * c.viscous
+        for (m, d), f in zip(sims, fs):  # fs: (nb, n) friction scale of each run and joint
+            if c.friction:  # implicit Coulomb (constraint solver: it sticks at standstill) and viscous damping
+                m.dof_frictionloss[:] = f * self.fc_nm
+                m.dof_damping[:] = f * self.fv_nm
+                if c.stick:  # no creep while stuck: the soft friction constraint is made hard
+                    m.opt.noslip_iterations = 10
             if elastic:  # MuJoCo's joint spring pulls the link towards the motor's position
                 m.dof_armature[self.elastic] = 0.0
                 m.jnt_stiffness[self.elastic] = self.k_spring
@@ -260,16 +315,19 @@ class Twin:
             denom = 1 + h * cs / rot + h**2 * ks / rot
         else:
             ej = th = om = denom = None
-        kp, kd, ilim = self.kp / self.k_nominal, self.kd / self.k_nominal, self.current_limit
-        i_ff = tau_nom / self.k_nominal
+        kp, kd, ilim = self.kp / self.k_control, self.kd / self.k_control, self.current_limit
+        ki = kp * c.pd_integral if c.pd_integral else None
+        integ = np.zeros((nb, n))
+        i_ff = tau_ff / self.k_control
         k_mot, k_brk = self.kt_true * self.eta_motoring, self.kt_true * self.eta_braking
-        stri, inv_vs, lf = fs * self.rated * c.stribeck, 1.0 / c.stribeck_velocity, fs * c.load_friction
+        stri, inv_vs, lf = fs * self.fs_nm, 1.0 / c.stribeck_velocity, fs * self.lf
         fric = c.friction
-        asym = fs * self.rated * c.coulomb * c.friction_asymmetry  # (nb, n): sign-independent part while moving
+        asym = fs * self.fc_nm * c.friction_asymmetry  # (nb, n): sign-independent part while moving
+        ripple = self.ripple_sin is not None
         # warming within the run: friction falls along it (MuJoCo's Coulomb and viscous are set for its start)
         warm = (c.temp_coefficient * c.temp_within_run * t_ctrl / max(t_ctrl[-1], 1e-9)
                 if fric and c.temp_within_run else None)
-        cv_c, cv_v = self.rated * c.coulomb, self.rated * c.viscous
+        cv_c, cv_v = self.fc_nm, self.fv_nm
         tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
         datas = [d for _, d in sims]
         models = [m for m, _ in sims]
@@ -292,7 +350,13 @@ class Twin:
                 fpos[:, ej], fvel[:, ej] = th, om
             else:
                 fpos, fvel = qpos, qvel
-            i = clip(i_ff[s] + kp * (qt[s] - fpos) + kd * (qdt[s] - fvel), -ilim, ilim)
+            err = qt[s] - fpos
+            i = i_ff[s] + kp * err + kd * (qdt[s] - fvel)
+            if ki is not None:  # integral action, clamped to the current limit and frozen while the target
+                # rests (drives hold their integrator in position, so a stuck arm does not hunt)
+                integ = clip(integ + where(qdt[s] != 0.0, ki * err * self.dt, 0.0), -ilim, ilim)
+                i = i + integ
+            i = clip(i, -ilim, ilim)
             tau_m = i * where(i * fvel >= 0, k_mot, k_brk)
             if fric:
                 x = qvel * inv_vs
@@ -304,6 +368,8 @@ class Twin:
                     tau = tau + warm[s] * (cv_c * sg + cv_v * qvel)
             else:
                 tau = tau_m
+            if ripple:
+                tau = tau - self.ripple(qpos)
             if s % steps_per_log == 0:
                 k = s // steps_per_log
                 q_log[:, k], qd_log[:, k], i_cmd[:, k] = qpos, qvel, i
@@ -336,41 +402,68 @@ class Twin:
                     _push(datas[r], forces[r](t), site[r], body[r])
                 mujoco.mj_step(models[r], datas[r], 1)
 
-    def _record(self, traj, payload, run, rate, scenario, temp, q_log, qd_log, i_cmd, qt, qdt, qddt, tn):
+    def _clock(self, n_grid: int, grid: float, rng) -> np.ndarray:
+        """The grid samples a logger of mean period clock_period (and jitter) keeps: it reads the
+        latest controller tick, so steps are whole ticks, e.g. 10 ms with a 12 ms step every few
+        samples for a 10.7 ms logger on 2 ms ticks."""
+        c = self.cfg
+        k = np.arange(int(n_grid * grid / c.clock_period))
+        wake = k * c.clock_period + c.clock_jitter * rng.standard_normal(k.size)
+        return np.unique(np.clip(np.ceil(wake / grid - 1e-9), 0, n_grid - 1).astype(int))
+
+    def _noise(self, qd: np.ndarray, rng) -> np.ndarray:
+        """Current noise: AR(1) in time with its lag-1 autocorrelation, std from standstill to moving."""
+        c, n = self.cfg, self.spec.dof
+        rest = np.full(n, c.current_noise) if c.noise_rest is None else np.asarray(c.noise_rest)
+        moving = rest if c.noise_moving is None else np.asarray(c.noise_moving)
+        rho = np.full(n, c.noise_ar1) if c.noise_ar1_joints is None else np.asarray(c.noise_ar1_joints)
+        if not (rest.any() or moving.any()):
+            return np.zeros_like(qd)
+        e = rng.standard_normal(qd.shape)
+        if rho.any():
+            w = np.sqrt(1 - rho**2)
+            for k in range(1, e.shape[0]):
+                e[k] = rho * e[k - 1] + w * e[k]
+        share = np.minimum(np.abs(qd) / MOVING_SPEED, 1.0)
+        return (rest + (moving - rest) * share) * e
+
+    def _record(self, traj, payload, run, rate, grid, scenario, temp, q_log, qd_log, i_cmd, qt, qdt, qddt, tn, tff):
         c, spec = self.cfg, self.spec
-        n_log = q_log.shape[0]
         rng = np.random.default_rng([self.seed, run, 15485863])
+        n_grid = q_log.shape[0]
+        clock = c.clock_period is not None
+        idx = self._clock(n_grid, grid, rng) if clock else np.arange(n_grid)
+        t_grid = np.arange(q_log.shape[0]) * grid
         i_act = i_cmd
-        t_nom = np.arange(n_log) / rate
         if c.current_lag:  # the current signal lags the positions
-            i_act = np.column_stack([np.interp(t_nom - c.current_lag, t_nom, i_act[:, j]) for j in range(spec.dof)])
-        noise = c.current_noise * rng.standard_normal(i_act.shape) if c.current_noise else 0.0
-        if c.current_noise and c.noise_ar1:
-            e, rho = noise, c.noise_ar1
-            noise = np.empty_like(e)
-            noise[0] = e[0]
-            for k in range(1, n_log):
-                noise[k] = rho * noise[k - 1] + np.sqrt(1 - rho**2) * e[k]
-        current = i_act + noise
+            i_act = np.column_stack([np.interp(t_grid - c.current_lag, t_grid, i_act[:, j]) for j in range(spec.dof)])
+        q_log, qd_log, i_act, i_cmd = q_log[idx], qd_log[idx], i_act[idx], i_cmd[idx]
+        qt, qdt, qddt, tn, tff = qt[idx], qdt[idx], qddt[idx], tn[idx], tff[idx]
+        current = i_act + self._noise(qd_log, rng)
         if c.current_offset:
             current = current + c.current_offset * rng.standard_normal(spec.dof)
-        if c.current_quantum:
-            current = np.round(current / c.current_quantum) * c.current_quantum
-        if c.encoder_bits:
-            qq = 2 * np.pi / 2**c.encoder_bits
-            q_log = np.round(q_log / qq) * qq
-        t = np.arange(n_log) / rate
-        if c.timing_jitter:
-            t = t + np.clip(c.timing_jitter * rng.standard_normal(n_log), -0.4 / rate, 0.4 / rate)
+        if c.log_decimals is None:
+            if c.current_quantum:
+                current = np.round(current / c.current_quantum) * c.current_quantum
+            if c.encoder_bits:
+                qq = 2 * np.pi / 2**c.encoder_bits
+                q_log = np.round(q_log / qq) * qq
+        t = idx * grid
+        if c.timing_jitter and not clock:
+            t = t + np.clip(c.timing_jitter * rng.standard_normal(t.size), -0.4 / rate, 0.4 / rate)
+        n_log = t.shape[0]
         keep = rng.random(n_log) >= c.drop_rate if c.drop_rate else np.ones(n_log, bool)
         keep[0] = True
         sig = {
             "q": q_log, "qd": qd_log, "current": current, "control_current": i_cmd,
             "q_target": qt, "qd_target": qdt, "qdd_target": qddt,
-            "current_target": tn / self.k_nominal, "torque_target": tn,
+            "current_target": tff / self.k_control, "torque_target": tn,
         }
+        if c.log_decimals is not None:  # a controller that logs a fixed number of decimals
+            sig = {k: np.round(v, c.log_decimals) for k, v in sig.items()}
         meta = {
-            "robot": spec.name, "sample_rate": rate, "scenario": scenario, "seed": self.seed, "run": run,
+            "robot": spec.name, "sample_rate": rate if c.clock_period is None else 1.0 / c.clock_period,
+            "scenario": scenario, "seed": self.seed, "run": run,
             "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
                                                      "inertia": list(payload.inertia)},
             "trajectory": traj.to_dict(), "temperature_c": temp, "twin": c.to_dict(),
