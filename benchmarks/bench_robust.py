@@ -2,6 +2,7 @@
 reference mass, then its four unknown payloads identified, per method and setting.
 
     .venv/bin/python benchmarks/bench_robust.py [--members N] [--workers 2] [--json out.json]
+    .venv/bin/python benchmarks/bench_robust.py --twin twin.json --members 0   # only members around a fitted twin
 
 Prints, per setting: the worst and RMS mass error, the share within max(0.5 %, 5 g), the
 coverage of the stated interval (share with |error| <= 2 std), the median stated std and
@@ -20,7 +21,8 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification import GlobalParameters, ParameterDifference, TorqueSolution, calibrate
-from payloadid.sim.suite import SUITE, run_member
+from payloadid.sim import read_twin
+from payloadid.sim.suite import SUITE, members_around, run_member
 
 # name: (estimator class, its settings, calibration settings)
 SETTINGS = {
@@ -38,8 +40,7 @@ SETTINGS = {
 
 def member_rows(name_and_index):
     """Run one member and identify its unknowns with every setting: one row per (setting, payload)."""
-    k, settings = name_and_index
-    m = SUITE[k]
+    m, settings = name_and_index
     t0 = time.perf_counter()
     runs = run_member(m)
     sim_s = time.perf_counter() - t0
@@ -95,13 +96,18 @@ def main(argv=None):
     ap.add_argument("--settings", default="all", help="comma-separated setting names, or all")
     ap.add_argument("--only", default=None, help="comma-separated member names (instead of --members)")
     ap.add_argument("--json", default=None, help="write every row here")
+    ap.add_argument("--twin", default=None, help="a twin file from payloadid fit-twin: add members drawn around it")
     a = ap.parse_args(argv)
     settings = SETTINGS if a.settings == "all" else {k: SETTINGS[k] for k in a.settings.split(",")}
     t0 = time.perf_counter()
     ks = range(min(a.members, len(SUITE)))
     if a.only:
         ks = [k for k, m in enumerate(SUITE) if m.name in a.only.split(",")]
-    jobs = [(k, settings) for k in ks]
+    members = [SUITE[k] for k in ks]
+    if a.twin:
+        robot, cfg, _ = read_twin(a.twin)
+        members += list(members_around(robot, cfg, label=f"{robot}-fitted"))
+    jobs = [(m, settings) for m in members]
     rows = []
     with ProcessPoolExecutor(a.workers) as ex:
         for part in ex.map(member_rows, jobs):
@@ -119,7 +125,7 @@ def main(argv=None):
               f"{r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} {r['median_fit_ms']:7.1f}")
     default = next(iter(settings))
     print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen)")
-    for m in [SUITE[k] for k, _ in jobs]:
+    for m in members:
         mine = [r for r in rows if r["member"] == m.name and r["setting"] == default]
         cells = []
         for r in mine:

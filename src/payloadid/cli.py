@@ -739,11 +739,13 @@ def validate_twin(
     rows = compare(spec, cfg, rec, {**rep.get("range", {}), **rep.get("range_clock", {})}, seed=seed)
     told = [r for r in rows if r["ok"] is not None]
     passed = sum(r["ok"] for r in told)
+    close = sum(bool(r["within_25pct"]) for r in told)
     if as_json:
         print(json.dumps({"run": str(run), "twin": str(twin), "robot": spec.name, "rows": rows, "passed": passed,
-                          "compared": len(told)}))
+                          "within_25pct": close, "compared": len(told)}))
         return
-    table = Table(title=f"{run.name}: real vs twin ({passed} of {len(told)} within 25 % or the fitted runs' range)")
+    table = Table(title=f"{run.name}: real vs twin: {passed} of {len(told)} pass ({close} within 25 % of the real "
+                        f"value, {passed - close} more inside the fitted runs' range)")
     for col in ("statistic", "joint", "real", "twin", "fitted runs", "unit", "ok"):
         table.add_column(col)
     for r in rows:

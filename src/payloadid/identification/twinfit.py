@@ -435,6 +435,7 @@ def compare(spec: RobotSpec, cfg: TwinConfig, rec: Recording, ranges: dict | Non
             within = bool(np.isfinite(a) and np.isfinite(b) and abs(b - a) <= 0.25 * abs(a) + 1e-12)
             inside = bool(lo_hi is not None and np.isfinite(b) and lo_hi[0] <= b <= lo_hi[1])
             rows.append({"stat": key, "what": what, "unit": unit, "joint": j + 1 if per_joint else None,
+                         "within_25pct": within if np.isfinite(a) and np.isfinite(b) else None,
                          "real": None if not np.isfinite(a) else float(a),
                          "twin": None if not np.isfinite(b) else float(b),
                          "run_range": None if lo_hi is None else [float(x) for x in lo_hi],

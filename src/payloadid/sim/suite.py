@@ -100,6 +100,35 @@ SUITE: tuple[Member, ...] = (
 MEMBERS = {m.name: m for m in SUITE}
 
 
+def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int = 100) -> tuple[Member, ...]:
+    """Members drawn around a twin fitted to a real arm (payloadid fit-twin): the twin itself,
+    its friction redrawn per joint at twice its run-to-run spread, its true gains redrawn
+    +-5 % while the controller keeps its own (the drive ages, the controller's table does
+    not), twice its noise, and a rest with a velocity step at the onset."""
+    import numpy as np
+
+    base = cfg.to_dict()
+    rng = np.random.default_rng([seed, 271])
+    n = len(cfg.coulomb_nm or cfg.noise_rest or cfg.gain_scales or ())
+    out = [Member(f"{label}", robot, "the fitted twin", dict(base), seed=seed)]
+    if cfg.coulomb_nm is not None:
+        f = 1 + 2 * max(cfg.friction_spread, 0.05) * rng.standard_normal(n).clip(-2, 2)
+        out.append(Member(f"{label}-friction-draw", robot, "the fitted twin, friction redrawn per joint",
+                          dict(base, coulomb_nm=tuple(np.maximum(np.array(cfg.coulomb_nm) * f, 0)),
+                               viscous_nms=tuple(np.maximum(np.array(cfg.viscous_nms) * f[::-1], 0))), seed=seed + 1))
+    if cfg.gain_scales is not None:
+        g = np.array(cfg.gain_scales) * (1 + rng.uniform(-0.05, 0.05, len(cfg.gain_scales)))
+        out.append(Member(f"{label}-gains-draw", robot, "the fitted twin, true gains redrawn +-5 %",
+                          dict(base, gain_scales=tuple(g)), seed=seed + 2))
+    if cfg.noise_rest is not None:
+        out.append(Member(f"{label}-noise-x2", robot, "the fitted twin, twice its current noise",
+                          dict(base, noise_rest=tuple(2 * np.array(cfg.noise_rest)),
+                               noise_moving=tuple(2 * np.array(cfg.noise_moving or cfg.noise_rest))), seed=seed + 3))
+    out.append(Member(f"{label}-rest-step", robot, "the fitted twin, a rest before the motion and a velocity step",
+                      dict(base), rests=(1.2, 0.5, 0.9), phase=1.5, seed=seed + 4))
+    return tuple(out)
+
+
 @lru_cache(maxsize=16)
 def excitation(robot: str, duration: float, maxiter: int):
     return design_excitation(Dynamics(get_robot(robot)), ExcitationConfig(duration=duration, maxiter=maxiter)).trajectory
@@ -134,17 +163,20 @@ def run_member(member: Member, duration: float = 19.2, maxiter: int = 60, unknow
     return MemberRuns(member, u, ref, ref_mass, unk, masses, coms)
 
 
-def write_suite(out, members=None, duration: float = 19.2, progress=None) -> list[dict]:
-    """The `stress` protocol of payloadid simulate: every member's runs as a dataset."""
+def write_suite(out, members=None, duration: float = 19.2, progress=None, extra: tuple = ()) -> list[dict]:
+    """The `stress` protocol of payloadid simulate: every member's runs as a dataset; extra:
+    more members (e.g. members_around a fitted twin), run after the named ones."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    names = members or [m.name for m in SUITE]
+    names = [m.name for m in SUITE] if members is None else list(members)
     unknown = [n for n in names if n not in MEMBERS]
     if unknown:
         raise PayloadIDError(f"unknown suite member(s) {', '.join(unknown)}; known: {', '.join(MEMBERS)}.")
+    pool = dict(MEMBERS, **{m.name: m for m in extra})
+    names += [m.name for m in extra]
     rows = []
     for n in names:
-        r = run_member(MEMBERS[n], duration)
+        r = run_member(pool[n], duration)
         recs = [("unloaded", r.unloaded, 0.0), ("reference", r.reference, r.reference_mass)]
         recs += [(f"unknown{k}", rec, m) for k, (rec, m) in enumerate(zip(r.unknown, r.masses))]
         for role, rec, m in recs:
@@ -162,4 +194,5 @@ def suite_size(members=None) -> int:
     return (2 + len(UNKNOWN_FRACTIONS)) * len(members or SUITE)
 
 
-__all__ = ["MEMBERS", "Member", "MemberRuns", "SUITE", "excitation", "run_member", "suite_size", "write_suite"]
+__all__ = ["MEMBERS", "Member", "MemberRuns", "SUITE", "excitation", "members_around", "run_member", "suite_size",
+           "write_suite"]
