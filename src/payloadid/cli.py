@@ -550,7 +550,8 @@ def simulate(
     list_: bool = typer.Option(False, "--list", help="list the protocols and exit"),
     out: Path = typer.Option(Path("data/sim"), help="output folder"),
     seed: int = typer.Option(0),
-    config: Optional[Path] = typer.Option(None, help="JSON file of twin settings (TwinConfig fields)"),
+    config: Optional[Path] = typer.Option(None, help="JSON file of twin settings (TwinConfig fields) or a twin file "
+                                                     "from fit-twin (stress: adds members drawn around it)"),
     full: bool = typer.Option(False, help="the seeds' full sizes instead of the small defaults"),
     workers: int = typer.Option(0, help="processes (0: all cores)"),
     limit: Optional[int] = typer.Option(None, help="only the first N recordings (stress: the first N members)"),
@@ -585,12 +586,22 @@ def simulate(
     if protocol is None:
         raise PayloadIDError("simulate needs a protocol name; see payloadid simulate --list.")
     if protocol == "stress":
+        from payloadid.sim.suite import members_around
+
         in_range("--limit", limit, 1)
         writable_folder(out, "--out")
         members = [m.name for m in SUITE][:limit]
+        extra = ()
+        if config is not None:  # a fitted twin: add the members drawn around it
+            robot_of, twin_cfg, _ = read_twin(config)
+            if robot_of is None:
+                raise PayloadIDError(f"simulate stress --config takes a twin file from payloadid fit-twin; {config} "
+                                     "names no robot.")
+            extra = members_around(robot_of, twin_cfg, label=f"{robot_of}-fitted")
+        total = suite_size(members) + suite_size([m.name for m in extra]) if extra else suite_size(members)
         with Progress(console=console) as bar:
-            task = bar.add_task(f"stress: {suite_size(members)} recordings", total=suite_size(members))
-            rows = write_suite(out, members, progress=lambda k=1: bar.advance(task, k))
+            task = bar.add_task(f"stress: {total} recordings", total=total)
+            rows = write_suite(out, members, progress=lambda k=1: bar.advance(task, k), extra=extra)
         console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
         return
     twin_robot, cfg = (None, None) if config is None else read_twin(config)[:2]
@@ -708,6 +719,9 @@ def fit_twin(
     clock = ("uniform" if cfg.clock_period is None else
              f"{cfg.clock_period * 1e3:.2f} ms mean on {cfg.clock_tick * 1e3:g} ms ticks (jitter "
              f"{cfg.clock_jitter * 1e3:.2f} ms)")
+    scale = np.nanmedian(np.array([r["model_torque_scale"] for r in rep["runs"]], float), 0)
+    console.print("rigid-body torque beyond the nominal model (share of it, median over runs; not in the twin, whose "
+                  "links are the nominal ones): " + ", ".join(_f(x, 100, 0) + " %" for x in scale))
     console.print(f"clock: {clock}; dropped {cfg.drop_rate * 100:.2f} %; decimals {cfg.log_decimals}; drive integral "
                   f"{cfg.pd_integral:g} rad/s; friction spread across runs {cfg.friction_spread * 100:.0f} %")
     console.print(f"wrote {out}")

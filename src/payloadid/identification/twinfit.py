@@ -7,7 +7,8 @@ recording alike, so a fitted twin is judged by the same numbers it was fitted to
 - friction: joint torque from the current (torque per ampere x current) minus the nominal
   rigid-body torque along the logged motion, fitted per joint on the samples where the joint
   moves: Coulomb sign(qd), viscous qd, an offset (the nominal gravity model's error),
-  Stribeck exp(-(qd / 0.05)^2) sign(qd) and the torque-dependent |tau_model| sign(qd), and the
+  Stribeck exp(-(qd / 0.05)^2) sign(qd), the torque-dependent |tau_model| sign(qd) and
+  tau_model itself (the rigid-body torque the nominal model misses, reported), and the
   position ripple at multiples of the gear ratio (on samples where it is below a third of
   the sample rate, so it does not alias);
 - noise: the current's part above 4 Hz while moving; at rest (all joints slower than 0.01
@@ -181,7 +182,7 @@ def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = Non
     hp = u.signals["current"] - butter_lowpass(u.signals["current"], rate, min(NOISE_BAND, 0.2 * rate))
     gear = np.array([j.gear_ratio for j in spec.joints])
     out = {key: np.full(n, np.nan) for key, _, _ in JOINT_STATS}
-    out.update(model_mismatch=mismatch, stribeck_nm=np.full(n, np.nan), stribeck_t=np.full(n, np.nan), load_share=np.full(n, np.nan),
+    out.update(model_mismatch=mismatch, model_torque_scale=np.full(n, np.nan), stribeck_nm=np.full(n, np.nan), stribeck_t=np.full(n, np.nan), load_share=np.full(n, np.nan),
                load_t=np.full(n, np.nan), friction_explained=np.full(n, np.nan),
                ripple_coef=np.full((n, len(orders), 2), np.nan))
     for j in range(n):
@@ -190,8 +191,11 @@ def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = Non
             continue
         v = qd_s[m, j]
         sg = np.sign(v)
-        cols = [sg, v, np.ones(v.size), np.exp(-(v / STRIBECK_VELOCITY) ** 2) * sg, np.abs(tau[m, j]) * sg]
+        # the last column takes the rigid-body torque the nominal model misses (its inertias are not
+        # this arm's), so that it is not read as friction
+        cols = [sg, v, np.ones(v.size), np.exp(-(v / STRIBECK_VELOCITY) ** 2) * sg, np.abs(tau[m, j]) * sg, tau[m, j]]
         x, se, r = _ols(np.column_stack(cols), fr[m, j])
+        out["model_torque_scale"][j] = x[5]
         out["coulomb_nm"][j], out["viscous_nms"][j] = x[0], x[1]
         out["stribeck_nm"][j], out["stribeck_t"][j] = x[3], x[3] / max(se[3], 1e-12)
         out["load_share"][j], out["load_t"][j] = x[4], x[4] / max(se[4], 1e-12)
@@ -299,7 +303,12 @@ def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, bas
     with np.errstate(all="ignore"):
         c_all = np.array([s["coulomb_nm"] for s in stats])
         spread = float(np.nanmedian(np.nanstd(c_all, 0) / np.nanmean(c_all, 0))) if len(recs) > 1 else 0.0
-        ripple = np.nanmean(np.array([s["ripple_coef"] for s in stats]), 0)
+        coefs = np.array([s["ripple_coef"] for s in stats])  # (runs, n, orders, 2)
+        ripple = np.nanmean(coefs, 0)
+        # the phase from the mean over runs, the amplitude the runs' median (a phase that wanders
+        # between runs would shrink a plain mean)
+        amp = np.nanmedian(np.hypot(coefs[..., 0], coefs[..., 1]), 0)
+        ripple = ripple * (amp / np.maximum(np.hypot(ripple[..., 0], ripple[..., 1]), 1e-12))[..., None]
     ripple = np.nan_to_num(ripple)
     rho = np.clip(np.nan_to_num(_median(stats, "ar1_rest"), nan=0.0), 0.0, 0.98)
     rest = _median(stats, "noise_rest_a")

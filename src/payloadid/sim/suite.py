@@ -104,7 +104,8 @@ def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int
     """Members drawn around a twin fitted to a real arm (payloadid fit-twin): the twin itself,
     its friction redrawn per joint at twice its run-to-run spread, its true gains redrawn
     +-5 % while the controller keeps its own (the drive ages, the controller's table does
-    not), twice its noise, and a rest with a velocity step at the onset."""
+    not), twice its noise, a rest with a velocity step at the onset; and, as a control, the
+    twin without its run-to-run friction spread."""
     import numpy as np
 
     base = cfg.to_dict()
@@ -126,6 +127,9 @@ def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int
                                noise_moving=tuple(2 * np.array(cfg.noise_moving or cfg.noise_rest))), seed=seed + 3))
     out.append(Member(f"{label}-rest-step", robot, "the fitted twin, a rest before the motion and a velocity step",
                       dict(base), rests=(1.2, 0.5, 0.9), phase=1.5, seed=seed + 4))
+    if cfg.friction_spread:  # a control: the same twin with friction that does not change between runs
+        out.append(Member(f"{label}-no-spread", robot, "the fitted twin without its run-to-run friction spread",
+                          dict(base, friction_spread=0.0), seed=seed))
     return tuple(out)
 
 
