@@ -209,7 +209,7 @@ def test_a_log_with_too_little_good_data_fails_saying_how_much(ur10e_data, tmp_p
 
 
 def test_a_recording_the_named_robot_cannot_make_is_warned(ur5_traj):
-    from payloadid.identification.ts import recording_warnings
+    from payloadid.identification.classical import recording_warnings
     from payloadid.recording import Recording
 
     spec, traj = ur5_traj

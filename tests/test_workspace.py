@@ -75,7 +75,7 @@ def test_self_collision_is_reported():
 
 def test_drive_file_replaces_assumed_figures(tmp_path):
     from payloadid.cli import main
-    from payloadid.identification.ts import resolve_gains
+    from payloadid.identification.classical import resolve_gains
     from payloadid.robots.loader import resolve_robot, with_drive
 
     urdf = tmp_path / "arm.xml"  # a robot description (MJCF) with no drive figures

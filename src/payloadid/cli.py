@@ -770,6 +770,133 @@ def validate_twin(
     console.print(table)
 
 
+from payloadid.neural.config import TrainConfig as _T  # noqa: E402  (no torch: the options' defaults)
+
+
+def _labelled_runs(spec, data: Path, format, mapping):
+    """A payloadid dataset (index.parquet with masses) or a folder of recordings with labels.csv."""
+    from payloadid.recording.dataset import INDEX, Dataset
+
+    if not data.is_dir():
+        raise PayloadIDError(f"--data {data} is not a folder.")
+    if (data / INDEX).is_file():
+        ds = Dataset(data)
+        if "mass" not in ds.index.columns:
+            raise PayloadIDError(f"{data / INDEX} has no mass column.")
+        files = [data / f for f in ds.index["file"]]
+        masses = [0.0 if m != m else float(m) for m in ds.index["mass"]]  # NaN: no payload
+    elif (data / "labels.csv").is_file():
+        from payloadid.neural.data import read_labels
+
+        rows = read_labels(data)
+        files, masses = [r[0] for r in rows], [r[1] for r in rows]
+    else:
+        raise PayloadIDError(f"--data {data} holds neither a dataset ({INDEX}) nor labels.csv.")
+    return [_read_run(spec, f, format, mapping) for f in files], masses, files
+
+
+@app.command()
+def train(
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    data: Path = typer.Option(..., help="a payloadid dataset folder, or a folder of recordings with labels.csv "
+                                        "(file,mass_kg)"),
+    out: Path = typer.Option(..., help="checkpoint to write (.pt); the loss curve goes beside it (.loss.png)"),
+    model: str = typer.Option(_T.model, help="fno | fno_ffnn | ffnn | fcn"),
+    signals: str = typer.Option(_T.signals, help="auto | 3 | 6 | 9 signals per joint (seed 2 Table 5)"),
+    epochs: int = typer.Option(_T.epochs),
+    seed: int = typer.Option(_T.seed),
+    width: int = typer.Option(_T.width, help="channels inside the network"),
+    modes: int = typer.Option(_T.modes, help="Fourier modes kept, K"),
+    layers: int = typer.Option(_T.layers, help="Fourier layers"),
+    window: int = typer.Option(_T.window, help="samples per window"),
+    hop: int = typer.Option(_T.hop, help="samples between training windows"),
+    lr: float = typer.Option(_T.lr, help="Adam learning rate"),
+    batch: int = typer.Option(_T.batch),
+    patience: int = typer.Option(_T.patience, help="epochs without a better validation loss before stopping"),
+    format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
+):
+    """Train a network on runs of one trajectory with known payloads; every run is aligned to
+    the first, and a fifth of the recordings (never samples of one) is held out."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from payloadid.neural import ESTIMATORS, TrainConfig
+    from payloadid.plots import plot_losses
+
+    if model not in ESTIMATORS:
+        raise PayloadIDError(f"unknown --model {model!r}; choose one of {', '.join(ESTIMATORS)}.")
+    writable(out, "--out")
+    TrainConfig(model=model, signals=signals, width=width, modes=modes, layers=layers, window=window, hop=hop,
+                epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed)
+    spec = _robot(robot)
+    recs, masses, _ = _labelled_runs(spec, data, format, parse_map(map))
+    est = ESTIMATORS[model](robot=spec.name, signals=signals, width=width, modes=modes, layers=layers, window=window,
+                            hop=hop, epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
+                  TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(f"train {model}", total=epochs, loss="")
+        est.fit(recs, masses, progress=lambda e, tr, va: bar.update(task, completed=e,
+                                                                    loss=f"train {tr:.3g} val {va:.3g}"))
+    est.save(out)
+    curve = out.with_suffix(".loss.png")
+    plot_losses(est.history_, curve, f"{model} on {len(recs)} runs of {spec.name}")
+    s = est.summary_
+    console.print(f"{model}: {s['recordings']} runs ({s['train_recordings']} training, {s['validation_recordings']} "
+                  f"held out), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
+                  f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
+                  f"{s['best_val_mse']:.3g} (normalised), std scale {s['std_scale']:.2f}")
+    console.print(f"wrote {out} and {curve}")
+
+
+@app.command()
+def predict(
+    runs: list[Path] = typer.Argument(..., help="recordings of the trajectory the model was trained on"),
+    model: Path = typer.Option(..., "--model", help="checkpoint from payloadid train"),
+    robot: Optional[str] = typer.Option(None, help="check the checkpoint is for this robot"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON object a line per file"),
+    format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
+    map: Optional[str] = MAP_OPTION,
+):
+    """Identify the payload of each run with a trained network."""
+    from payloadid.neural import NeuralEstimator
+    from payloadid.recording import read_recording
+
+    est = NeuralEstimator.load(model)
+    if robot is not None and est.robot_ and robot != est.robot_:
+        raise PayloadIDError(f"{model} was trained on robot {est.robot_!r}, not {robot!r}.")
+    spec = _robot(est.robot_ or robot) if (est.robot_ or robot) else None
+    mapping = parse_map(map)
+    recs = [_read_run(spec, p, format, mapping) if spec is not None else read_recording(p, format=format,
+                                                                                         mapping=mapping) for p in runs]
+    results = est.predict(recs, names=runs)
+    if as_json:
+        for r in results:
+            print(json.dumps(r))
+        return
+    table = Table(title=f"payloads by {est.model_name} ({model.name})")
+    for col in ("file", "mass kg", "std kg", "warnings"):
+        table.add_column(col)
+    for r in results:
+        table.add_row(Path(r["file"]).name, f"{r['mass_kg']:.4f}", f"{r['mass_std_kg']:.4f}", "; ".join(r["warnings"]))
+    console.print(table)
+
+
+@app.command()
+def export(model: Path = typer.Option(..., "--model", help="checkpoint from payloadid train"),
+           onnx: Path = typer.Option(..., "--onnx", help="ONNX file to write")):
+    """Export a trained network to ONNX: input x (batch, channels, time), outputs mass and
+    mass_std in kg; checks ONNX Runtime against PyTorch."""
+    from payloadid.neural import NeuralEstimator
+
+    writable(onnx, "--onnx")
+    est = NeuralEstimator.load(model)
+    diff = est.export_onnx(onnx)
+    c = len(est.signals_) * est.dof_
+    console.print(f"wrote {onnx}: input x (batch, {c}, {est.window_.length}) in the units of the recordings "
+                  f"({', '.join(est.signals_)} per joint), outputs mass and mass_std (kg); ONNX Runtime vs PyTorch: "
+                  f"largest difference {diff:.2g} kg")
+
+
 @app.command()
 def inspect(file: Path = typer.Argument(..., help="a recording, a dataset folder or its index.parquet, or a "
                                                   "trajectory CSV from excite"),

@@ -88,3 +88,19 @@ def plot_excitation(spec, traj, points, path, workspace=None) -> Path:
 
 
 __all__ = ["plot_excitation", "plot_identification"]
+
+
+def plot_losses(history: list[dict], path, title: str = "") -> Path:
+    """Training and validation MSE (normalised mass) per epoch, log scale."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ep = [h["epoch"] for h in history]
+    ax.semilogy(ep, [h["train_mse"] for h in history], label="training")
+    ax.semilogy(ep, [h["val_mse"] for h in history], label="validation (held-out recordings)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE of the normalised mass")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    return Path(path)

@@ -1,59 +1,86 @@
-"""The estimator contract (scikit-learn's): settings in __init__, fit(...) returns self,
-learned values end in '_'. Every payload identifier, classical or neural, derives from
-PayloadEstimator so that one contract test covers them all.
+"""The estimator contract (scikit-learn's), for every payload identifier, classical or neural:
+settings in __init__, fit(...) returns self, learned values end in '_', get_params /
+set_params that scikit-learn's clone accepts, result() for the JSON a command prints, save /
+load, and a registry by name. Two families derive from PayloadEstimator: the classical
+least-squares identifiers (identification.classical) and the networks (payloadid.neural).
 """
 
 from __future__ import annotations
 
 import inspect
+import json
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
 
 import numpy as np
 
-from payloadid.dynamics.params import from_vector, is_physical
 from payloadid.errors import PayloadIDError
-from payloadid.identification.solve import Fit
+
+SCHEMA_VERSION = 1
+REGISTRY: dict[str, type] = {}
 
 
 class NotFittedError(PayloadIDError):
     pass
 
 
-def _summary(p: np.ndarray) -> np.ndarray:
-    """10-vector -> [m, cx, cy, cz, Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (inertia about the COM)."""
-    m, c, i = from_vector(p)
-    return np.array([m, *c, i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+def register(name: str, family: str):
+    """Class decorator: the estimator is known by `name` (get_estimator, the CLI's --method)."""
+    def deco(cls):
+        if name in REGISTRY and REGISTRY[name] is not cls:
+            raise PayloadIDError(f"estimator name {name!r} is registered twice.")
+        cls.method, cls.family = name, family
+        REGISTRY[name] = cls
+        return cls
+    return deco
 
 
-def _summary_cov(p: np.ndarray, cov: np.ndarray, identified: list[int]) -> np.ndarray:
-    """Covariance of _summary by the delta method (central differences), NaN where unknown."""
-    q = np.where(np.isnan(p), 0.0, p)
-    jac = np.zeros((10, 10))
-    for k in identified:
-        h = 1e-6 * max(abs(q[k]), 1e-3)
-        e = np.zeros(10)
-        e[k] = h
-        jac[:, k] = (_summary(q + e) - _summary(q - e)) / (2 * h)
-    c = np.where(np.isnan(cov), 0.0, cov)
-    out = jac @ c @ jac.T
-    if len(identified) < 10:
-        out[4:, :] = np.nan
-        out[:, 4:] = np.nan
-    return out
+def get_estimator(name: str, **settings) -> "PayloadEstimator":
+    if name not in REGISTRY:
+        raise PayloadIDError(f"unknown method {name!r}; known: {', '.join(sorted(REGISTRY))}.")
+    return REGISTRY[name](**settings)
+
+
+def _jsonable(v):
+    """Settings and learned values as JSON: arrays as lists, dataclasses as dicts, a robot as its name."""
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if hasattr(v, "joints") and hasattr(v, "name"):  # a RobotSpec
+        return v.name
+    if is_dataclass(v):
+        return {"__type__": type(v).__name__, **_jsonable(asdict(v))}
+    raise TypeError(f"cannot store a {type(v).__name__} as JSON")
 
 
 class PayloadEstimator:
-    """Base class. Subclasses implement fit(loaded, unloaded=None) and call _store(...)."""
+    """Base class of every identifier."""
 
     method = "base"
+    family = "base"
+    fitted_attr = "mass_"  # present once fit(...) has run
 
     # ---- scikit-learn style parameters ------------------------------------------------
     @classmethod
     def _param_names(cls) -> list[str]:
         sig = inspect.signature(cls.__init__)
-        return [p for p in sig.parameters if p != "self"]
+        return [p for p in sig.parameters if p not in ("self", "args", "kwargs")]
 
-    def get_params(self) -> dict:
-        return {k: getattr(self, k) for k in self._param_names()}
+    def get_params(self, deep: bool = True) -> dict:
+        """The settings given to __init__ (deep: nested estimators' settings too, as scikit-learn)."""
+        out = {k: getattr(self, k) for k in self._param_names()}
+        if deep:
+            for k, v in list(out.items()):
+                if isinstance(v, PayloadEstimator):
+                    out.update({f"{k}__{kk}": vv for kk, vv in v.get_params(True).items()})
+        return out
 
     def set_params(self, **params) -> "PayloadEstimator":
         valid = self._param_names()
@@ -64,56 +91,69 @@ class PayloadEstimator:
         return self
 
     def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items() if not hasattr(v, "joints"))
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params(deep=False).items() if not hasattr(v, "joints"))
         return f"{type(self).__name__}({args})"
 
     # ---- results ------------------------------------------------------------------------
     def _check_fitted(self):
-        if not hasattr(self, "params_"):
+        if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) first.")
 
-    def _store(self, fit: Fit, robot: str, warnings: list[str]) -> None:
-        p = fit.params
-        if not p[0] > 0:
-            std = float(np.sqrt(fit.cov[0, 0]))
-            raise PayloadIDError(
-                f"the loaded run is not heavier than the unloaded one: identified mass {p[0]:.4g} kg "
-                f"(standard error {std:.2g} kg); check that the files are not swapped.")
-        self.fit_ = fit
-        self.robot_ = robot
-        self.params_ = p
-        self.cov_ = fit.cov
-        self.identified_ = fit.identified
-        s = _summary(np.where(np.isnan(p), 0.0, p))
-        sc = _summary_cov(p, fit.cov, fit.identified)
-        sd = np.sqrt(np.clip(np.diag(sc), 0, None))
-        self.mass_, self.mass_std_ = float(s[0]), float(sd[0])
-        self.com_, self.com_std_ = s[1:4], sd[1:4]
-        if fit.full:
-            self.inertia_, self.inertia_std_ = s[4:], sd[4:]
-            self.physical_ = bool(is_physical(p))
-        else:
-            self.inertia_, self.inertia_std_ = None, None
-            self.physical_ = True
-        self.warnings_ = list(fit.warnings) + list(warnings)
-        if self.mass_std_ > 0.05 * self.mass_:
-            self.warnings_.append(f"the mass is uncertain: standard error {self.mass_std_:.3g} kg is more than 5 % "
-                                  f"of {self.mass_:.3g} kg.")
+    def learned(self) -> dict:
+        """The learned values (attributes ending in '_')."""
+        return {k: v for k, v in vars(self).items() if k.endswith("_") and not k.startswith("_")}
 
     def result(self) -> dict:
-        """What `payloadid identify --json` prints."""
+        """What the identifying command prints as JSON."""
         self._check_fitted()
-        f = lambda a: None if a is None else [float(x) for x in a]  # noqa: E731
-        return {
-            "robot": self.robot_, "method": self.method,
-            "mass_kg": self.mass_, "mass_std_kg": self.mass_std_,
-            "com_m": f(self.com_), "com_std_m": f(self.com_std_),
-            "inertia_kgm2": f(self.inertia_), "inertia_std_kgm2": f(self.inertia_std_),
-            "inertia_order": "Ixx, Iyy, Izz, Ixy, Ixz, Iyz about the centre of mass, flange axes",
-            "frame": "flange (tool0 with a zero TCP)",
-            "physically_consistent": bool(self.physical_),
-            "condition_number": self.fit_.cond_full,
-            "residual_std_nm": f(self.fit_.residual_std),
-            "warnings": list(self.warnings_),
-            **({"goodness_of_fit": self.goodness_} if hasattr(self, "goodness_") else {}),
-        }
+        if hasattr(self, "_saved_result"):
+            return dict(self._saved_result)
+        raise NotImplementedError
+
+    # ---- save / load (JSON; the neural family saves a checkpoint instead) ------------------
+    def save(self, path) -> None:
+        self._check_fitted()
+        learned = {}
+        for k, v in self.learned().items():
+            try:
+                learned[k] = _jsonable(v)
+            except TypeError:
+                continue  # working objects (fits, designs) are not kept; result() holds what they told
+        doc = {"kind": "payloadid estimator", "schema_version": SCHEMA_VERSION, "method": self.method,
+               "family": self.family, "settings": _jsonable(self.get_params(deep=False)), "learned": learned,
+               "result": self.result()}
+        Path(path).write_text(json.dumps(doc, indent=1))
+
+    @staticmethod
+    def load(path) -> "PayloadEstimator":
+        """Any saved estimator, by its registered name (a neural checkpoint through payloadid.neural)."""
+        p = Path(path)
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise PayloadIDError(f"{p}: not a saved payloadid estimator ({e}).") from None
+        if not isinstance(doc, dict) or doc.get("kind") != "payloadid estimator":
+            raise PayloadIDError(f"{p}: not a saved payloadid estimator.")
+        if doc.get("schema_version", 0) > SCHEMA_VERSION:
+            raise PayloadIDError(f"{p}: estimator schema {doc['schema_version']} is newer than this payloadid reads.")
+        cls = REGISTRY.get(doc.get("method"))
+        if cls is None:
+            raise PayloadIDError(f"{p}: unknown method {doc.get('method')!r}.")
+        settings = {k: _restore(v) for k, v in doc["settings"].items()}
+        est = cls(**settings)
+        for k, v in doc["learned"].items():
+            setattr(est, k, np.asarray(v) if isinstance(v, list) and v and isinstance(v[0], (int, float, list)) else v)
+        est._saved_result = doc["result"]
+        return est
+
+
+def _restore(v):
+    if isinstance(v, dict) and v.get("__type__") == "SignalConfig":
+        from payloadid.signal.prepare import SignalConfig
+
+        return SignalConfig(**{k: x for k, x in v.items() if k != "__type__"})
+    if isinstance(v, dict) and v.get("__type__") == "Calibration":
+        from payloadid.identification.calibration import Calibration
+
+        return Calibration(**{k: x for k, x in v.items() if k != "__type__"})
+    return v

@@ -11,14 +11,16 @@ import numpy as np
 from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
 from payloadid.identification.design import base_for, reference_vector
-from payloadid.identification.ts import ClassicalEstimator, goodness
+from payloadid.identification.base import register
+from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.ts import goodness
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.signal.prepare import SignalConfig, prepare
 
 
+@register("gp", "classical")
 class GlobalParameters(ClassicalEstimator):
-    method = "gp"
     needs_unloaded = False
 
     def __init__(self, robot="ur5", reference=None, weighting: str = "wls", inertia: str = "auto",

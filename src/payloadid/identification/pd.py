@@ -7,13 +7,15 @@ from __future__ import annotations
 import time
 
 from payloadid.identification.basefit import identify_base, payload_from_delta
-from payloadid.identification.ts import ClassicalEstimator, goodness
+from payloadid.identification.base import register
+from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.ts import goodness
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare
 
 
+@register("pd", "classical")
 class ParameterDifference(ClassicalEstimator):
-    method = "pd"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                  signal: SignalConfig | None = None, gains=None, calibration=None, cond_limit: float = 300.0,

@@ -8,100 +8,21 @@ import time
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.base import PayloadEstimator
-from payloadid.identification.calibration import Calibration, drive_prior, nominal_gain_terms
-from payloadid.identification.design import as_spec, difference_design, dynamics_for
+from payloadid.identification.base import register
+from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.design import difference_design, dynamics_for
 from payloadid.identification.choice import NUISANCE, fit_difference
 from payloadid.identification.solve import equilibrated_cond
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
 
-def load_calibration(calibration) -> Calibration | None:
-    if calibration is None or isinstance(calibration, Calibration):
-        return calibration
-    return Calibration.read(calibration)
-
-
-def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> np.ndarray:
-    if cal is not None:
-        cal.check_robot(spec.name)
-        return cal.gains
-    if gains is not None:
-        g = np.asarray(gains, float)
-        if g.shape != (spec.dof,) or np.any(g <= 0):
-            raise PayloadIDError(f"gains must be {spec.dof} positive torques per ampere, got {gains!r}.")
-        return g
-    if spec.extra.get("drive") == "assumed":
-        warnings.append(f"torque per ampere is assumed ({spec.name} comes from a robot description, which has no "
-                        f"drive figures: placeholders of {spec.torque_per_amp()[0]:.3g} N.m/A); give the real ones "
-                        "(--drive FILE) or calibrate with a reference mass (payloadid calibrate).")
-    else:
-        warnings.append(f"torque per ampere is the catalog's nominal value (taken as known to "
-                        f"{drive_prior(spec):.0%} per joint in the std); calibrate with a reference mass "
-                        "(payloadid calibrate) for an accurate mass.")
-    return spec.torque_per_amp()
-
-
-def recording_warnings(spec, *recs: Recording) -> list[str]:
-    """Reader problems, interpolated gaps, and motion the robot cannot make (a recording of
-    another robot than the one named)."""
-    out = []
-    lim = spec.limits()
-    for r in recs:
-        src = r.meta.get("source", "a recording")
-        q, qd = r.signals.get("q"), r.signals.get("qd")
-        if q is not None and q.shape[1] == spec.dof:
-            over = np.maximum(lim["lower"] - q.min(0), q.max(0) - lim["upper"])
-            fast = np.abs(qd).max(0) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
-            bad = [j for j in range(spec.dof) if over[j] > 0.05 or fast[j] > 1.2]
-            if bad:
-                j = bad[0]
-                why = (f"{over[j]:.2f} rad beyond its position range" if over[j] > 0.05
-                       else f"{fast[j]:.1f} x its velocity limit")
-                out.append(f"{src} moves joint {j + 1} {why} on {spec.name}: is it a recording of this robot "
-                           "(--robot)?")
-        if r.problems:
-            out.append(f"{src}: {len(r.problems)} reader problem(s), first: {r.problems[0]}")
-        dt = np.diff(r.t)
-        gaps = int(np.sum(dt > 1.5 * np.median(dt)))
-        if gaps > 0.01 * len(dt):
-            out.append(f"{src}: {gaps} gaps longer than 1.5 sample periods were interpolated.")
-    return out
-
-
-class ClassicalEstimator(PayloadEstimator):
-    """What TS, GP and PD share: checked settings, the robot, reader warnings, the gains."""
-
-    needs_unloaded = True
-
-    def _start(self, loaded: Recording, unloaded: Recording | None):
-        """(spec, warnings, gains, calibration or None, its scale error terms)."""
-        if self.weighting not in ("ols", "wls"):
-            raise PayloadIDError(f"weighting must be 'ols' or 'wls', not {self.weighting!r}.")
-        if self.inertia not in ("auto", "full", "mass_com"):
-            raise PayloadIDError(f"inertia must be 'auto', 'full' or 'mass_com', not {self.inertia!r}.")
-        if self.needs_unloaded and unloaded is None:
-            raise PayloadIDError(f"{type(self).__name__} needs an unloaded run of the same trajectory.")
-        spec = as_spec(self.robot)
-        warnings = recording_warnings(spec, *(r for r in (unloaded, loaded) if r is not None))
-        cal = load_calibration(self.calibration)  # read once: gains and error terms come from it
-        gains = resolve_gains(spec, self.gains, cal, warnings)
-        if cal is not None:
-            terms = cal.scale_terms()
-        elif self.gains is None:  # the drive figures' own uncertainty: the std says what a calibration would fix
-            terms = nominal_gain_terms(spec)
-        else:  # gains the user gives are taken as exact
-            terms = []
-        return spec, warnings, gains, cal, terms
-
-
+@register("ts", "classical")
 class TorqueSolution(ClassicalEstimator):
     """nuisance: 'auto' (chosen per fit by cross-validation over time blocks, see
     identification.choice), or one of 'none', 'load', 'offset', 'offset+load'.
     uncertainty: include the jackknife and model-spread parts in the stated std."""
 
-    method = "ts"
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                  nuisance: str = "auto", tracking_correction: bool = True, signal: SignalConfig | None = None,
@@ -141,6 +62,8 @@ class TorqueSolution(ClassicalEstimator):
 
     def result(self) -> dict:
         out = super().result()
+        if hasattr(self, "_saved_result"):  # loaded from a file: the result as it was saved
+            return out
         out["nuisance"] = {"chosen": self.choice_.chosen, "candidates": self.choice_.table}
         out["mass_std_parts_kg"] = self.choice_.std_parts
         return out

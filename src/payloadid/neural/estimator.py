@@ -1,0 +1,296 @@
+"""Neural payload identification behind the shared estimator contract.
+
+fit(recordings, masses) aligns every run to the first one (the reference: the trajectory
+the model knows), cuts windows at the same phases, fits normalisers on the training
+recordings only, trains with Adam on MSE (seed 2) with early stopping on recordings held
+out, and fits an uncertainty head whose scale is then calibrated on those held-out
+recordings. predict(recordings) averages the windows of each run.
+
+A checkpoint (torch.save of plain types) carries the settings, the weights, the
+normalisers, the reference positions, the training summary and a schema version, so
+load(path) rebuilds everything.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from payloadid import __version__
+from payloadid.errors import PayloadIDError
+from payloadid.identification.base import NotFittedError, PayloadEstimator, register
+from payloadid.neural.config import TrainConfig
+from payloadid.neural.data import (
+    Normaliser, Reference, WindowConfig, channel_names, make_reference, signal_set, split_by_recording, windows,
+)
+from payloadid.neural.models import MODELS, build_model
+from payloadid.recording.record import Recording
+
+CHECKPOINT_SCHEMA = 1
+VALIDATION_SHARE = 0.2
+OUT_OF_RANGE = 4.0  # a window whose channel means are this many training std away is warned about
+
+
+class NeuralEstimator(PayloadEstimator):
+    """model: a name in payloadid.neural.models.MODELS (None: the class's own)."""
+
+    family = "neural"
+    fitted_attr = "net_"
+    default_model = TrainConfig.model
+    _d = TrainConfig  # the defaults live in one place (the CLI reads them too)
+
+    def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals, width: int = _d.width,
+                 modes: int = _d.modes, layers: int = _d.layers, window: int = _d.window, hop: int = _d.hop,
+                 predict_hop: int = _d.predict_hop, rate: float | None = _d.rate, epochs: int = _d.epochs,
+                 lr: float = _d.lr, batch: int = _d.batch, patience: int = _d.patience, seed: int = _d.seed,
+                 threads: int | None = None):
+        self.model, self.robot, self.signals = model, robot, signals
+        self.width, self.modes, self.layers = width, modes, layers
+        self.window, self.hop, self.predict_hop, self.rate = window, hop, predict_hop, rate
+        self.epochs, self.lr, self.batch, self.patience, self.seed, self.threads = epochs, lr, batch, patience, seed, threads
+
+    # ---- settings -----------------------------------------------------------------------
+    @property
+    def model_name(self) -> str:
+        return self.model or self.default_model
+
+    def _model_settings(self) -> dict:
+        name = self.model_name
+        if name not in MODELS:
+            raise PayloadIDError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}.")
+        import inspect
+
+        accepted = inspect.signature(MODELS[name].__init__).parameters
+        pick = {"width": self.width, "modes": self.modes, "layers": self.layers}
+        return {k: v for k, v in pick.items() if k in accepted}
+
+    def _check(self):
+        TrainConfig(**{k: getattr(self, k) for k in TrainConfig.__dataclass_fields__ if k != "model"},
+                    model=self.model_name)
+
+    # ---- training -----------------------------------------------------------------------
+    def fit(self, recordings: list[Recording], masses, progress=None) -> "NeuralEstimator":
+        """recordings: runs of one trajectory with known payload masses (kg)."""
+        self._check()
+        t0 = time.perf_counter()
+        masses = np.asarray(masses, float)
+        if len(recordings) != masses.shape[0] or len(recordings) < 2:
+            raise PayloadIDError("training needs at least two recordings, each with its mass.")
+        robots = {r.meta.get("robot") for r in recordings} - {None}
+        robot = self.robot or (robots.pop() if len(robots) == 1 else None)
+        torch.manual_seed(self.seed)
+        np.random.seed(self.seed)
+        if self.threads:
+            torch.set_num_threads(int(self.threads))
+        sig = signal_set(recordings, self.signals)
+        win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
+        ref = make_reference(recordings[0], win)
+        xs = [windows(ref, r, sig, win.length) for r in recordings]
+        tr, va = split_by_recording(len(recordings), VALIDATION_SHARE, self.seed)
+        x_tr = np.concatenate([xs[k] for k in tr])
+        y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
+        xnorm = Normaliser.fit(x_tr, axis=(0, 2))
+        ynorm = Normaliser(np.float32(masses[tr].mean()), np.float32(max(masses[tr].std(), 1e-3)))
+        net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings())
+        norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
+        xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
+        yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
+        xv = [torch.from_numpy(norm_x(xs[k]).astype(np.float32)) for k in va]
+        opt = torch.optim.Adam(net.parameters(), lr=self.lr)
+        gen = torch.Generator().manual_seed(self.seed)
+        history, best, best_state, stale = [], np.inf, None, 0
+        for epoch in range(int(self.epochs)):
+            net.train()
+            perm = torch.randperm(xt.shape[0], generator=gen)
+            total = 0.0
+            for b in range(0, xt.shape[0], self.batch):
+                idx = perm[b:b + self.batch]
+                out = net(xt[idx])  # (batch, 2)
+                mean, logvar = out[:, 0], out[:, 1].clamp(-12, 8)
+                mse = torch.mean((mean - yt[idx]) ** 2)
+                # the variance head learns the size of the (detached) error: the mean's training stays MSE
+                nll = torch.mean(logvar + (mean.detach() - yt[idx]) ** 2 / torch.exp(logvar))
+                loss = mse + 0.1 * nll
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(mse.detach()) * idx.shape[0]
+            train_mse = total / xt.shape[0]
+            val = self._val_mse(net, xv, [masses[k] for k in va], ynorm) if len(va) else train_mse
+            history.append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
+            if progress:
+                progress(epoch + 1, train_mse, val)
+            if val < best - 1e-9:
+                best, stale = val, 0
+                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            else:
+                stale += 1
+                if stale >= self.patience:
+                    break
+        if best_state is not None:
+            net.load_state_dict(best_state)
+        net.eval()
+        self.net_, self.signals_, self.reference_, self.window_ = net, tuple(sig), ref, win
+        self.x_norm_, self.y_norm_, self.robot_ = xnorm, ynorm, robot
+        self.dof_ = recordings[0].dof
+        self.history_ = history
+        self.std_scale_ = 1.0
+        if len(va):  # calibrate the stated std on the held-out recordings
+            z = []
+            for k in va:
+                m, s = self._predict_windows(xs[k])
+                z.append((m - masses[k]) / s)
+            self.std_scale_ = float(max(np.sqrt(np.mean(np.square(z))), 1e-3))
+        self.summary_ = {
+            "robot": robot, "model": self.model_name, "signals": list(sig), "channels": len(sig) * self.dof_,
+            "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
+            "masses_kg": sorted({float(m) for m in masses}), "recordings": len(recordings),
+            "train_recordings": int(len(tr)), "validation_recordings": int(len(va)),
+            "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
+            "epochs_run": len(history), "best_val_mse": float(best), "std_scale": self.std_scale_,
+            "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
+        }
+        self.train_time_s_ = self.summary_["train_time_s"]
+        return self
+
+    def _val_mse(self, net, xv, ys, ynorm) -> float:
+        net.eval()
+        with torch.no_grad():
+            errs = [float(torch.mean((net(x)[:, 0] - (y - ynorm.mean) / ynorm.std) ** 2)) for x, y in zip(xv, ys)]
+        return float(np.mean(errs))
+
+    def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
+        """Mass and its (uncalibrated) std from one run's windows (n, channels, time)."""
+        xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]
+        with torch.no_grad():
+            out = self.net_(torch.from_numpy(xn.astype(np.float32))).numpy()
+        mean = out[:, 0] * self.y_norm_.std + self.y_norm_.mean
+        var = np.exp(np.clip(out[:, 1], -12, 8)) * self.y_norm_.std**2
+        # windows of one run share its noise and drift: their spread is not divided down
+        s = np.sqrt(np.mean(var) + np.var(mean))
+        return float(mean.mean()), float(s)
+
+    # ---- prediction ---------------------------------------------------------------------
+    def predict(self, recordings: list[Recording], names=None) -> list[dict]:
+        if not hasattr(self, self.fitted_attr):
+            raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
+        out = []
+        for k, r in enumerate(recordings):
+            if r.meta.get("robot") and self.robot_ and r.meta["robot"] != self.robot_:
+                raise PayloadIDError(f"{r.meta.get('source', 'the recording')} was recorded on {r.meta['robot']!r}; the "
+                                     f"model was trained on {self.robot_!r}.")
+            x = windows(self.reference_, r, self.signals_, self.window_.length, self.reference_.predict_offsets)
+            m, s = self._predict_windows(x)
+            warn = []
+            lo, hi = self.summary_["load_range_kg"]
+            if not lo - 0.05 * (hi - lo) <= m <= hi + 0.05 * (hi - lo):
+                warn.append(f"the predicted mass {m:.3g} kg is outside the trained load range {lo:g}-{hi:g} kg; "
+                            "the network extrapolates.")
+            z = np.abs((x.mean(axis=(0, 2)) - self.x_norm_.mean) / self.x_norm_.std)
+            if z.max() > OUT_OF_RANGE:
+                c = channel_names(self.signals_, self.dof_)[int(np.argmax(z))]
+                warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
+            out.append({"file": None if names is None else str(names[k]), "mass_kg": m,
+                        "mass_std_kg": s * self.std_scale_, "model": self.model_name, "robot": self.robot_,
+                        "windows": int(x.shape[0]), "warnings": warn})
+        self.last_ = out
+        self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
+        return out
+
+    def result(self) -> dict:
+        self._check_fitted()
+        return {"method": self.model_name, "family": "neural", "training": dict(self.summary_),
+                "last_prediction": getattr(self, "last_", None)}
+
+    # ---- checkpoint ---------------------------------------------------------------------
+    def save(self, path) -> None:
+        self._check_fitted()
+        ck = {"kind": "payloadid neural", "schema_version": CHECKPOINT_SCHEMA, "payloadid": __version__,
+              "estimator": self.method, "settings": self.get_params(deep=False), "model": self.model_name,
+              "model_settings": self._model_settings(), "state": self.net_.state_dict(),
+              "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
+              "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
+              "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
+              "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_}
+        torch.save(ck, str(path))
+
+    @staticmethod
+    def load(path) -> "NeuralEstimator":
+        from payloadid.identification.base import REGISTRY
+
+        p = Path(path)
+        try:
+            ck = torch.load(str(p), map_location="cpu", weights_only=True)
+        except FileNotFoundError:
+            raise PayloadIDError(f"{p} does not exist.") from None
+        except Exception as e:  # noqa: BLE001  (a truncated or foreign file; torch raises many kinds)
+            raise PayloadIDError(f"{p}: not a payloadid model checkpoint ({type(e).__name__}).") from None
+        if not isinstance(ck, dict) or ck.get("kind") != "payloadid neural":
+            raise PayloadIDError(f"{p}: not a payloadid model checkpoint.")
+        if ck.get("schema_version", 0) > CHECKPOINT_SCHEMA:
+            raise PayloadIDError(f"{p}: checkpoint schema {ck['schema_version']} is newer than this payloadid reads.")
+        cls = REGISTRY.get(ck.get("estimator"), NeuralEstimator)
+        est = cls(**ck["settings"])
+        ref = Reference.from_dict(ck["reference"])
+        win = WindowConfig(**ck["window"])
+        net = build_model(ck["model"], channels=len(ck["signals"]) * ck["dof"], length=win.length,
+                          **ck["model_settings"])
+        net.load_state_dict(ck["state"])
+        net.eval()
+        est.net_, est.signals_, est.reference_, est.window_, est.dof_ = net, tuple(ck["signals"]), ref, win, ck["dof"]
+        est.x_norm_ = Normaliser.from_dict(ck["x_norm"])
+        est.y_norm_ = Normaliser(np.float32(ck["y_norm"]["mean"]), np.float32(ck["y_norm"]["std"]))
+        est.std_scale_, est.summary_, est.history_, est.robot_ = ck["std_scale"], ck["summary"], ck["history"], ck["robot"]
+        return est
+
+    # ---- export -------------------------------------------------------------------------
+    def export_onnx(self, path) -> float:
+        """ONNX with input x (batch, channels, time), normalised inside, outputs mass and
+        mass_std (kg, calibrated); returns the largest |ONNX Runtime - PyTorch| on test input."""
+        import warnings
+
+        import onnxruntime as ort
+
+        self._check_fitted()
+        wrapped = _Deployed(self)
+        c = len(self.signals_) * self.dof_
+        x = torch.randn(3, c, self.window_.length) * torch.from_numpy(self.x_norm_.std)[None, :, None] \
+            + torch.from_numpy(self.x_norm_.mean)[None, :, None]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(wrapped, (x,), str(path), input_names=["x"], output_names=["mass", "mass_std"],
+                              dynamic_axes={"x": {0: "batch"}, "mass": {0: "batch"}, "mass_std": {0: "batch"}},
+                              dynamo=False)
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        got = sess.run(None, {"x": x.numpy()})
+        with torch.no_grad():
+            want = wrapped(x)
+        return float(max(np.abs(g - w.numpy()).max() for g, w in zip(got, want)))
+
+
+class _Deployed(torch.nn.Module):
+    """The network with its normalisers and std calibration, for one window a row."""
+
+    def __init__(self, est: NeuralEstimator):
+        super().__init__()
+        self.net = est.net_
+        self.register_buffer("x_mean", torch.from_numpy(est.x_norm_.mean)[None, :, None])
+        self.register_buffer("x_std", torch.from_numpy(est.x_norm_.std)[None, :, None])
+        self.y_mean, self.y_std, self.scale = float(est.y_norm_.mean), float(est.y_norm_.std), float(est.std_scale_)
+
+    def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,)
+        out = self.net((x - self.x_mean) / self.x_std)
+        mass = out[:, 0] * self.y_std + self.y_mean
+        std = torch.sqrt(torch.exp(out[:, 1].clamp(-12, 8))) * self.y_std * self.scale
+        return mass, std
+
+
+ESTIMATORS = {}
+for _name in ("fno", "fno_ffnn", "ffnn", "fcn"):
+    _cls = type(f"{_name.upper().replace('_', '')}Estimator", (NeuralEstimator,), {"default_model": _name,
+                                                                                  "__module__": __name__})
+    ESTIMATORS[_name] = register(_name, "neural")(_cls)
+    globals()[_cls.__name__] = _cls

@@ -1,0 +1,43 @@
+"""FNO (seed 2 Fig. 1): lift P, Fourier layers (spectral + local path, GELU), projection Q,
+mean over time as the readout."""
+
+import torch
+from torch import nn
+
+from payloadid.neural.models import register_model
+from payloadid.neural.spectral import FourierLayer
+
+
+class Head(nn.Module):
+    """Q: width -> hidden -> (mass, log variance)."""
+
+    def __init__(self, width: int, hidden: int = 64):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, 2))
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:  # (batch, width) -> (batch, 2)
+        return self.net(h)
+
+
+class FNOTrunk(nn.Module):
+    def __init__(self, channels: int, width: int, modes: int, layers: int):
+        super().__init__()
+        self.lift = nn.Conv1d(channels, width, 1)  # P
+        self.layers = nn.ModuleList(FourierLayer(width, modes, last=(k == layers - 1)) for k in range(layers))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, width)
+        h = self.lift(x)  # (batch, width, time)
+        for layer in self.layers:
+            h = layer(h)
+        return h.mean(-1)
+
+
+@register_model("fno")
+class FNO(nn.Module):
+    def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4):
+        super().__init__()
+        self.trunk = FNOTrunk(channels, width, modes, layers)
+        self.head = Head(width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
+        return self.head(self.trunk(x))

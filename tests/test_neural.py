@@ -1,0 +1,222 @@
+"""The networks: spectral layer against torch.fft, shapes and gradients per model, training
+that lowers the loss, checkpoint round trip, ONNX parity, alignment and splits, the shared
+estimator contract over both families, and the train / predict / export commands.
+
+The labelled runs here are built by hand (a multi-sine motion and a current that depends
+on the mass), not by the twin: what is tested is the learning machinery, not physics."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification import REGISTRY, NotFittedError
+from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
+from payloadid.neural.data import Reference, make_reference, split_by_recording, windows, WindowConfig
+from payloadid.neural.spectral import SpectralConv1d
+from payloadid.recording.record import Recording
+
+from tests.test_cli_errors import call
+
+FAST = dict(epochs=6, window=64, hop=16, predict_hop=32, width=8, modes=6, layers=2, patience=50, batch=32)
+
+
+def labelled_run(mass, seed=0, rest=0.0, duration=8.0, rate=50.0, robot="ur5"):
+    """Six joints on a multi-sine path (a rest of `rest` s first); current = motion terms +
+    mass x a pose-dependent term + noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, duration + rest, 1 / rate)
+    tm = np.maximum(t - rest, 0.0)
+    w = 2 * np.pi / np.array([4.0, 2.0, 8.0 / 3, 8.0, 4.0, 2.0])
+    q = 0.5 * np.sin(np.outer(tm, w))
+    qd = 0.5 * w * np.cos(np.outer(tm, w)) * (t >= rest)[:, None]
+    q[t < rest] = 0.0
+    cur = 0.3 * np.cos(q) + 0.1 * qd + mass * (0.4 * np.sin(q + 0.3) + 0.2) + 0.01 * rng.standard_normal(q.shape)
+    return Recording(t, {"q": q, "qd": qd, "current": cur}, {"robot": robot, "source": f"run m={mass} s={seed}"})
+
+
+@pytest.fixture(scope="module")
+def runs():
+    masses = [0.0, 0.5, 1.0, 1.5, 2.0] * 2
+    return [labelled_run(m, seed=k) for k, m in enumerate(masses)], masses
+
+
+@pytest.fixture(scope="module")
+def trained(runs):
+    recs, masses = runs
+    return ESTIMATORS["fno_ffnn"](**FAST).fit(recs, masses)
+
+
+def test_spectral_layer_is_the_truncated_fft():
+    x = torch.randn(2, 3, 64)
+    layer = SpectralConv1d(3, 4, 8)
+    spec = torch.fft.rfft(x, dim=-1)[:, :, :8]
+    y = torch.einsum("bik,iok->bok", spec, torch.complex(layer.w_re, layer.w_im))
+    full = torch.zeros(2, 4, 33, dtype=torch.cfloat)
+    full[:, :, :8] = y
+    torch.testing.assert_close(layer(x), torch.fft.irfft(full, n=64, dim=-1), atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_model_shapes_and_gradients(name):
+    net = build_model(name, channels=18, length=64)
+    x = torch.randn(5, 18, 64, requires_grad=True)
+    out = net(x)  # (batch, 2): mass and log variance
+    assert out.shape == (5, 2)
+    out.sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all()
+    assert all(p.grad is not None for p in net.parameters() if p.requires_grad)
+
+
+def test_training_lowers_the_loss_and_predicts(trained, runs):
+    h = trained.history_
+    assert h[-1]["train_mse"] < 0.5 * h[0]["train_mse"]
+    out = trained.predict([labelled_run(1.25, seed=99)])
+    assert out[0]["mass_std_kg"] > 0 and np.isfinite(out[0]["mass_kg"])
+    assert trained.summary_["validation_recordings"] == 2 and trained.summary_["load_range_kg"] == [0.0, 2.0]
+
+
+def test_split_is_by_recording():
+    tr, va = split_by_recording(10, 0.2, 3)
+    assert len(va) == 2 and not set(tr) & set(va) and sorted([*tr, *va]) == list(range(10))
+
+
+def test_windows_are_cut_at_the_same_phase_after_a_rest():
+    win = WindowConfig(length=64, hop=16)
+    ref = make_reference(labelled_run(1.0), win)
+    a = windows(ref, labelled_run(1.0, seed=5), ("q", "qd", "current"), 64)
+    b = windows(ref, labelled_run(1.0, seed=5, rest=1.3), ("q", "qd", "current"), 64)
+    n = min(len(a), len(b))
+    np.testing.assert_allclose(a[:n, :12], b[:n, :12], atol=2e-3)  # positions and velocities line up
+
+
+def test_checkpoint_round_trip_and_onnx_parity(trained, tmp_path):
+    p = tmp_path / "m.pt"
+    trained.save(p)
+    back = NeuralEstimator.load(p)
+    run = labelled_run(0.7, seed=42)
+    a, b = trained.predict([run])[0], back.predict([run])[0]
+    assert a["mass_kg"] == pytest.approx(b["mass_kg"], abs=1e-6) and back.model_name == "fno_ffnn"
+    assert back.get_params() == trained.get_params()
+    diff = back.export_onnx(tmp_path / "m.onnx")
+    assert diff < 1e-4
+
+
+def test_predict_refuses_what_it_was_not_trained_on(trained):
+    short = labelled_run(1.0, duration=1.0)
+    with pytest.raises(PayloadIDError, match="too short|does not overlap|moves for"):
+        trained.predict([short])
+    other = labelled_run(1.0)
+    other.signals["current"][5, 2] = np.nan
+    with pytest.raises(PayloadIDError, match="NaN"):
+        trained.predict([other])
+    no_current = Recording(other.t, {"q": other.signals["q"], "qd": other.signals["qd"]}, {"robot": "ur5"})
+    with pytest.raises(PayloadIDError, match="lacks signal"):
+        trained.predict([no_current])
+    with pytest.raises(PayloadIDError, match="trained on 'ur5'"):
+        trained.predict([labelled_run(1.0, robot="ur10e")])
+    out = trained.predict([labelled_run(6.0)])[0]
+    assert any("outside the trained load range" in w for w in out["warnings"])
+
+
+def _classical_pair():
+    from payloadid.dynamics import Dynamics
+    from payloadid.excitation import ExcitationConfig, design_excitation
+    from payloadid.robots import get_robot
+    from payloadid.sim import Twin, TwinConfig, payload_link
+
+    spec = get_robot("ur5")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=10)).trajectory
+    twin = Twin(spec, TwinConfig.ideal(), seed=0)
+    return twin.run(traj, payload_link(2.0, com=(0.01, -0.02, 0.06)), run=1), twin.run(traj, None, run=0)
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_shared_estimator_contract(name, runs, tmp_path):
+    """One contract for both families: settings, clone, fit returns self, learned '_' values,
+    result() as JSON, save / load."""
+    from sklearn.base import clone
+
+    cls = REGISTRY[name]
+    est = cls(**(FAST if cls.family == "neural" else {}))
+    assert est.method == name and cls.family in ("classical", "neural")
+    params = est.get_params()
+    assert set(params) == set(cls._param_names())
+    twin = clone(est)
+    assert type(twin) is cls and twin.get_params() == params and twin is not est
+    with pytest.raises(PayloadIDError, match="no setting"):
+        est.set_params(colour="red")
+    with pytest.raises(NotFittedError):
+        est.result()
+    assert not any(k.endswith("_") and not k.startswith("_") for k in vars(est))
+    if cls.family == "neural":
+        recs, masses = runs
+        assert est.fit(recs, masses) is est
+        est.predict([recs[0]])
+    else:
+        loaded, unloaded = _classical_pair()
+        assert est.fit(loaded, unloaded) is est
+    learned = est.learned()
+    assert learned and all(k.endswith("_") for k in learned)
+    out = json.loads(json.dumps(est.result()))
+    assert out["method"] == name
+    p = tmp_path / ("m.pt" if cls.family == "neural" else "m.json")
+    est.save(p)
+    back = (NeuralEstimator.load(p) if cls.family == "neural" else cls.load(p))
+    assert type(back) is cls
+    if cls.family == "classical":
+        assert back.mass_ == pytest.approx(est.mass_)
+    assert json.loads(json.dumps(back.result()))["method"] == name
+
+
+def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
+    recs, masses = runs
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    lines = ["file,mass_kg"]
+    for k, (r, m) in enumerate(zip(recs, masses)):
+        r.write_parquet(folder / f"run{k}.parquet")
+        lines.append(f"run{k}.parquet,{m}")
+    (folder / "labels.csv").write_text("\n".join(lines) + "\n")
+    ck = tmp_path / "m.pt"
+    args = ["train", "--robot", "ur5", "--data", str(folder), "--out", str(ck)]
+    for k, v in FAST.items():
+        if k != "predict_hop":
+            args += [f"--{k}", str(v)]
+    code, out, err = call(*args)
+    assert code == 0, err
+    assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
+    test = tmp_path / "test.parquet"
+    labelled_run(1.2, seed=77).write_parquet(test)
+    code, out, err = call("predict", "--model", str(ck), str(test), "--json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert set(row) >= {"file", "mass_kg", "mass_std_kg", "model", "warnings"}
+    code, out, err = call("predict", "--model", str(ck), "--robot", "ur10e", str(test))
+    assert code == 2 and "trained on robot 'ur5'" in err
+    code, out, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "m.onnx"))
+    assert code == 0 and "largest difference" in " ".join(out.split())
+    (folder / "labels.csv").write_text("file,mass_kg\nmissing.parquet,1.0\n")
+    code, _, err = call(*args)
+    assert code == 2 and "missing.parquet" in err
+    (folder / "labels.csv").write_text("file,mass_kg\nrun0.parquet,heavy\n")
+    code, _, err = call(*args)
+    assert code == 2 and "must be numbers" in err
+    code, _, err = call("predict", "--model", str(folder / "labels.csv"), str(test))
+    assert code == 2 and "checkpoint" in err
+
+
+def test_train_config_is_what_the_estimator_and_cli_default_to():
+    import inspect
+
+    from payloadid.cli import train
+
+    est = inspect.signature(NeuralEstimator.__init__).parameters
+    cli = inspect.signature(train).parameters
+    for k, v in TrainConfig().to_dict().items():
+        if k in est and k != "model":
+            assert est[k].default == v, k
+        if k in cli:
+            assert cli[k].default.default == v, k
