@@ -35,7 +35,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.sim.config import TwinConfig
-from payloadid.sim.replay import trajectory_from
+from payloadid.sim.replay import trajectory_from, true_runs
 from payloadid.sim.twin import MOVING_SPEED, Twin
 from payloadid.signal.align import resample
 from payloadid.signal.filters import butter_lowpass, central_difference
@@ -73,20 +73,12 @@ CLOCK_STATS = (
 
 def rest_segments(t: np.ndarray, qd: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) sample ranges where every joint rests for REST_MIN s, REST_EDGE s dropped at each end."""
-    still = np.abs(qd).max(1) < REST_SPEED
-    out, k, n = [], 0, t.shape[0]
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and still[j]:
-            j += 1
+    out = []
+    for k, j in true_runs(np.abs(qd).max(1) < REST_SPEED):
         a = np.searchsorted(t, t[k] + REST_EDGE)
         b = np.searchsorted(t, t[j - 1] - REST_EDGE, side="right")
         if t[j - 1] - t[k] >= REST_MIN and b - a >= 20:
             out.append((int(a), int(b)))
-        k = j
     return out
 
 

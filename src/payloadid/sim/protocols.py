@@ -130,6 +130,24 @@ def _worker(args):
     return rows
 
 
+def run_batches(worker, batches: list, workers: int | None, progress=None) -> list[dict]:
+    """Index rows of every batch (a batch's first item: its jobs), in order, on local processes."""
+    rows = []
+    workers = min(workers or os.cpu_count() or 1, max(len(batches), 1))
+    if workers <= 1:
+        for a in batches:
+            rows.extend(worker(a))
+            if progress:
+                progress(len(a[0]))
+        return rows
+    with ProcessPoolExecutor(workers) as ex:
+        for a, part in zip(batches, ex.map(worker, batches)):
+            rows.extend(part)
+            if progress:
+                progress(len(a[0]))
+    return rows
+
+
 def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None, full: bool = False,
              workers: int | None = None, progress=None, limit: int | None = None, workspace=None) -> list[dict]:
     """Run every recording of the protocol into folder out (Parquet + index.parquet).
@@ -167,19 +185,7 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     for key, jobs in groups.items():
         for k in range(0, len(jobs), BATCH):
             batches.append((jobs[k:k + BATCH], trajs[key], cfg.to_dict(), seed, str(out), proto))
-    rows = []
-    workers = workers or os.cpu_count() or 1
-    if workers == 1:
-        for a in batches:
-            rows.extend(_worker(a))
-            if progress:
-                progress(len(a[0]))
-    else:
-        with ProcessPoolExecutor(workers) as ex:
-            for a, part in zip(batches, ex.map(_worker, batches)):
-                rows.extend(part)
-                if progress:
-                    progress(len(a[0]))
+    rows = run_batches(_worker, batches, workers, progress)
     write_index(out, rows, {"protocol": proto.name, "seed": seed, "full": full, "twin": cfg.to_dict()})
     return rows
 
@@ -245,18 +251,6 @@ def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int =
         j["run"] = k
     batches = [(jobs[k:k + BATCH], robot, traj.to_dict(), cfg.to_dict(), seed, str(out), rate)
                for k in range(0, len(jobs), BATCH)]
-    rows = []
-    workers = min(workers or os.cpu_count() or 1, len(batches))
-    if workers <= 1:
-        for a in batches:
-            rows.extend(_replay_worker(a))
-            if progress:
-                progress(len(a[0]))
-    else:
-        with ProcessPoolExecutor(workers) as ex:
-            for a, part in zip(batches, ex.map(_replay_worker, batches)):
-                rows.extend(part)
-                if progress:
-                    progress(len(a[0]))
+    rows = run_batches(_replay_worker, batches, workers, progress)
     write_index(out, rows, {"protocol": "replay", "seed": seed, "twin": cfg.to_dict(), "trajectory": "spline"})
     return rows

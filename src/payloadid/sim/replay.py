@@ -58,22 +58,19 @@ class SplineTrajectory:
 HOLD_SPEED, HOLD_MIN = 1e-3, 0.2  # rad/s, s: a logged rest this still and long is held exactly
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index ranges where a boolean array is True throughout."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def _holds(t, q, qd) -> tuple:
     """Spans where every joint's logged velocity stays below HOLD_SPEED for HOLD_MIN s (without
     a velocity signal: where the positions do not change by more than their last digit)."""
     still = (np.abs(qd).max(1) < HOLD_SPEED) if qd is not None else np.r_[True, np.abs(np.diff(q, axis=0)).max(1) < 2e-4]
-    out, k, n = [], 0, t.shape[0]
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and still[j]:
-            j += 1
-        if t[j - 1] - t[k] >= HOLD_MIN:
-            out.append((float(t[k]), float(t[j - 1]), q[k:j].mean(0)))
-        k = j
-    return tuple(out)
+    return tuple((float(t[k]), float(t[j - 1]), q[k:j].mean(0)) for k, j in true_runs(still)
+                 if t[j - 1] - t[k] >= HOLD_MIN)
 
 
 def trajectory_from(rec: Recording, spacing: float = 0.1) -> tuple[SplineTrajectory, dict]:

@@ -1,0 +1,175 @@
+"""The networks against calibrated TS and the Cramer-Rao bound on the seed-2 protocol:
+trained on `seed2-ur5` (9 loads 0-4 kg), tested on `seed2-ur5-unseen` (81 loads at 0.05 kg),
+both from the default twin; then the same trained models on the unseen loads from another
+twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's).
+
+    .venv/bin/python benchmarks/bench_neural.py [--models fno,fno_ffnn,ffnn,fcn] [--epochs 150]
+        [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--json rows.json]
+
+Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
+correlation r (seed 1 Table 3), coverage of the stated 2 std, training time, and latency of
+one identification (batch 1, one thread; PyTorch and ONNX Runtime) with its ratio to TS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from payloadid.errors import PayloadIDError
+from payloadid.identification import TorqueSolution, calibrate
+from payloadid.identification.crlb import crlb_difference, twin_current_std
+from payloadid.neural import ESTIMATORS
+from payloadid.recording.dataset import Dataset
+from payloadid.robots import get_robot
+from payloadid.sim import PROTOCOLS, TwinConfig, simulate
+
+
+def dataset(name, folder, cfg=None, seed=0, reps=None):
+    proto = PROTOCOLS[name]
+    if reps is not None:
+        from dataclasses import replace
+
+        proto = replace(proto, repetitions=reps)
+    simulate(proto, folder, seed=seed, cfg=cfg, workers=2)
+    ds = Dataset(folder)
+    recs = [ds.load(f) for f in ds.index["file"]]
+    return recs, np.nan_to_num(ds.index["mass"].to_numpy(float))
+
+
+def metrics(est, std, truth) -> dict:
+    err = est - truth
+    big = truth >= 0.5
+    return {"rmse_g": float(np.sqrt(np.mean(err**2)) * 1e3), "mae_g": float(np.mean(np.abs(err)) * 1e3),
+            "max_rel_pct": float(np.max(np.abs(err[big]) / truth[big]) * 100),
+            "r_error_load": float(np.corrcoef(err, truth)[0, 1]) if np.std(err) > 0 else 0.0,
+            "coverage_2std": float(np.mean(np.abs(err) <= 2 * std))}
+
+
+def latency(est, rec, reps=50):
+    torch.set_num_threads(1)
+    x = est.predict([rec])  # warm
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        est.predict([rec])
+    full = (time.perf_counter() - t0) / reps
+    from payloadid.neural.data import windows
+
+    w = windows(est.reference_, rec, est.signals_, est.window_.length, est.reference_.predict_offsets[:1])
+    with tempfile.TemporaryDirectory() as d:
+        import onnxruntime as ort
+
+        p = Path(d) / "m.onnx"
+        est.export_onnx(p)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        sess = ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"])
+        sess.run(None, {"x": w})
+        t0 = time.perf_counter()
+        for _ in range(200):
+            sess.run(None, {"x": w})
+        onnx_one = (time.perf_counter() - t0) / 200
+        big = np.repeat(w, 256, axis=0)
+        so2 = ort.SessionOptions()
+        so2.intra_op_num_threads = 2
+        sess2 = ort.InferenceSession(str(p), so2, providers=["CPUExecutionProvider"])
+        sess2.run(None, {"x": big})
+        t0 = time.perf_counter()
+        for _ in range(5):
+            sess2.run(None, {"x": big})
+        throughput = 5 * big.shape[0] / (time.perf_counter() - t0)
+    net = _one_window(est)
+    with torch.no_grad():
+        xt = torch.from_numpy(w)
+        net(xt)
+        t0 = time.perf_counter()
+        for _ in range(200):
+            net(xt)
+        torch_one = (time.perf_counter() - t0) / 200
+    return {"predict_run_s": full, "torch_window_s": torch_one, "onnx_window_s": onnx_one,
+            "onnx_windows_per_s_2cores": throughput, "windows_per_run": int(x[0]["windows"])}
+
+
+def _one_window(est):
+    from payloadid.neural.estimator import _Deployed
+
+    return _Deployed(est).eval()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", default="fno,fno_ffnn,ffnn,fcn")
+    ap.add_argument("--epochs", type=int, default=150)
+    ap.add_argument("--reps", type=int, default=None, help="repetitions of each training load (default: the protocol's)")
+    ap.add_argument("--mismatch", default='{"noise_ar1": 0.9, "gain_error": 0.1, "gain_distribution": "uniform"}')
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    spec = get_robot("ur5")
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        train, m_train = dataset("seed2-ur5", Path(d) / "train", reps=a.reps)
+        test, m_test = dataset("seed2-ur5-unseen", Path(d) / "test")
+        mis_cfg = TwinConfig(**json.loads(a.mismatch))
+        mis, m_mis = dataset("seed2-ur5-unseen", Path(d) / "mis", cfg=mis_cfg, seed=0)
+    print(f"data: {len(train)} training runs, {len(test)} unseen-load runs, {len(mis)} unseen-load runs of the "
+          f"mismatched twin {a.mismatch} ({time.perf_counter() - t0:.0f} s)")
+    rows = []
+    # TS, calibrated on the training set's unloaded run and its 2 kg run (what a user has)
+    u = train[int(np.argmin(m_train))]
+    ref_k = int(np.argmin(np.abs(m_train - 2.0)))
+    for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis)):
+        cal = calibrate(spec, u if label == "default twin" else runs[int(np.argmin(truth))],
+                        train[ref_k] if label == "default twin" else runs[int(np.argmin(np.abs(truth - 2.0)))],
+                        2.0)
+        unl = u if label == "default twin" else runs[int(np.argmin(truth))]
+        est, std, times = [], [], []
+        for r in runs:
+            t1 = time.perf_counter()
+            try:
+                e = TorqueSolution(spec, calibration=cal).fit(r, unl)
+            except PayloadIDError:  # TS refuses a run no heavier than the unloaded one: it reports nothing carried
+                est.append(0.0)
+                std.append(0.0)
+                continue
+            times.append(time.perf_counter() - t1)
+            est.append(e.mass_)
+            std.append(e.mass_std_)
+        rows.append({"method": "TS (calibrated)", "test": label, **metrics(np.array(est), np.array(std), truth),
+                     "fit_s": float(np.median(times))})
+    ts_time = rows[0]["fit_s"]
+    cr = [np.sqrt(crlb_difference(spec, r, twin_current_std(TwinConfig().to_dict()), spec.torque_per_amp(),
+                                  cols=[0, 1, 2, 3], unloaded=u)[0, 0]) for r in test[::10]]
+    print(f"Cramer-Rao bound on the mass (TS's protocol, mass and COM): median {np.median(cr) * 1e3:.2f} g")
+    for name in a.models.split(","):
+        t1 = time.perf_counter()
+        net = ESTIMATORS[name](epochs=a.epochs, seed=0).fit(train, m_train)
+        train_s = time.perf_counter() - t1
+        lat = latency(net, test[0])
+        for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis)):
+            out = net.predict(runs)
+            est = np.array([o["mass_kg"] for o in out])
+            std = np.array([o["mass_std_kg"] for o in out])
+            rows.append({"method": name, "test": label, **metrics(est, std, truth), "train_s": train_s,
+                         "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
+                         "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
+    print(f"{'method':16s} {'test':16s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'r':>6s} {'cover':>6s} "
+          f"{'train s':>7s} {'run ms':>7s} {'onnx ms':>8s} {'TS/onnx':>8s} {'onnx/s':>8s}")
+    for r in rows:
+        extra = (f"{r['train_s']:7.0f} {r['predict_run_s'] * 1e3:7.2f} {r['onnx_window_s'] * 1e3:8.3f} "
+                 f"{r['ratio_to_ts_onnx']:8.0f} {r['onnx_windows_per_s_2cores']:8.0f}" if "train_s" in r
+                 else f"{'':7s} {r['fit_s'] * 1e3:7.1f}")
+        print(f"{r['method']:16s} {r['test']:16s} {r['rmse_g']:7.1f} {r['mae_g']:7.1f} {r['max_rel_pct']:9.2f} "
+              f"{r['r_error_load']:6.2f} {r['coverage_2std']:6.0%} {extra}")
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
