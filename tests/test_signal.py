@@ -106,3 +106,19 @@ def test_prepare_names_a_missing_signal():
     rec = Recording(t, {"q": _traj(t)}, {"source": "run.csv"})
     with pytest.raises(PayloadIDError, match="run.csv has no 'qd'"):
         prepare(rec)
+
+
+def test_find_lag_of_a_part_of_a_run_inside_a_whole_one():
+    """--start / --stop: the kept part of one run is found inside the whole other run (where a
+    plain correlation prefers the other run's large excursions)."""
+    from payloadid.signal.align import find_lag
+
+    t = np.arange(0, 56, 0.01)
+    w = 2 * np.pi / 50 * np.arange(1, 15)
+    rng = np.random.default_rng(4)
+    coef = rng.standard_normal((14, 6)) / np.arange(1, 15)[:, None]
+    path = lambda tt: np.sin(np.outer(tt, w)) @ coef  # noqa: E731
+    whole = path(t - 1.18)  # the other run starts 1.18 s later
+    for a, b in ((0, 2800), (2800, 5600), (1000, 4000)):
+        part = path(t[a:b])
+        assert find_lag(part, whole) == pytest.approx(a + 118, abs=0.05)

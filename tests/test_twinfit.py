@@ -234,3 +234,22 @@ def test_cli_simulate_replay_writes_a_dataset(tmp_path):
     assert sorted(ds.index["mass"].fillna(0.0)) == [0.0, 1.5]
     sim = ds.load(ds.index["file"].iloc[0])
     assert sim.t[-1] == pytest.approx(rec.t[-1] - rec.t[0], abs=0.05)
+
+
+@pytest.mark.slow
+def test_sim2real_pipeline_at_a_small_size(ur10e_data):
+    """Fit the twin on real unloaded runs, run the shared pair's motion on it with known masses,
+    train a network on that alone and predict the real loaded run's second half."""
+    from payloadid.neural import TrainConfig
+    from payloadid.neural.sim2real import sim2real
+    from payloadid.recording import read_recording
+    from payloadid.signal import cut
+
+    runs = sorted(p for p in ur10e_data.glob("ur-*.csv") if "Load" not in p.name and "02_19" not in p.name)[:2]
+    cfg, _ = fit_twin(SPEC, [read_recording(p) for p in runs], refine=False)
+    u = read_recording(ur10e_data / "ur-20_02_19_14harm50sec.csv")
+    lo = cut(read_recording(ur10e_data / "ur-20_02_19_14harm50secLoad.csv"), 28.0, None)
+    small = TrainConfig(model="ffnn", epochs=3, window=256, hop=64)
+    res = sim2real(SPEC, cfg, u, lo, [0.0, 2.5, 5.0], 1, small, workers=1)
+    assert np.isfinite(res["mass_kg"]) and res["mass_std_kg"] > 0
+    assert res["signals"] == ["q", "qd", "current"] and res["simulated_runs"] == 3

@@ -898,6 +898,96 @@ def export(model: Path = typer.Option(..., "--model", help="checkpoint from payl
 
 
 @app.command()
+def sim2real(
+    robot: str = typer.Option(..., help="catalog name"),
+    twin: Path = typer.Option(..., help="twin file from payloadid fit-twin"),
+    unloaded: Path = typer.Option(..., help="the real unloaded run: its motion is what the twin runs"),
+    loaded: Path = typer.Option(..., help="the real loaded run to predict"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration file: its torque per ampere goes into the "
+                                                          "twin, and TS identifies the pair beside the network"),
+    masses: str = typer.Option("0,0.5,1,1.5,2,2.5,3,3.5,4,4.5,5", help="training masses, kg, comma-separated"),
+    repetitions: int = typer.Option(2, help="twin runs of each training mass"),
+    model: str = typer.Option(_T.model, help="fno | fno_ffnn | ffnn | fcn"),
+    epochs: int = typer.Option(_T.epochs),
+    seed: int = typer.Option(_T.seed),
+    start: Optional[float] = typer.Option(None, help="predict the loaded run from this time on (s, its own clock)"),
+    stop: Optional[float] = typer.Option(None, help="predict the loaded run up to this time (s, its own clock)"),
+    out: Optional[Path] = typer.Option(None, help="keep the trained checkpoint here"),
+    workers: int = typer.Option(0, help="processes for the twin runs (0: all cores)"),
+    as_json: bool = typer.Option(False, "--json", help="print the prediction as predict --json does (last line)"),
+    format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
+):
+    """Train the default network on a fitted twin running the real unloaded run's motion with
+    known masses, then predict the real loaded run (nothing is fitted to it)."""
+    from rich.progress import Progress
+
+    from payloadid.identification import Calibration, TorqueSolution
+    from payloadid.neural import TrainConfig
+    from payloadid.neural.sim2real import sim2real as run
+    from payloadid.signal import cut
+    from payloadid.sim import read_twin
+
+    _cut_range(start, stop)
+    writable(out, "--out")
+    try:
+        ms = [float(x) for x in masses.split(",") if x.strip()]
+    except ValueError:
+        raise PayloadIDError(f"--masses {masses!r}: expected comma-separated numbers in kg.") from None
+    in_range("--repetitions", repetitions, 1, 1000)
+    twin_robot, cfg, _ = read_twin(twin)
+    if twin_robot is not None and twin_robot != robot:
+        raise PayloadIDError(f"{twin} is a twin of robot {twin_robot!r}, not {robot!r}.")
+    spec = _robot(robot)
+    for m in ms:
+        in_range("--masses", m, 0, spec.rated_payload, "kg")
+    cal = None
+    if calibration is not None:
+        cal = Calibration.read(calibration)
+        cal.check_robot(spec.name, str(calibration))
+    u = _read_run(spec, unloaded, format, None)
+    lo = _read_run(spec, loaded, format, None)
+    lo_part = cut(lo, start, stop) if start is not None or stop is not None else lo
+    train_cfg = TrainConfig(model=model, epochs=epochs, seed=seed)
+    with Progress(console=console, transient=as_json) as bar:
+        tasks = {}
+
+        def progress(stage, done, total):
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done)
+
+        res = run(spec, cfg, u, lo_part, ms, repetitions, train_cfg, gains=None if cal is None else cal.gains,
+                  workers=workers or None, progress=progress)
+    est = res.pop("estimator")
+    if out is not None:
+        est.save(out)
+    res["file"] = str(loaded)
+    if cal is not None:  # TS on the same data, for comparison: the unloaded run cut to the loaded part
+        from payloadid.signal.align import align_pair
+
+        try:
+            lag = align_pair(u, lo)[2]["lag_s"]  # loaded time = unloaded time + lag
+            u_part = u
+            if start is not None or stop is not None:
+                u_part = cut(u, None if start is None else max(start - lag, 0.0), None if stop is None else stop - lag)
+            ts = TorqueSolution(spec, calibration=cal).fit(lo_part, u_part)
+            res["ts_mass_kg"], res["ts_mass_std_kg"] = ts.mass_, ts.mass_std_
+        except PayloadIDError as e:
+            res["ts_error"] = str(e)
+    if as_json:
+        print(json.dumps(res))
+        return
+    console.print(f"twin: {res['simulated_runs']} runs of the unloaded run's motion (spline, {res['trajectory_fit_rms_rad'] * 1e3:.3f} "
+                  f"mrad RMS) in {res['simulate_s']:.0f} s; {model} trained on {', '.join(res['signals'])} in "
+                  f"{res['train_s']:.0f} s")
+    console.print(f"{loaded.name}: {res['mass_kg']:.4f} +- {res['mass_std_kg']:.4f} kg ({model}, trained on the twin only)"
+                  + (f"; TS with the calibration: {res['ts_mass_kg']:.4f} +- {res['ts_mass_std_kg']:.4f} kg"
+                     if "ts_mass_kg" in res else ""))
+    for w in res["warnings"]:
+        console.print(f"warning: {w}")
+
+
+@app.command()
 def inspect(file: Path = typer.Argument(..., help="a recording, a dataset folder or its index.parquet, or a "
                                                   "trajectory CSV from excite"),
             format: Optional[str] = typer.Option(None, help="override detection"),

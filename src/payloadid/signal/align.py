@@ -72,13 +72,28 @@ def find_lag(a: np.ndarray, b: np.ndarray, coarse: int = 4) -> float:
     the mean-removed signals (N, nv) summed over joints: found on every `coarse`-th sample
     (positions are smooth), refined at full rate by the smallest mean squared difference,
     then below one sample by a parabola through it (smooth signals make it quadratic)."""
-    xc, lags, overlap = _xcorr(a[::coarse] - a.mean(0), b[::coarse] - b.mean(0))
+    ac, bc = a[::coarse], b[::coarse]
+    xc, lags, overlap = _xcorr(ac - a.mean(0), bc - b.mean(0))
     # unnormalised: a periodic excitation also matches one period off, with half the overlap
     ok = overlap > 0.5 * min(a.shape[0], b.shape[0]) / coarse
-    k0 = int(lags[int(np.argmax(np.where(ok, xc, -np.inf)))]) * coarse
-    cand = range(k0 - coarse, k0 + coarse + 1)
-    vals = {k: _mismatch(a, b, k) for k in range(k0 - coarse - 1, k0 + coarse + 2)}
-    k = min(cand, key=vals.get)
+    starts = [int(lags[int(np.argmax(np.where(ok, xc, -np.inf)))])]
+    # and the smallest mean squared difference over the overlap (a part of a run, --start /
+    # --stop, inside a whole one: there the correlation favours where the other run is large)
+    raw, _, _ = _xcorr(ac, bc)
+    ca = np.concatenate([[0.0], np.cumsum((ac**2).sum(1))])
+    cb = np.concatenate([[0.0], np.cumsum((bc**2).sum(1))])
+    lo = np.clip(np.maximum(0, -lags), 0, ac.shape[0])
+    hi = np.clip(np.minimum(ac.shape[0], bc.shape[0] - lags), 0, ac.shape[0])
+    hi = np.maximum(hi, lo)
+    sq = ca[hi] - ca[lo] + cb[np.clip(hi + lags, 0, bc.shape[0])] - cb[np.clip(lo + lags, 0, bc.shape[0])] - 2 * raw
+    starts.append(int(lags[int(np.argmin(np.where(ok, sq / np.maximum(overlap, 1), np.inf)))]))
+    vals, picks = {}, []
+    for k0 in (s0 * coarse for s0 in starts):
+        vals.update({j: _mismatch(a, b, j) for j in range(k0 - coarse - 1, k0 + coarse + 2) if j not in vals})
+        picks.append(min(range(k0 - coarse, k0 + coarse + 1), key=vals.get))
+    # the correlation's lag unless the other fits far better (a periodic run one period off
+    # fits as well over half the overlap: the larger overlap wins then)
+    k = picks[1] if vals[picks[1]] < 0.25 * vals[picks[0]] else picks[0]
     y0, y1, y2 = vals[k - 1], vals[k], vals[k + 1]
     frac = 0.0
     if np.isfinite(y0 + y2) and (y0 - 2 * y1 + y2) > 0:
