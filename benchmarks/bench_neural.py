@@ -1,9 +1,11 @@
 """The networks against calibrated TS and the Cramer-Rao bound on the seed-2 protocol:
 trained on `seed2-ur5` (9 loads 0-4 kg), tested on `seed2-ur5-unseen` (81 loads at 0.05 kg),
 both from the default twin; then the same trained models on the unseen loads from another
-twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's).
+twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's); and physics_fno,
+trained on the UR5, on other robots without retraining (`--transfer`: their own
+excitation, loads 0.25-4 kg, their own unloaded run given).
 
-    .venv/bin/python benchmarks/bench_neural.py [--models fno,fno_ffnn,ffnn,fcn] [--epochs 150]
+    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
         [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--json rows.json]
 
 Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
@@ -59,9 +61,7 @@ def latency(est, rec, reps=50):
     for _ in range(reps):
         est.predict([rec])
     full = (time.perf_counter() - t0) / reps
-    from payloadid.neural.data import windows
-
-    w = windows(est.reference_, rec, est.signals_, est.window_.length, est.reference_.predict_offsets[:1])
+    w = est._run_windows(rec)[:1]  # one window, as the deployed model sees it
     with tempfile.TemporaryDirectory() as d:
         import onnxruntime as ort
 
@@ -102,9 +102,38 @@ def _one_window(est):
     return _Deployed(est).eval()
 
 
+def transfer_rows(net, robots) -> dict:
+    """physics_fno on other robots: each with its own designed excitation and loads."""
+    from dataclasses import replace
+
+    out = {}
+    for robot in robots:
+        with tempfile.TemporaryDirectory() as d:
+            proto = replace(PROTOCOLS["seed2-ur5-unseen"], robots=(robot,),
+                            loads=tuple(np.round(np.arange(0.0, 4.001, 0.25), 3)))
+            simulate(proto, Path(d), workers=2)
+            ds = Dataset(d)
+            runs = [ds.load(f) for f in ds.index["file"]]
+        truth = np.nan_to_num(ds.index["mass"].to_numpy(float))
+        u = runs[int(np.argmin(truth))]
+        keep = truth > 0
+        net.use_robot(robot)
+        res = net.predict([r for r, k in zip(runs, keep) if k], unloaded=u)
+        est = np.array([r["mass_kg"] for r in res])
+        std = np.array([r["mass_std_kg"] for r in res])
+        spec = get_robot(robot)
+        ts = np.array([TorqueSolution(spec).fit(r, u).mass_ for r, k in zip(runs, keep) if k])
+        m = metrics(est, std, truth[keep])
+        m["ts_rmse_g"] = float(np.sqrt(np.mean((ts - truth[keep]) ** 2)) * 1e3)
+        out[robot] = m
+    net.use_robot("ur5")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", default="fno,fno_ffnn,ffnn,fcn")
+    ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
+    ap.add_argument("--transfer", default="ur10e,kuka_kr20", help="robots physics_fno is tested on without retraining")
     ap.add_argument("--epochs", type=int, default=150)
     ap.add_argument("--reps", type=int, default=None, help="repetitions of each training load (default: the protocol's)")
     ap.add_argument("--mismatch", default='{"noise_ar1": 0.9, "gain_error": 0.1, "gain_distribution": "uniform"}')
@@ -146,13 +175,18 @@ def main(argv=None):
     cr = [np.sqrt(crlb_difference(spec, r, twin_current_std(TwinConfig().to_dict()), spec.torque_per_amp(),
                                   cols=[0, 1, 2, 3], unloaded=u)[0, 0]) for r in test[::10]]
     print(f"Cramer-Rao bound on the mass (TS's protocol, mass and COM): median {np.median(cr) * 1e3:.2f} g")
+    transfer = {}
     for name in a.models.split(","):
         t1 = time.perf_counter()
         net = ESTIMATORS[name](epochs=a.epochs, seed=0).fit(train, m_train)
+        if name == "physics_fno":
+            transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
         lat = latency(net, test[0])
         for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis)):
-            out = net.predict(runs)
+            # physics_fno takes the torque difference: against that twin's own unloaded run
+            own = None if label == "default twin" else runs[int(np.argmin(truth))]
+            out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
             rows.append({"method": name, "test": label, **metrics(est, std, truth), "train_s": train_s,
@@ -166,6 +200,11 @@ def main(argv=None):
                  else f"{'':7s} {r['fit_s'] * 1e3:7.1f}")
         print(f"{r['method']:16s} {r['test']:16s} {r['rmse_g']:7.1f} {r['mae_g']:7.1f} {r['max_rel_pct']:9.2f} "
               f"{r['r_error_load']:6.2f} {r['coverage_2std']:6.0%} {extra}")
+    for robot, r in transfer.items():
+        print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
+              f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "
+              f"gains on the same runs: RMSE {r['ts_rmse_g']:.1f} g")
+        rows.append({"method": "physics_fno", "test": f"transfer to {robot}", **r})
     print(f"total {time.perf_counter() - t0:.0f} s")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))

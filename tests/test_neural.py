@@ -61,13 +61,34 @@ def test_spectral_layer_is_the_truncated_fft():
 
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_model_shapes_and_gradients(name):
-    net = build_model(name, channels=18, length=64)
-    x = torch.randn(5, 18, 64, requires_grad=True)
+    c = 72 if name == "physics_fno" else 18  # physics: 12 channels a joint on six joints
+    net = build_model(name, channels=c, length=64)
+    x = torch.randn(5, c, 64, requires_grad=True)
     out = net(x)  # (batch, 2): mass and log variance
     assert out.shape == (5, 2)
     out.sum().backward()
     assert x.grad is not None and torch.isfinite(x.grad).all()
     assert all(p.grad is not None for p in net.parameters() if p.requires_grad)
+
+
+def test_physics_operator_least_squares_recovers_a_known_mass():
+    """The least squares inside physics_fno: a torque difference made from Y rows of a known
+    payload (plus Coulomb and offset terms) gives back its mass."""
+    from payloadid.neural.physics import PhysicsFNO, conjugate_gradient
+
+    a = torch.randn(3, 7, 7, dtype=torch.float64)
+    a = a @ a.transpose(1, 2) + 7 * torch.eye(7, dtype=torch.float64)
+    b = torch.randn(3, 7, dtype=torch.float64)
+    torch.testing.assert_close(conjugate_gradient(a, b, 30), torch.linalg.solve(a, b))
+    rng = np.random.default_rng(0)
+    n, t = 6, 128
+    y = rng.standard_normal((2, n, 10, t))
+    sg = np.sign(rng.standard_normal((2, n, t)))
+    theta = np.array([1.7, 0.05, -0.02, 0.1])
+    dtau = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.1
+    x = torch.from_numpy(np.concatenate([y.reshape(2, 10 * n, t), dtau, sg], axis=1)).float()
+    m = PhysicsFNO(channels=12 * n, length=t).least_squares_mass(x)
+    torch.testing.assert_close(m, torch.full((2,), 1.7), atol=1e-3, rtol=0)
 
 
 def test_training_lowers_the_loss_and_predicts(trained, runs):

@@ -801,7 +801,7 @@ def train(
     data: Path = typer.Option(..., help="a payloadid dataset folder, or a folder of recordings with labels.csv "
                                         "(file,mass_kg)"),
     out: Path = typer.Option(..., help="checkpoint to write (.pt); the loss curve goes beside it (.loss.png)"),
-    model: str = typer.Option(_T.model, help="fno | fno_ffnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | ffnn | fcn"),
     signals: str = typer.Option(_T.signals, help="auto | 3 | 6 | 9 signals per joint (seed 2 Table 5)"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
@@ -853,6 +853,8 @@ def predict(
     runs: list[Path] = typer.Argument(..., help="recordings of the trajectory the model was trained on"),
     model: Path = typer.Option(..., "--model", help="checkpoint from payloadid train"),
     robot: Optional[str] = typer.Option(None, help="check the checkpoint is for this robot"),
+    reference: Optional[Path] = typer.Option(None, "--reference", help="physics_fno: an unloaded run of the same "
+                                                                     "trajectory (default: the one in the checkpoint)"),
     as_json: bool = typer.Option(False, "--json", help="one JSON object a line per file"),
     format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
     map: Optional[str] = MAP_OPTION,
@@ -868,7 +870,10 @@ def predict(
     mapping = parse_map(map)
     recs = [_read_run(spec, p, format, mapping) if spec is not None else read_recording(p, format=format,
                                                                                          mapping=mapping) for p in runs]
-    results = est.predict(recs, names=runs)
+    ref = None
+    if reference is not None:
+        ref = _read_run(spec, reference, format, mapping) if spec is not None else read_recording(reference, format=format)
+    results = est.predict(recs, names=runs, unloaded=ref)
     if as_json:
         for r in results:
             print(json.dumps(r))
@@ -891,10 +896,9 @@ def export(model: Path = typer.Option(..., "--model", help="checkpoint from payl
     writable(onnx, "--onnx")
     est = NeuralEstimator.load(model)
     diff = est.export_onnx(onnx)
-    c = len(est.signals_) * est.dof_
-    console.print(f"wrote {onnx}: input x (batch, {c}, {est.window_.length}) in the units of the recordings "
-                  f"({', '.join(est.signals_)} per joint), outputs mass and mass_std (kg); ONNX Runtime vs PyTorch: "
-                  f"largest difference {diff:.2g} kg")
+    console.print(f"wrote {onnx}: input x (batch, {est.channels_}, {est.window_.length}), channels "
+                  f"{', '.join(est._channel_names()[:3])}, ... in the units of the recordings; outputs mass and "
+                  f"mass_std (kg); ONNX Runtime vs PyTorch: largest difference {diff:.2g} kg")
 
 
 @app.command()
@@ -907,7 +911,7 @@ def sim2real(
                                                           "twin, and TS identifies the pair beside the network"),
     masses: str = typer.Option("0,0.5,1,1.5,2,2.5,3,3.5,4,4.5,5", help="training masses, kg, comma-separated"),
     repetitions: int = typer.Option(2, help="twin runs of each training mass"),
-    model: str = typer.Option(_T.model, help="fno | fno_ffnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | ffnn | fcn"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
     start: Optional[float] = typer.Option(None, help="predict the loaded run from this time on (s, its own clock)"),
@@ -946,7 +950,13 @@ def sim2real(
         cal.check_robot(spec.name, str(calibration))
     u = _read_run(spec, unloaded, format, None)
     lo = _read_run(spec, loaded, format, None)
-    lo_part = cut(lo, start, stop) if start is not None or stop is not None else lo
+    from payloadid.signal.align import align_pair
+
+    lo_part, u_part = lo, u
+    if start is not None or stop is not None:  # the loaded run's part, and the unloaded run's that matches it
+        lag = align_pair(u, lo)[2]["lag_s"]  # loaded time = unloaded time + lag
+        lo_part = cut(lo, start, stop)
+        u_part = cut(u, None if start is None else max(start - lag, 0.0), None if stop is None else stop - lag)
     train_cfg = TrainConfig(model=model, epochs=epochs, seed=seed)
     with Progress(console=console, transient=as_json) as bar:
         tasks = {}
@@ -957,19 +967,13 @@ def sim2real(
             bar.update(tasks[stage], completed=done)
 
         res = run(spec, cfg, u, lo_part, ms, repetitions, train_cfg, gains=None if cal is None else cal.gains,
-                  workers=workers or None, progress=progress)
+                  workers=workers or None, progress=progress, pair_unloaded=u_part)
     est = res.pop("estimator")
     if out is not None:
         est.save(out)
     res["file"] = str(loaded)
-    if cal is not None:  # TS on the same data, for comparison: the unloaded run cut to the loaded part
-        from payloadid.signal.align import align_pair
-
+    if cal is not None:  # TS on the same data, for comparison
         try:
-            lag = align_pair(u, lo)[2]["lag_s"]  # loaded time = unloaded time + lag
-            u_part = u
-            if start is not None or stop is not None:
-                u_part = cut(u, None if start is None else max(start - lag, 0.0), None if stop is None else stop - lag)
             ts = TorqueSolution(spec, calibration=cal).fit(lo_part, u_part)
             res["ts_mass_kg"], res["ts_mass_std_kg"] = ts.mass_, ts.mass_std_
         except PayloadIDError as e:

@@ -14,7 +14,9 @@ def __getattr__(name):
     if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(f"payloadid.neural.{_LAZY[name]}"), name)
+        mod = importlib.import_module(f"payloadid.neural.{_LAZY[name]}")
+        importlib.import_module("payloadid.neural.physics")  # the physics operator registers itself
+        return getattr(mod, name)
     raise AttributeError(name)
 
 

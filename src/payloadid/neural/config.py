@@ -9,7 +9,7 @@ from payloadid.errors import PayloadIDError
 
 @dataclass(frozen=True)
 class TrainConfig:
-    model: str = "fno_ffnn"
+    model: str = "physics_fno"  # the best of benchmarks/bench_neural.py (docs/BENCHMARKS.md)
     signals: str = "auto"  # auto (the largest set the recordings have) | 3 | 6 | 9 (seed 2 Table 5)
     width: int = 32  # channels inside the network
     modes: int = 16  # Fourier modes kept, K

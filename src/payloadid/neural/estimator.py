@@ -39,7 +39,8 @@ class NeuralEstimator(PayloadEstimator):
 
     family = "neural"
     fitted_attr = "net_"
-    default_model = TrainConfig.model
+    default_model = "fno_ffnn"  # this class cuts raw-signal windows; physics_fno has its own (neural.physics)
+    normalise_inputs = True
     _d = TrainConfig  # the defaults live in one place (the CLI reads them too)
 
     def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals, width: int = _d.width,
@@ -68,6 +69,8 @@ class NeuralEstimator(PayloadEstimator):
         return {k: v for k, v in pick.items() if k in accepted}
 
     def _check(self):
+        if self.model_name == "physics_fno" and type(self).default_model != "physics_fno":
+            raise PayloadIDError("physics_fno takes physics channels: use payloadid.neural.ESTIMATORS['physics_fno'].")
         TrainConfig(**{k: getattr(self, k) for k in TrainConfig.__dataclass_fields__ if k != "model"},
                     model=self.model_name)
 
@@ -85,16 +88,17 @@ class NeuralEstimator(PayloadEstimator):
         np.random.seed(self.seed)
         if self.threads:
             torch.set_num_threads(int(self.threads))
-        sig = signal_set(recordings, self.signals)
         win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
-        ref = make_reference(recordings[0], win)
-        xs = [windows(ref, r, sig, win.length) for r in recordings]
-        tr, va = split_by_recording(len(recordings), VALIDATION_SHARE, self.seed)
+        sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot)
+        tr, va = split_by_recording(len(xs), VALIDATION_SHARE, self.seed)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
         xnorm = Normaliser.fit(x_tr, axis=(0, 2))
+        if not self.normalise_inputs:
+            xnorm = Normaliser(np.zeros_like(xnorm.mean), np.ones_like(xnorm.std))
         ynorm = Normaliser(np.float32(masses[tr].mean()), np.float32(max(masses[tr].std(), 1e-3)))
-        net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings())
+        net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings(),
+                          **self._model_extra(ynorm))
         norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
@@ -136,6 +140,7 @@ class NeuralEstimator(PayloadEstimator):
         self.net_, self.signals_, self.reference_, self.window_ = net, tuple(sig), ref, win
         self.x_norm_, self.y_norm_, self.robot_ = xnorm, ynorm, robot
         self.dof_ = recordings[0].dof
+        self.channels_ = int(x_tr.shape[1])
         self.history_ = history
         self.std_scale_ = 1.0
         if len(va):  # calibrate the stated std on the held-out recordings
@@ -145,9 +150,9 @@ class NeuralEstimator(PayloadEstimator):
                 z.append((m - masses[k]) / s)
             self.std_scale_ = float(max(np.sqrt(np.mean(np.square(z))), 1e-3))
         self.summary_ = {
-            "robot": robot, "model": self.model_name, "signals": list(sig), "channels": len(sig) * self.dof_,
+            "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
             "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
-            "masses_kg": sorted({float(m) for m in masses}), "recordings": len(recordings),
+            "masses_kg": sorted({float(m) for m in masses}), "recordings": len(xs),
             "train_recordings": int(len(tr)), "validation_recordings": int(len(va)),
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_val_mse": float(best), "std_scale": self.std_scale_,
@@ -155,6 +160,32 @@ class NeuralEstimator(PayloadEstimator):
         }
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
+
+    def _training_windows(self, recordings, masses, win, robot):
+        """(signals, reference, windows of each run, their masses): runs aligned to the first."""
+        sig = signal_set(recordings, self.signals)
+        ref = make_reference(recordings[0], win)
+        return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses
+
+    def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
+        return windows(self.reference_, rec, self.signals_, self.window_.length, self.reference_.predict_offsets)
+
+    def _channel_names(self) -> list[str]:
+        return channel_names(self.signals_, self.dof_)
+
+    def _check_robot(self, r: Recording) -> None:
+        if r.meta.get("robot") and self.robot_ and r.meta["robot"] != self.robot_:
+            raise PayloadIDError(f"{r.meta.get('source', 'the recording')} was recorded on {r.meta['robot']!r}; the "
+                                 f"model was trained on {self.robot_!r}.")
+
+    def _extra_state(self) -> dict:
+        return {}
+
+    def _model_extra(self, ynorm) -> dict:
+        return {}
+
+    def _load_extra(self, ck: dict) -> None:
+        pass
 
     def _val_mse(self, net, xv, ys, ynorm) -> float:
         net.eval()
@@ -174,15 +205,15 @@ class NeuralEstimator(PayloadEstimator):
         return float(mean.mean()), float(s)
 
     # ---- prediction ---------------------------------------------------------------------
-    def predict(self, recordings: list[Recording], names=None) -> list[dict]:
+    def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None) -> list[dict]:
+        """unloaded: for a model that takes the torque difference, the unloaded run of the
+        recordings' trajectory (default: the one kept from training)."""
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
         out = []
         for k, r in enumerate(recordings):
-            if r.meta.get("robot") and self.robot_ and r.meta["robot"] != self.robot_:
-                raise PayloadIDError(f"{r.meta.get('source', 'the recording')} was recorded on {r.meta['robot']!r}; the "
-                                     f"model was trained on {self.robot_!r}.")
-            x = windows(self.reference_, r, self.signals_, self.window_.length, self.reference_.predict_offsets)
+            self._check_robot(r)
+            x = self._run_windows(r, unloaded)
             m, s = self._predict_windows(x)
             warn = []
             lo, hi = self.summary_["load_range_kg"]
@@ -191,7 +222,7 @@ class NeuralEstimator(PayloadEstimator):
                             "the network extrapolates.")
             z = np.abs((x.mean(axis=(0, 2)) - self.x_norm_.mean) / self.x_norm_.std)
             if z.max() > OUT_OF_RANGE:
-                c = channel_names(self.signals_, self.dof_)[int(np.argmax(z))]
+                c = self._channel_names()[int(np.argmax(z))]
                 warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
             out.append({"file": None if names is None else str(names[k]), "mass_kg": m,
                         "mass_std_kg": s * self.std_scale_, "model": self.model_name, "robot": self.robot_,
@@ -214,12 +245,16 @@ class NeuralEstimator(PayloadEstimator):
               "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
-              "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_}
+              "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_,
+              "channels": self.channels_, "model_extra": self._model_extra(self.y_norm_), **self._extra_state()}
         torch.save(ck, str(path))
 
     @staticmethod
     def load(path) -> "NeuralEstimator":
         from payloadid.identification.base import REGISTRY
+        import importlib
+
+        importlib.import_module("payloadid.neural.physics")  # registers physics_fno
 
         p = Path(path)
         try:
@@ -236,14 +271,16 @@ class NeuralEstimator(PayloadEstimator):
         est = cls(**ck["settings"])
         ref = Reference.from_dict(ck["reference"])
         win = WindowConfig(**ck["window"])
-        net = build_model(ck["model"], channels=len(ck["signals"]) * ck["dof"], length=win.length,
-                          **ck["model_settings"])
+        net = build_model(ck["model"], channels=ck["channels"], length=win.length, **ck["model_settings"],
+                          **ck.get("model_extra", {}))
         net.load_state_dict(ck["state"])
         net.eval()
         est.net_, est.signals_, est.reference_, est.window_, est.dof_ = net, tuple(ck["signals"]), ref, win, ck["dof"]
         est.x_norm_ = Normaliser.from_dict(ck["x_norm"])
         est.y_norm_ = Normaliser(np.float32(ck["y_norm"]["mean"]), np.float32(ck["y_norm"]["std"]))
         est.std_scale_, est.summary_, est.history_, est.robot_ = ck["std_scale"], ck["summary"], ck["history"], ck["robot"]
+        est.channels_ = ck["channels"]
+        est._load_extra(ck)
         return est
 
     # ---- export -------------------------------------------------------------------------
@@ -256,8 +293,7 @@ class NeuralEstimator(PayloadEstimator):
 
         self._check_fitted()
         wrapped = _Deployed(self)
-        c = len(self.signals_) * self.dof_
-        x = torch.randn(3, c, self.window_.length) * torch.from_numpy(self.x_norm_.std)[None, :, None] \
+        x = torch.randn(3, self.channels_, self.window_.length) * torch.from_numpy(self.x_norm_.std)[None, :, None] \
             + torch.from_numpy(self.x_norm_.mean)[None, :, None]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -289,7 +325,7 @@ class _Deployed(torch.nn.Module):
 
 
 ESTIMATORS = {}
-for _name in ("fno", "fno_ffnn", "ffnn", "fcn"):
+for _name in ("fno", "fno_ffnn", "ffnn", "fcn"):  # physics_fno: payloadid.neural.physics
     _cls = type(f"{_name.upper().replace('_', '')}Estimator", (NeuralEstimator,), {"default_model": _name,
                                                                                   "__module__": __name__})
     ESTIMATORS[_name] = register(_name, "neural")(_cls)

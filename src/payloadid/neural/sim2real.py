@@ -25,9 +25,12 @@ from payloadid.sim.replay import trajectory_from
 
 def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Recording, masses, repetitions: int = 2,
              train: TrainConfig | None = None, gains=None, workers: int | None = None, progress=None,
-             folder=None) -> dict:
+             folder=None, pair_unloaded: Recording | None = None) -> dict:
     """progress(stage, done, total). gains: torque per ampere to give the twin (a calibration's),
-    else the twin file's. Returns the prediction (as predict --json) with what was done."""
+    else the twin file's. pair_unloaded: the part of the real unloaded run that matches the
+    loaded run (default: all of it); a model that takes the torque difference is given the
+    real pair, not the twin's unloaded run. Returns the prediction (as predict --json) with
+    what was done."""
     train = train or TrainConfig()
     masses = [float(m) for m in masses]
     if len(set(masses)) < 2:
@@ -57,11 +60,14 @@ def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Rec
         recs = [ds.load(f) for f in ds.index["file"]]
         ms = np.nan_to_num(ds.index["mass"].to_numpy(float))
     sim_s = time.perf_counter() - t0
+    import importlib
+
+    importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
     settings = {k: v for k, v in train.to_dict().items() if k != "model"}
     settings["signals"] = signals
     est = ESTIMATORS[train.model](robot=spec.name, **settings)
     est.fit(recs, ms, progress=(lambda e, tr, va: progress("train", e, train.epochs)) if progress else None)
-    res = est.predict([loaded], names=[loaded.meta.get("source")])[0]
+    res = est.predict([loaded], names=[loaded.meta.get("source")], unloaded=pair_unloaded or unloaded)[0]
     res.update(trajectory_fit_rms_rad=max(fit["position_rms_rad"]), simulated_runs=n, simulate_s=sim_s,
                train_s=est.summary_["train_time_s"], training_masses_kg=sorted(set(masses)), signals=list(est.signals_))
     res["estimator"] = est

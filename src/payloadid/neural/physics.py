@@ -1,0 +1,198 @@
+"""physics_fno, past the papers: an operator whose input is physics, not raw signals.
+
+Per sample of a loaded run aligned to an unloaded run of the same trajectory (the classical
+pair preparation): the payload regressor rows Y(q, qd, qdd) of every joint (10 columns a
+joint), the measured torque difference k (i_loaded - i_unloaded) and sign(qd). The
+kinematics come from the model; the network learns the part the rigid-body model misses
+(friction change, drive, lag) and the map from (Y, torque difference) to the mass. The
+training set's unloaded run is kept in the checkpoint, so predict needs only the new
+recording (or another unloaded run of another trajectory, even of another robot).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from payloadid.dynamics.model import Dynamics
+from payloadid.errors import PayloadIDError
+from payloadid.identification.base import register
+from payloadid.neural.data import Reference
+from payloadid.neural.estimator import ESTIMATORS, NeuralEstimator
+from payloadid.neural.models import register_model
+from payloadid.neural.models.fno import FNOTrunk, Head
+from payloadid.recording.record import Recording
+from payloadid.robots.catalog import get_robot
+from payloadid.signal.prepare import SignalConfig, prepare_pair
+
+PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
+SIGNALS = ("q", "qd", "current")
+CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
+
+
+def conjugate_gradient(a: torch.Tensor, b: torch.Tensor, iterations: int) -> torch.Tensor:
+    """Solve a x = b for a batch of symmetric positive definite a (batch, n, n) by a fixed number
+    of conjugate-gradient steps, Jacobi-scaled: matrix products only, so it exports to ONNX."""
+    eye = torch.eye(a.shape[-1], dtype=a.dtype, device=a.device)
+    d = torch.rsqrt((a * eye).sum(-1) + 1e-30)  # (batch, n): the diagonal (torch.diagonal does not export)
+    a = a * d[:, :, None] * d[:, None, :]
+    b = b * d
+    x = torch.zeros_like(b)
+    r, p = b, b
+    rs = (r * r).sum(-1, keepdim=True)
+    for _ in range(iterations):
+        ap = (a @ p[..., None])[..., 0]
+        alpha = rs / ((p * ap).sum(-1, keepdim=True) + 1e-30)
+        x = x + alpha * p
+        r = r - alpha * ap
+        rs_new = (r * r).sum(-1, keepdim=True)
+        p = r + rs_new / (rs + 1e-30) * p
+        rs = rs_new
+    return x * d
+
+
+@register_model("physics_fno")
+class PhysicsFNO(nn.Module):
+    """Least squares inside, an FNO for what it misses. Channels (raw units, not normalised):
+    Y rows (dof x 10), torque difference (dof), sign(qd) (dof). Per window, the torque
+    difference is solved for the mass and COM columns of Y with a Coulomb and an offset term
+    per joint (what TS does, without its calibration); an FNO on the channels, each scaled by
+    its own spread in the window (so the sizes of a robot do not enter), learns the correction:
+    the drive's gain, friction change, lag. Output: the LS mass x a learned scale + a bounded
+    correction."""
+
+    def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4,
+                 iterations: int = 24, y_mean: float = 0.0, y_std: float = 1.0):
+        super().__init__()
+        self.dof = channels // 12
+        if channels != 12 * self.dof:
+            raise PayloadIDError(f"physics_fno needs 12 channels a joint, got {channels}.")
+        self.iterations = iterations
+        self.trunk = FNOTrunk(channels, width, modes, layers)
+        self.head = Head(width)
+        self.ls_scale = nn.Parameter(torch.ones(1))
+        self.register_buffer("y", torch.tensor([y_mean, y_std], dtype=torch.float32))
+
+    def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
+        n = self.dof
+        b, _, t = x.shape
+        xd = x.double()
+        y = xd[:, :10 * n].reshape(b, n, 10, t)[:, :, :4]  # mass and first moments: (batch, dof, 4, time)
+        dtau, sg = xd[:, 10 * n:11 * n], xd[:, 11 * n:12 * n]  # (batch, dof, time)
+        eye = torch.eye(n, dtype=xd.dtype, device=x.device)
+        # rows (joint, time), columns [4 payload | dof Coulomb | dof offset]
+        fr = sg[:, None, :, :] * eye[None, :, :, None]  # (batch, dof, dof, time): joint j's sign on row j
+        off = eye[None, :, :, None] * torch.ones_like(sg)[:, None, :, :]  # (batch, dof, dof, time), broadcast
+        cols = torch.cat([y, fr, off], dim=2)  # (batch, dof, 4 + 2 dof, time)
+        cols = cols.permute(0, 2, 1, 3).reshape(b, 4 + 2 * n, n * t)  # (batch, unknowns, rows)
+        rhs = dtau.reshape(b, 1, n * t)
+        a = cols @ cols.transpose(1, 2)  # (batch, unknowns, unknowns)
+        r = (cols * rhs).sum(-1)  # (batch, unknowns)
+        theta = conjugate_gradient(a, r, self.iterations)
+        return theta[:, 0].float()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
+        m_ls = self.least_squares_mass(x)
+        xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)  # each channel by its own spread in the window
+        out = self.head(self.trunk(xs))  # (batch, 2) in normalised mass units
+        base = (self.ls_scale * m_ls - self.y[0]) / self.y[1]
+        # the network corrects the least squares, it does not replace them: its part is bounded
+        # (a quarter of the training masses' std), so an input unlike the training set cannot
+        # move the mass further than that
+        return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
+
+
+def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording) -> np.ndarray:
+    """(N, channels) of the pair: Y rows (nv x 10), torque difference (nv), sign(qd) (nv)."""
+    u, lo, _ = prepare_pair(unloaded, loaded, PAIR_SIGNAL)
+    y = dyn.payload_regressor(lo.q, lo.qd, lo.qdd)  # (N, nv, 10)
+    dtau = (lo.current - u.current) * np.asarray(gains, float)  # (N, nv)
+    return np.hstack([y.reshape(y.shape[0], -1), dtau, np.tanh(lo.qd / 0.01)]).astype(np.float32)
+
+
+def channel_labels(dof: int) -> list[str]:
+    return ([f"Y[{j + 1},{c}]" for j in range(dof) for c in range(10)] + [f"dtau[{j + 1}]" for j in range(dof)]
+            + [f"sign_qd[{j + 1}]" for j in range(dof)])
+
+
+def pair_windows(x: np.ndarray, length: int, hop: int, src: str = "the run") -> np.ndarray:
+    """(n_windows, channels, length) every `hop` samples."""
+    if x.shape[0] < length:
+        raise PayloadIDError(f"{src} is too short for one window of {length} samples after alignment and trimming.")
+    offs = range(0, x.shape[0] - length + 1, hop)
+    return np.stack([x[o:o + length].T for o in offs])
+
+
+class PhysicsFNOEstimator(NeuralEstimator):
+    default_model = "physics_fno"
+    normalise_inputs = False  # the least squares inside needs the channels in their units
+
+    def _spec(self, robot):
+        name = robot or self.robot
+        if name is None:
+            raise PayloadIDError("physics_fno needs the robot (its payload regressor): give robot=... or record it.")
+        return get_robot(name)
+
+    def _training_windows(self, recordings, masses, win, robot):
+        masses = np.asarray(masses, float)
+        k0 = int(np.argmin(masses))
+        if masses[k0] > 1e-9:
+            raise PayloadIDError("physics_fno needs an unloaded (0 kg) run among the training recordings.")
+        spec = self._spec(robot)
+        self._dyn = Dynamics(spec)
+        u = recordings[k0]
+        for s in SIGNALS:
+            u[s]
+        gains = spec.torque_per_amp()
+        keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
+        xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,
+                           recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
+        self.unloaded_ = {"t": u.t.copy(), **{s: u.signals[s].copy() for s in SIGNALS}}
+        self.gains_ = gains
+        ref = Reference(u.t - u.t[0], u.signals["q"], float(u.rate), np.zeros(0, int), np.zeros(0, int))
+        return SIGNALS, ref, xs, masses[keep]
+
+    def _unloaded_recording(self) -> Recording:
+        d = self.unloaded_
+        return Recording(np.asarray(d["t"]), {s: np.asarray(d[s]) for s in SIGNALS},
+                         {"source": "the training set's unloaded run", "robot": self.robot_})
+
+    def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
+        if not hasattr(self, "_dyn"):
+            self._dyn = Dynamics(self._spec(self.robot_))
+        u = unloaded if unloaded is not None else self._unloaded_recording()
+        x = physics_channels(self._dyn, self.gains_, u, rec)
+        return pair_windows(x, self.window_.length, self.window_.predict_hop, rec.meta.get("source", "the run"))
+
+    def _channel_names(self) -> list[str]:
+        return channel_labels(self.dof_)
+
+    def use_robot(self, robot: str) -> "PhysicsFNOEstimator":
+        """Predict for another robot (its payload regressor and nominal gains; give the unloaded
+        run of its trajectory to predict): whether the operator transfers without retraining."""
+        spec = get_robot(robot)
+        if spec.dof != self.dof_:
+            raise PayloadIDError(f"robot {robot} has {spec.dof} joints; the model was trained on {self.dof_}.")
+        self._dyn, self.gains_, self._feature_robot = Dynamics(spec), spec.torque_per_amp(), robot
+        return self
+
+    def _check_robot(self, r: Recording) -> None:
+        mine = getattr(self, "_feature_robot", self.robot_)
+        if r.meta.get("robot") and mine and r.meta["robot"] != mine:
+            raise PayloadIDError(f"{r.meta.get('source', 'the recording')} was recorded on {r.meta['robot']!r}; the "
+                                 f"model's physics is {mine!r} (use_robot to predict for another robot).")
+
+    def _model_extra(self, ynorm) -> dict:
+        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std)}
+
+    def _extra_state(self) -> dict:
+        return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
+                "gains": np.asarray(self.gains_).tolist()}
+
+    def _load_extra(self, ck: dict) -> None:
+        self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
+        self.gains_ = np.asarray(ck["gains"])
+
+
+ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
