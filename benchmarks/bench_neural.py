@@ -56,44 +56,38 @@ def metrics(est, std, truth) -> dict:
 
 def latency(est, rec, reps=50):
     torch.set_num_threads(1)
-    x = est.predict([rec])  # warm
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        est.predict([rec])
-    full = (time.perf_counter() - t0) / reps
+    full = per_call(lambda: est.predict([rec]), reps)
     w = est._run_windows(rec)[:1]  # one window, as the deployed model sees it
     with tempfile.TemporaryDirectory() as d:
         import onnxruntime as ort
 
         p = Path(d) / "m.onnx"
         est.export_onnx(p)
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = 1
-        sess = ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"])
-        sess.run(None, {"x": w})
-        t0 = time.perf_counter()
-        for _ in range(200):
-            sess.run(None, {"x": w})
-        onnx_one = (time.perf_counter() - t0) / 200
+
+        def session(threads):
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = threads
+            return ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"])
+
+        one, two = session(1), session(2)
         big = np.repeat(w, 256, axis=0)
-        so2 = ort.SessionOptions()
-        so2.intra_op_num_threads = 2
-        sess2 = ort.InferenceSession(str(p), so2, providers=["CPUExecutionProvider"])
-        sess2.run(None, {"x": big})
-        t0 = time.perf_counter()
-        for _ in range(5):
-            sess2.run(None, {"x": big})
-        throughput = 5 * big.shape[0] / (time.perf_counter() - t0)
+        onnx_one = per_call(lambda: one.run(None, {"x": w}), 200)
+        throughput = big.shape[0] / per_call(lambda: two.run(None, {"x": big}), 5)
     net = _one_window(est)
     with torch.no_grad():
         xt = torch.from_numpy(w)
-        net(xt)
-        t0 = time.perf_counter()
-        for _ in range(200):
-            net(xt)
-        torch_one = (time.perf_counter() - t0) / 200
+        torch_one = per_call(lambda: net(xt), 200)
     return {"predict_run_s": full, "torch_window_s": torch_one, "onnx_window_s": onnx_one,
-            "onnx_windows_per_s_2cores": throughput, "windows_per_run": int(x[0]["windows"])}
+            "onnx_windows_per_s_2cores": throughput, "windows_per_run": int(est.last_[0]["windows"])}
+
+
+def per_call(fn, reps: int) -> float:
+    """Seconds a call, after one call to warm up."""
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    return (time.perf_counter() - t0) / reps
 
 
 def _one_window(est):

@@ -629,6 +629,25 @@ def simulate(
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
 
 
+def _same_robot(twin, twin_robot, robot) -> None:
+    """A twin file that names its robot is used only for that robot."""
+    if robot is not None and twin_robot is not None and robot != twin_robot:
+        raise PayloadIDError(f"{twin} is a twin of robot {twin_robot!r}, not {robot!r}.")
+
+
+def _masses(text: str, spec) -> list[float]:
+    """--masses: comma-separated kg, each from 0 to the robot's rated payload."""
+    try:
+        ms = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise PayloadIDError(f"--masses {text!r}: expected comma-separated numbers in kg.") from None
+    if not ms:
+        raise PayloadIDError("--masses names no mass.")
+    for m in ms:
+        in_range("--masses", m, 0, spec.rated_payload, "kg")
+    return ms
+
+
 def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format):
     from rich.progress import Progress
 
@@ -639,17 +658,9 @@ def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, see
     name = robot or twin_robot
     if name is None:
         raise PayloadIDError("simulate replay needs --robot (or a --config twin file that names its robot).")
-    if robot is not None and twin_robot is not None and robot != twin_robot:
-        raise PayloadIDError(f"--config is a twin of robot {twin_robot!r}, not {robot!r}.")
-    try:
-        ms = [float(x) for x in masses.split(",") if x.strip()]
-    except ValueError:
-        raise PayloadIDError(f"--masses {masses!r}: expected comma-separated numbers in kg.") from None
-    if not ms:
-        raise PayloadIDError("--masses names no mass.")
+    _same_robot("--config", twin_robot, robot)
     spec = _robot(name)
-    for m in ms:
-        in_range("--masses", m, 0, spec.rated_payload, "kg")
+    ms = _masses(masses, spec)
     in_range("--repetitions", repetitions, 1, 10000)
     in_range("--workers", workers, 0, 1024)
     writable_folder(out, "--out")
@@ -744,8 +755,7 @@ def validate_twin(
     from payloadid.sim import read_twin
 
     twin_robot, cfg, rep = read_twin(twin)
-    if robot is not None and twin_robot is not None and robot != twin_robot:
-        raise PayloadIDError(f"{twin} is a twin of robot {twin_robot!r}, not {robot!r}.")
+    _same_robot(twin, twin_robot, robot)
     if robot is None and twin_robot is None:
         raise PayloadIDError(f"{twin} names no robot; give --robot.")
     spec = _robot(robot or twin_robot)
@@ -933,17 +943,11 @@ def sim2real(
 
     _cut_range(start, stop)
     writable(out, "--out")
-    try:
-        ms = [float(x) for x in masses.split(",") if x.strip()]
-    except ValueError:
-        raise PayloadIDError(f"--masses {masses!r}: expected comma-separated numbers in kg.") from None
     in_range("--repetitions", repetitions, 1, 1000)
     twin_robot, cfg, _ = read_twin(twin)
-    if twin_robot is not None and twin_robot != robot:
-        raise PayloadIDError(f"{twin} is a twin of robot {twin_robot!r}, not {robot!r}.")
+    _same_robot(twin, twin_robot, robot)
     spec = _robot(robot)
-    for m in ms:
-        in_range("--masses", m, 0, spec.rated_payload, "kg")
+    ms = _masses(masses, spec)
     cal = None
     if calibration is not None:
         cal = Calibration.read(calibration)

@@ -36,7 +36,7 @@ from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.replay import trajectory_from, true_runs
-from payloadid.sim.twin import MOVING_SPEED, Twin
+from payloadid.sim.twin import MOVING_SPEED, Twin, ar1
 from payloadid.signal.align import resample
 from payloadid.signal.filters import butter_lowpass, central_difference
 
@@ -62,6 +62,7 @@ JOINT_STATS = (
     ("target_coulomb_nm", "Coulomb compensation in the target current", "N.m"),
     ("target_viscous_nms", "viscous compensation in the target current", "N.m s/rad"),
 )
+JOINT_KEYS = {key for key, _, _ in JOINT_STATS}
 CLOCK_STATS = (
     ("clock_period_s", "logger mean period", "s"),
     ("clock_tick_s", "tick the stamps fall on", "s"),
@@ -233,12 +234,7 @@ def _median(stats: list[dict], key: str) -> np.ndarray:
 
 def _hp_gain(rho: float, rate: float) -> float:
     """std of AR(1) noise above NOISE_BAND over its whole std (a fixed seeded sequence)."""
-    e = np.random.default_rng(12345).standard_normal(20000)
-    x = np.empty_like(e)
-    x[0] = e[0]
-    w = np.sqrt(1 - rho**2)
-    for k in range(1, e.size):
-        x[k] = rho * x[k - 1] + w * e[k]
+    x = ar1(np.random.default_rng(12345).standard_normal(20000), rho)
     return float((x - butter_lowpass(x, rate, min(NOISE_BAND, 0.2 * rate))).std() / x.std())
 
 
@@ -425,7 +421,7 @@ def compare(spec: RobotSpec, cfg: TwinConfig, rec: Recording, ranges: dict | Non
     ranges = ranges or {}
     rows = []
     for key, what, unit in JOINT_STATS + CLOCK_STATS:
-        per_joint = key in dict((a, b) for a, b, _ in JOINT_STATS)
+        per_joint = key in JOINT_KEYS
         rv, tv = np.atleast_1d(np.asarray(real[key], float)), np.atleast_1d(np.asarray(twin[key], float))
         rg = ranges.get(key)
         for j in range(rv.shape[0]):

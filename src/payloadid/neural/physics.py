@@ -141,9 +141,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
             raise PayloadIDError("physics_fno needs an unloaded (0 kg) run among the training recordings.")
         spec = self._spec(robot)
         self._dyn = Dynamics(spec)
-        u = recordings[k0]
-        for s in SIGNALS:
-            u[s]
+        u = recordings[k0]  # prepare_pair names a missing signal in one sentence
         gains = spec.torque_per_amp()
         keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
         xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,

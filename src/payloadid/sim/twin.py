@@ -41,6 +41,16 @@ def perturbed_spec(spec: RobotSpec, rel: float, seed: int) -> RobotSpec:
     return spec.with_links(links)
 
 
+def ar1(e: np.ndarray, rho) -> np.ndarray:
+    """Unit-variance white noise e (time first) made AR(1) with lag-1 autocorrelation rho
+    (per column): x[k] = rho x[k-1] + sqrt(1 - rho^2) e[k], x[0] = e[0]."""
+    x = np.array(e, float)
+    w = np.sqrt(1 - np.asarray(rho, float) ** 2)
+    for k in range(1, x.shape[0]):
+        x[k] = rho * x[k - 1] + w * x[k]
+    return x
+
+
 def _mj(spec: RobotSpec, payload: Link | None, dt: float):
     m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
     return m, mujoco.MjData(m)
@@ -199,15 +209,16 @@ class Twin:
             return self.cfg.temp_ambient
         return self.cfg.temp_ambient + self.cfg.temp_rise * (1 - np.exp(-run / self.cfg.temp_runs))
 
-    def friction(self, qd: np.ndarray, load: np.ndarray, temp: float) -> np.ndarray:
-        """Joint friction torque along a known motion (perfect-tracking mode). The forward
+    def friction(self, qd: np.ndarray, load: np.ndarray, scale) -> np.ndarray:
+        """Joint friction torque along a known motion (perfect-tracking mode), times `scale` (the
+        run's friction scale per joint, run_friction_scales). The forward
         simulation hands Coulomb and viscous friction to MuJoCo (frictionloss, damping) so
         they stay stable, and applies the Stribeck and load terms in its control loop."""
         c = self.cfg
         if not c.friction:
             return np.zeros_like(qd)
         fc = self.fc_nm + self.fs_nm * np.exp(-(qd / c.stribeck_velocity) ** 2) + self.lf * np.abs(load)
-        return self.friction_scale(temp) * (fc * np.tanh(qd / 0.01) + self.fv_nm * qd)
+        return scale * (fc * np.tanh(qd / 0.01) + self.fv_nm * qd)
 
     def ripple(self, q: np.ndarray) -> np.ndarray:
         """Position-periodic torque the motor must overcome (cogging and gear meshing), (..., n)."""
@@ -279,8 +290,7 @@ class Twin:
                     raise ValueError("flange forces need the tracking controller (perfect_tracking=False).")
                 ql, qdl = qt[log_idx], qdt[log_idx]
                 tau_rigid = _inverse(m, d, ql, qdl, qddt[log_idx])
-                fr = self.friction(qdl, tau_rigid, temps[r]) / self.friction_scale(temps[r]) * fscale[r]
-                tau = tau_rigid + fr + self.ripple(ql)
+                tau = tau_rigid + self.friction(qdl, tau_rigid, fscale[r]) + self.ripple(ql)
                 q_log[r], qd_log[r], i_cmd[r] = ql, qdl, self._current_for(tau, qdl)
         else:
             self._track(sims, forces, fscale, t_ctrl, qt, qdt, tau_ff, steps_per_log, q_log, qd_log, i_cmd)
@@ -421,9 +431,7 @@ class Twin:
             return np.zeros_like(qd)
         e = rng.standard_normal(qd.shape)
         if rho.any():
-            w = np.sqrt(1 - rho**2)
-            for k in range(1, e.shape[0]):
-                e[k] = rho * e[k - 1] + w * e[k]
+            e = ar1(e, rho)
         share = np.minimum(np.abs(qd) / MOVING_SPEED, 1.0)
         return (rest + (moving - rest) * share) * e
 
@@ -433,7 +441,7 @@ class Twin:
         n_grid = q_log.shape[0]
         clock = c.clock_period is not None
         idx = self._clock(n_grid, grid, rng) if clock else np.arange(n_grid)
-        t_grid = np.arange(q_log.shape[0]) * grid
+        t_grid = np.arange(n_grid) * grid
         i_act = i_cmd
         if c.current_lag:  # the current signal lags the positions
             i_act = np.column_stack([np.interp(t_grid - c.current_lag, t_grid, i_act[:, j]) for j in range(spec.dof)])
@@ -462,7 +470,7 @@ class Twin:
         if c.log_decimals is not None:  # a controller that logs a fixed number of decimals
             sig = {k: np.round(v, c.log_decimals) for k, v in sig.items()}
         meta = {
-            "robot": spec.name, "sample_rate": rate if c.clock_period is None else 1.0 / c.clock_period,
+            "robot": spec.name, "sample_rate": 1.0 / c.clock_period if clock else rate,
             "scenario": scenario, "seed": self.seed, "run": run,
             "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
                                                      "inertia": list(payload.inertia)},
