@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from payloadid.errors import PayloadIDError
+from payloadid.evaluation.metrics import load_metrics
 from payloadid.identification import TorqueSolution, calibrate
 from payloadid.identification.crlb import crlb_difference, twin_current_std
 from payloadid.neural import ESTIMATORS
@@ -43,15 +44,6 @@ def dataset(name, folder, cfg=None, seed=0, reps=None):
     ds = Dataset(folder)
     recs = [ds.load(f) for f in ds.index["file"]]
     return recs, np.nan_to_num(ds.index["mass"].to_numpy(float))
-
-
-def metrics(est, std, truth) -> dict:
-    err = est - truth
-    big = truth >= 0.5
-    return {"rmse_g": float(np.sqrt(np.mean(err**2)) * 1e3), "mae_g": float(np.mean(np.abs(err)) * 1e3),
-            "max_rel_pct": float(np.max(np.abs(err[big]) / truth[big]) * 100),
-            "r_error_load": float(np.corrcoef(err, truth)[0, 1]) if np.std(err) > 0 else 0.0,
-            "coverage_2std": float(np.mean(np.abs(err) <= 2 * std))}
 
 
 def latency(est, rec, reps=50):
@@ -117,7 +109,7 @@ def transfer_rows(net, robots) -> dict:
         std = np.array([r["mass_std_kg"] for r in res])
         spec = get_robot(robot)
         ts = np.array([TorqueSolution(spec).fit(r, u).mass_ for r, k in zip(runs, keep) if k])
-        m = metrics(est, std, truth[keep])
+        m = load_metrics(est, std, truth[keep])
         m["ts_rmse_g"] = float(np.sqrt(np.mean((ts - truth[keep]) ** 2)) * 1e3)
         out[robot] = m
     net.use_robot("ur5")
@@ -163,7 +155,7 @@ def main(argv=None):
             times.append(time.perf_counter() - t1)
             est.append(e.mass_)
             std.append(e.mass_std_)
-        rows.append({"method": "TS (calibrated)", "test": label, **metrics(np.array(est), np.array(std), truth),
+        rows.append({"method": "TS (calibrated)", "test": label, **load_metrics(np.array(est), np.array(std), truth),
                      "fit_s": float(np.median(times))})
     ts_time = rows[0]["fit_s"]
     cr = [np.sqrt(crlb_difference(spec, r, twin_current_std(TwinConfig().to_dict()), spec.torque_per_amp(),
@@ -183,7 +175,7 @@ def main(argv=None):
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
-            rows.append({"method": name, "test": label, **metrics(est, std, truth), "train_s": train_s,
+            rows.append({"method": name, "test": label, **load_metrics(est, std, truth), "train_s": train_s,
                          "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
     print(f"{'method':16s} {'test':16s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'r':>6s} {'cover':>6s} "

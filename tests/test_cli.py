@@ -32,7 +32,7 @@ def test_excite_writes_files(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["demo", "--robot", "ur99"], "unknown robot 'ur99'"),
+    (["excite", "--robot", "ur99"], "unknown robot 'ur99'"),
     (["excite", "--velocity-scale", "3"], "outside the robot's limits"),
     (["excite", "--robot", "kuka_kr20", "--maxiter", "1", "--urscript", "x.script"], "for Universal Robots arms"),
 ])
@@ -46,7 +46,7 @@ def test_bad_input_is_one_sentence_exit_2(args, needle, tmp_path):
 def test_broken_urdf_exit_2(tmp_path):
     p = tmp_path / "arm.urdf"
     p.write_text("<robot name='a'><link")
-    r = run("demo", "--robot", str(p))
+    r = run("excite", "--robot", str(p))
     assert r.returncode == 2 and "arm.urdf does not load" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
@@ -82,7 +82,8 @@ def test_readme_main_command_from_a_fresh_clone(tmp_path):
     r = subprocess.run(["bash", "-c", _readme_commands()[0]], cwd=clone, capture_output=True, text=True, env=env,
                        timeout=900)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert "payload regressor: condition number" in r.stdout and "rank 10 of 10" in r.stdout
+    assert "RMSE / CRLB" in r.stdout and "set_target_payload(" in r.stdout
+    assert (clone / "payloadid-demo" / "report.html").stat().st_size > 10000
     # the test command's set-up half is the same script; run the suite's quickest file from the clone
     r = subprocess.run(["bash", "-c", "bash scripts/setup.sh && .venv/bin/python -m pytest -q tests/test_robots.py"],
                        cwd=clone, capture_output=True, text=True, env=env, timeout=900)

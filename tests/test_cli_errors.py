@@ -33,7 +33,7 @@ def call(*args):
 @pytest.mark.parametrize("args,code,needle", [
     ([], 2, "Usage: payloadid"),
     (["nosuchcommand"], 2, "No such command"),
-    (["demo", "--mass", "abc"], 2, "Invalid value for '--mass'"),
+    (["demo", "--seed", "abc"], 2, "Invalid value for '--seed'"),
     (["identify"], 2, "Missing option"),
     (["simulate"], 2, "needs a protocol name"),
     (["simulate", "seed2-ur5", "--limit", "-1"], 2, "--limit must be at least 1"),
@@ -42,8 +42,7 @@ def call(*args):
     (["excite", "--rate", "0"], 2, "--rate must be above 0 Hz"),
     (["excite", "--harmonics", "0"], 2, "--harmonics must be at least 1"),
     (["excite", "--csv", "/nonexistent/x.csv"], 2, "folder /nonexistent does not exist"),
-    (["demo", "--mass", "50"], 2, "above the robot's rated payload of 5 kg"),
-    (["demo", "--mass", "-1"], 2, "--mass must be above 0 kg"),
+    (["demo", "--workers", "-1"], 2, "--workers must be at least 0"),
     (["calibrate", "--robot", "ur5", "--unloaded", "a", "--loaded", "b", "--mass", "1", "--out", "/nonexistent/c.json"],
      2, "folder /nonexistent does not exist"),
     (["identify", "--robot", "ur5", "--unloaded", "a", "--loaded", "b", "--cutoff", "0"], 2, "--cutoff must be above"),

@@ -200,69 +200,101 @@ def excite(
         console.print(f"wrote {save}")
 
 
+def _benchmark_run(suite, out, quick, force, executor, address, workers, methods, real_data, seed, sizes=None,
+                   title=None, command=None):
+    """The shared body of benchmark and demo: checks first, then the suites, then the report."""
+    from payloadid.evaluation import run_benchmark
+    from payloadid.evaluation.methods import check_methods
+    from payloadid.evaluation.suites import check_suite
+    from payloadid.executors import get_executor
+
+    check_suite(suite)
+    in_range("--workers", workers, 0, 1024)
+    names = None if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
+    if names is not None:
+        if not names:
+            raise PayloadIDError("--methods names no method.")
+        check_methods(names)
+    writable_folder(out, "--out")
+    if out.exists() and not out.is_dir():
+        raise PayloadIDError(f"--out {out} is a file, not a folder.")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise PayloadIDError(f"--out {out} exists and is not empty; pass --force to overwrite it.")
+    ex = get_executor(executor, address, workers or None)
+    t0 = time.perf_counter()
+    try:
+        doc = run_benchmark(suite, out, quick=quick, force=True, executor=ex, methods=names, real_data=real_data,
+                            seed=seed, sizes=sizes, title=title,
+                            log=lambda m: console.print(f"[{time.perf_counter() - t0:5.0f} s] {m}", highlight=False),
+                            command=command)
+    finally:
+        ex.close()
+    return doc
+
+
+def _print_tables(doc, only=None):
+    for sname, s in doc["suites"].items():
+        for t in s["tables"]:
+            if only is not None and t["name"] not in only:
+                continue
+            table = Table(title=t["title"])
+            for c in t["columns"]:
+                table.add_column(c)
+            for row in t["rows"]:
+                table.add_row(*["-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v)) for v in row])
+            console.print(table)
+            if t["note"]:
+                console.print(t["note"], highlight=False)
+
+
+EXECUTOR_OPTION = typer.Option("local", help="where simulations and sweeps run: local (processes) | ray")
+ADDRESS_OPTION = typer.Option(None, help="Ray cluster address, HOST:PORT or ray://HOST:PORT (default: a local Ray "
+                                         "instance; --executor ray)")
+
+
 @app.command()
-def demo(robot: str = typer.Option("ur5", help="catalog name or a URDF / MJCF file"),
-         maxiter: int = typer.Option(60, help="optimiser iterations (the full design uses 150)"),
-         mass: float = typer.Option(2.5, help="the 'unknown' payload carried in the demo, kg"),
-         seed: int = typer.Option(0, help="seed of the twin's true robot and noise")):
-    """The main job on a built-in default: design an excitation, run it on the digital twin
-    (every effect on) without a payload, with a 1 kg reference and with an unknown payload,
-    calibrate on the reference, identify the unknown by TS, GP and PD."""
-    from payloadid.dynamics import base_parameters, full_regressor, stack
-    from payloadid.identification import METHODS, calibrate
-    from payloadid.identification.crlb import crlb_difference, twin_current_std
-    from payloadid.sim import Twin, TwinConfig, payload_link
-    from payloadid.robots import resolve_robot
+def benchmark(
+    suite: str = typer.Argument(..., help="seed2 | seed1 | robust | limit | real | all"),
+    out: Path = typer.Option(..., help="folder for results.json, report.html, report.md and figures/"),
+    quick: bool = typer.Option(False, help="a small version that runs in minutes (default: the full run)"),
+    force: bool = typer.Option(False, help="overwrite a folder that is not empty"),
+    executor: str = EXECUTOR_OPTION,
+    address: Optional[str] = ADDRESS_OPTION,
+    workers: int = typer.Option(0, help="local processes or Ray CPUs (0: all cores)"),
+    methods: Optional[str] = typer.Option(None, help="comma-separated methods (default: all the suite has)"),
+    real_data: Optional[Path] = typer.Option(None, "--real-data", help="folder of real recordings with labels.csv "
+                                                                         "(file,mass_kg) for the real suite"),
+    seed: int = typer.Option(0),
+):
+    """Re-run the seeds' experiments, the model-mismatch suite, the physical limit and real
+    recordings; write every figure to results.json and a self-contained HTML report."""
+    command = "payloadid benchmark " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
+    doc = _benchmark_run(suite, out, quick, force, executor, address, workers, methods, real_data, seed,
+                         command=command)
+    _print_tables(doc)
+    console.print(f"wall time {doc['wall_s']:.0f} s; report: {out / 'report.html'} (and report.md, results.json)",
+                  highlight=False)
+
+
+@app.command()
+def demo(out: Path = typer.Option(Path("payloadid-demo"), help="folder for the report (overwritten)"),
+         seed: int = typer.Option(0, help="seed of the twin's true robot, noise and training"),
+         executor: str = EXECUTOR_OPTION, workers: int = typer.Option(0, help="processes (0: all cores)")):
+    """The main job on a built-in default: simulate a small UR5 dataset on the digital twin,
+    calibrate and identify with TS, train the default network, evaluate both on unseen loads
+    against the Cramer-Rao bound, and write an HTML report."""
+    from payloadid.evaluation.suites import SIZES
     from payloadid.vendors import emit
 
-    in_range("--maxiter", maxiter, 1)
-    in_range("--mass", mass, 0, None, "kg", lo_open=True)
-    rated = resolve_robot(robot).rated_payload
-    if mass > rated:
-        raise PayloadIDError(f"--mass {mass:g} kg is above the robot's rated payload of {rated:g} kg.")
-    spec, dyn, res, secs = _design(robot, 5, 19.2, 2, 1.2, 0.8, 0, "payload", maxiter)
-    t, q, qd, qdd = res.trajectory.sample(spec.sample_rate)
-    wp = stack(dyn.payload_regressor(q, qd, qdd))
-    bp = base_parameters(dyn)
-    wb = bp.reduce(stack(full_regressor(dyn, q, qd, qdd)))
-    console.print(f"[bold]{spec.title}[/bold] ({'approximate' if spec.approximate else 'published'} figures)")
-    console.print(f"excitation: K={res.trajectory.harmonics} harmonics, {len(t)} samples at {spec.sample_rate:g} Hz "
-                  f"({res.trajectory.duration:g} s), designed in {secs:.1f} s")
-    console.print(f"payload regressor: condition number {res.cond_initial:.1f} (initial guess) -> {res.cond:.2f} "
-                  f"(optimised), rank {np.linalg.matrix_rank(wp)} of 10")
-    console.print(f"base parameters: {bp.rank} of {bp.n_params} (links + rotor inertia), rank on this trajectory "
-                  f"{np.linalg.matrix_rank(wb)}, condition number {np.linalg.cond(wb):.3g}")
-    cfg = TwinConfig()
-    twin = Twin(spec, cfg, seed=seed)
-    truth = payload_link(mass, com=(0.02, -0.01, 0.08))
-    t0 = time.perf_counter()
-    u = twin.run(res.trajectory, None, run=0, scenario="demo")
-    ref = twin.run(res.trajectory, payload_link(1.0, com=(0.0, 0.0, 0.05)), run=1, scenario="demo")
-    lo = twin.run(res.trajectory, truth, run=2, scenario="demo")
-    console.print(f"digital twin (true robot: links perturbed, drive, friction, noise, tracking): 3 runs in "
-                  f"{time.perf_counter() - t0:.1f} s")
-    cal = calibrate(spec, u, ref, 1.0)
-    console.print("calibration on the 1 kg reference: gain scales " + ", ".join(f"{x:.3f}" for x in cal.scales))
-    table = Table()
-    for col in ("method", "gains", "mass kg", "error g", "std g", "COM mm", "inertia", "time ms"):
-        table.add_column(col)
-    best = None
-    for name, cls in METHODS.items():
-        for label, c in (("nominal", None), ("calibrated", cal)):
-            est = cls(spec, calibration=c)
-            t0 = time.perf_counter()
-            est.fit(lo, u)
-            ms = (time.perf_counter() - t0) * 1e3
-            com = ", ".join(f"{x * 1e3:.1f}" for x in est.com_)
-            table.add_row(name.upper(), label, f"{est.mass_:.4f}", f"{(est.mass_ - mass) * 1e3:+.1f}",
-                          f"{est.mass_std_ * 1e3:.1f}", com, "yes" if est.inertia_ is not None else "no", f"{ms:.0f}")
-            if name == "ts" and c is not None:
-                best = est
-    bound = np.sqrt(crlb_difference(spec, lo, twin_current_std(cfg.to_dict()), spec.torque_per_amp(),
-                                    cols=best.identified_, unloaded=u)[0, 0])
-    table.title = f"payload {mass:g} kg at COM (20, -10, 80) mm; Cramer-Rao bound on the mass {bound * 1e3:.2f} g"
-    console.print(table)
-    console.print("for the controller (TS, calibrated): " + emit("urscript", best.mass_, best.com_, best.inertia_))
+    doc = _benchmark_run("demo", out, False, True, executor, None, workers, None, None, seed, sizes=SIZES["demo"],
+                         title="payloadid demo: UR5 twin", command="payloadid demo")
+    _print_tables(doc)
+    raw = doc["suites"]["demo"]["raw"]["methods"]["TS"]["tests"]["seed2-ur5-unseen"]
+    k = int(np.argmin(np.abs(np.asarray(raw["truth"]) - 2.5)))
+    console.print(f"TS on the {raw['truth'][k]:g} kg run: {raw['estimate'][k]:.4f} kg, std {raw['std'][k] * 1e3:.1f} g; "
+                  "for the controller: " + emit("urscript", raw["estimate"][k], np.asarray(raw["com"][k]), None),
+                  highlight=False)
+    console.print(f"wall time {doc['wall_s']:.0f} s; report: {out / 'report.html'}", highlight=False)
 
 
 DRIVE_OPTION = typer.Option(None, "--drive", help="JSON of the drive figures per joint (gear_ratio, torque_constant, "
@@ -566,6 +598,8 @@ def simulate(
     masses: str = typer.Option("0", help="replay: payload masses, kg, comma-separated"),
     repetitions: int = typer.Option(1, help="replay: runs of each mass"),
     format: Optional[str] = typer.Option(None, help="replay: reader format of --trajectory-from"),
+    executor: str = EXECUTOR_OPTION,
+    address: Optional[str] = ADDRESS_OPTION,
 ):
     """Make a dataset of twin recordings from a named protocol, or (protocol replay) of a real
     run's motion: simulate replay --trajectory-from RUN.csv --config twin.json --masses 0,1,2."""
@@ -622,10 +656,16 @@ def simulate(
         raise PayloadIDError(f"{config} is a twin of robot {twin_robot!r}; protocol {protocol} runs "
                              f"{', '.join(proto.robots)}.")
     n = len(protocol_runs(proto, full)[:limit])
-    with Progress(console=console) as bar:
-        task = bar.add_task(f"{protocol}: {n} recordings", total=n)
-        rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
-                       progress=lambda k=1: bar.advance(task, k), workspace=ws)
+    from payloadid.executors import get_executor
+
+    ex = get_executor(executor, address, workers or None)
+    try:
+        with Progress(console=console) as bar:
+            task = bar.add_task(f"{protocol}: {n} recordings", total=n)
+            rows = run_sim(proto, out, seed=seed, cfg=cfg, full=full, workers=workers or None, limit=limit,
+                           progress=lambda k=1: bar.advance(task, k), workspace=ws, executor=ex)
+    finally:
+        ex.close()
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
 
 

@@ -6,14 +6,13 @@ Default sizes are small enough to run here; `full=True` gives the seeds' sizes.
 from __future__ import annotations
 
 import json
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from payloadid.errors import PayloadIDError
+from payloadid.executors import LocalExecutor
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.scenarios import Scenario
 
@@ -130,28 +129,27 @@ def _worker(args):
     return rows
 
 
-def run_batches(worker, batches: list, workers: int | None, progress=None) -> list[dict]:
-    """Index rows of every batch (a batch's first item: its jobs), in order, on local processes."""
+def run_batches(worker, batches: list, workers: int | None, progress=None, executor=None) -> list[dict]:
+    """Index rows of every batch (a batch's first item: its jobs), in order, on local processes
+    or on `executor` (payloadid.executors: local or Ray)."""
     rows = []
-    workers = min(workers or os.cpu_count() or 1, max(len(batches), 1))
-    if workers <= 1:
-        for a in batches:
-            rows.extend(worker(a))
-            if progress:
-                progress(len(a[0]))
-        return rows
-    with ProcessPoolExecutor(workers) as ex:
-        for a, part in zip(batches, ex.map(worker, batches)):
-            rows.extend(part)
-            if progress:
-                progress(len(a[0]))
+    for part in (executor or LocalExecutor(workers)).map(worker, batches):
+        rows.extend(part)
+        if progress:
+            progress(len(part))
     return rows
 
 
+_DESIGNED: dict[tuple, object] = {}  # (robot, excitation config) -> trajectory, for this process
+
+
 def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None, full: bool = False,
-             workers: int | None = None, progress=None, limit: int | None = None, workspace=None) -> list[dict]:
+             workers: int | None = None, progress=None, limit: int | None = None, workspace=None,
+             executor=None, design_maxiter: int = 60) -> list[dict]:
     """Run every recording of the protocol into folder out (Parquet + index.parquet).
-    workspace: where the excitations may take the arm (default: above the base plane)."""
+    workspace: where the excitations may take the arm (default: above the base plane);
+    executor: where the batches run (default: local processes); design_maxiter: the
+    excitation optimiser's iterations (fewer: a quicker, less well conditioned design)."""
     from payloadid.dynamics.model import Dynamics
     from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.recording.dataset import write_index
@@ -165,9 +163,12 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     designed = {}
     for robot in proto.robots:
         for recip in sorted({sc.reciprocating for sc in proto.scenarios}):
-            ecfg = ExcitationConfig(duration=proto.duration, maxiter=60, seed=seed, reciprocating=recip,
+            ecfg = ExcitationConfig(duration=proto.duration, maxiter=design_maxiter, seed=seed, reciprocating=recip,
                                     **({} if workspace is None else {"workspace": workspace}))
-            designed[robot, recip] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
+            key = (robot, repr(ecfg))
+            if key not in _DESIGNED:  # the design is deterministic and the slow part of a small dataset
+                _DESIGNED[key] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
+            designed[robot, recip] = _DESIGNED[key]
     # Runs of one robot are numbered in time order so joints warm up across the dataset.
     counters: dict[str, int] = {}
     groups: dict[tuple, list] = {}
@@ -185,7 +186,7 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     for key, jobs in groups.items():
         for k in range(0, len(jobs), BATCH):
             batches.append((jobs[k:k + BATCH], trajs[key], cfg.to_dict(), seed, str(out), proto))
-    rows = run_batches(_worker, batches, workers, progress)
+    rows = run_batches(_worker, batches, workers, progress, executor)
     write_index(out, rows, {"protocol": proto.name, "seed": seed, "full": full, "twin": cfg.to_dict()})
     return rows
 
@@ -238,7 +239,7 @@ def _replay_worker(args):
 
 def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int = 0, cfg: TwinConfig | None = None,
                     rate: float | None = None, com=(0.0, 0.0, 0.05), workers: int | None = None,
-                    progress=None) -> list[dict]:
+                    progress=None, executor=None) -> list[dict]:
     """A dataset of one trajectory (e.g. fitted to a real run) carrying each mass `repetitions`
     times, runs numbered in time order; Parquet + index.parquet in folder out."""
     from payloadid.recording.dataset import write_index
@@ -251,6 +252,6 @@ def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int =
         j["run"] = k
     batches = [(jobs[k:k + BATCH], robot, traj.to_dict(), cfg.to_dict(), seed, str(out), rate)
                for k in range(0, len(jobs), BATCH)]
-    rows = run_batches(_replay_worker, batches, workers, progress)
+    rows = run_batches(_replay_worker, batches, workers, progress, executor)
     write_index(out, rows, {"protocol": "replay", "seed": seed, "twin": cfg.to_dict(), "trajectory": "spline"})
     return rows

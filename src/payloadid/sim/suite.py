@@ -14,6 +14,7 @@ parameters), current noise to three times the default, gain errors to +-15 %.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -134,6 +135,7 @@ def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int
 
 
 @lru_cache(maxsize=16)
+@lru_cache(maxsize=16)  # deterministic, and the slow part of a member's runs
 def excitation(robot: str, duration: float, maxiter: int):
     return design_excitation(Dynamics(get_robot(robot)), ExcitationConfig(duration=duration, maxiter=maxiter)).trajectory
 
