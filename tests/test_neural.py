@@ -59,6 +59,28 @@ def test_spectral_layer_is_the_truncated_fft():
     torch.testing.assert_close(layer(x), torch.fft.irfft(full, n=64, dim=-1), atol=1e-5, rtol=1e-4)
 
 
+def test_spectral_band_above_the_kept_modes_matches_rfft():
+    """FADA's extension: modes 8..15 of a window, as the FFT computes them."""
+    from payloadid.neural.spectral import SpectralConv1d
+
+    torch.manual_seed(1)
+    layer = SpectralConv1d(3, 4, 8, first=8)
+    x = torch.randn(2, 3, 64)
+    spec = torch.fft.rfft(x, dim=-1)[:, :, 8:16]
+    y = torch.einsum("bik,iok->bok", spec, torch.complex(layer.w_re, layer.w_im))
+    full = torch.zeros(2, 4, 33, dtype=torch.cfloat)
+    full[:, :, 8:16] = y
+    torch.testing.assert_close(layer(x), torch.fft.irfft(full, n=64, dim=-1), atol=1e-5, rtol=1e-4)
+    assert SpectralConv1d(3, 4, 8, first=40)(x).abs().max() == 0  # above Nyquist: nothing
+
+
+def test_compensation_starts_at_zero():
+    """FADA-FNO + CNN untrained is FADA-FNO: the compensation's output starts at zero."""
+    net = build_model("fada_fno_cnn", channels=18, length=64)
+    x = torch.randn(3, 18, 64)
+    torch.testing.assert_close(net(x), net.base(x))
+
+
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_model_shapes_and_gradients(name):
     c = 72 if name == "physics_fno" else 18  # physics: 12 channels a joint on six joints

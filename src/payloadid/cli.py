@@ -254,7 +254,7 @@ ADDRESS_OPTION = typer.Option(None, help="Ray cluster address, HOST:PORT or ray:
 
 @app.command()
 def benchmark(
-    suite: str = typer.Argument(..., help="seed2 | seed1 | robust | limit | real | all"),
+    suite: str = typer.Argument(..., help="seed2 | seed1 | robust | limit | real | all, or several comma-separated"),
     out: Path = typer.Option(..., help="folder for results.json, report.html, report.md and figures/"),
     quick: bool = typer.Option(False, help="a small version that runs in minutes (default: the full run)"),
     force: bool = typer.Option(False, help="overwrite a folder that is not empty"),
@@ -851,7 +851,7 @@ def train(
     data: Path = typer.Option(..., help="a payloadid dataset folder, or a folder of recordings with labels.csv "
                                         "(file,mass_kg)"),
     out: Path = typer.Option(..., help="checkpoint to write (.pt); the loss curve goes beside it (.loss.png)"),
-    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | fada_fno | fada_fno_cnn | ffnn | fcn"),
     signals: str = typer.Option(_T.signals, help="auto | 3 | 6 | 9 signals per joint (seed 2 Table 5)"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
@@ -961,7 +961,7 @@ def sim2real(
                                                           "twin, and TS identifies the pair beside the network"),
     masses: str = typer.Option("0,0.5,1,1.5,2,2.5,3,3.5,4,4.5,5", help="training masses, kg, comma-separated"),
     repetitions: int = typer.Option(2, help="twin runs of each training mass"),
-    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | fada_fno | fada_fno_cnn | ffnn | fcn"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
     start: Optional[float] = typer.Option(None, help="predict the loaded run from this time on (s, its own clock)"),

@@ -21,8 +21,6 @@ CLASSICAL = tuple(METHODS)  # ts, gp, pd
 # figures and no number of ours.
 NOT_BUILT = {
     "pinn": "physics-informed network (seed 1 and 2 baseline)",
-    "fada_fno": "FNO with FADA attention (seed 1)",
-    "fada_fno_cnn": "FADA-FNO with CNN error compensation (seed 1)",
     "fno_ffnn_vk": "FNO_FFNN with a variable K per load range (seed 2)",
 }
 LABELS = {"ts": "TS", "gp": "GP", "pd": "PD", "fcn": "FCN", "ffnn": "FFNN", "fno": "FNO", "fno_ffnn": "FNO_FFNN",

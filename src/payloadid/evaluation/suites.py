@@ -36,6 +36,7 @@ class Sizes:
     """How big each suite runs: `quick` for a check in minutes, `full` for the report."""
     name: str
     net: dict  # settings of every network
+    study_net: dict  # the networks of seed 2's studies (K, samples, signals): many trainings, a lighter budget
     seed2_reps: int  # repetitions of each training load
     unseen_step: float  # kg between the unseen test loads
     k_sweep: tuple[int, ...]
@@ -58,11 +59,13 @@ class Sizes:
 
 
 SIZES = {
-    "quick": Sizes("quick", dict(epochs=6, hop=128, predict_hop=256, width=16, patience=25), seed2_reps=1,
+    "quick": Sizes("quick", dict(epochs=6, hop=128, predict_hop=256, width=16, patience=25),
+                   dict(epochs=6, hop=128, predict_hop=256, width=16, patience=25), seed2_reps=1,
                    unseen_step=0.5, k_sweep=(4, 16), sample_sizes=(800, 2400, 3200), signal_sets=("3", "9"),
                    seed1_step=1.0, general_step=0.5, multirobot_steps=4, dynamic_loads=(0.0, 10.0, 20.0),
                    robust_members=3, crlb_every=4, design_maxiter=5, duration_factor=0.5),
-    "full": Sizes("full", dict(epochs=150, hop=32, predict_hop=64, width=32, patience=25), seed2_reps=2,
+    "full": Sizes("full", dict(epochs=150, hop=32, predict_hop=64, width=32, patience=25),
+                  dict(epochs=40, hop=64, predict_hop=64, width=32, patience=10), seed2_reps=2,
                   unseen_step=0.05, k_sweep=(4, 8, 12, 16, 20, 24), sample_sizes=(800, 1600, 2400, 3200, 3600),
                   signal_sets=("3", "6", "9"), seed1_step=0.5, general_step=0.25, multirobot_steps=15,
                   dynamic_loads=(0.0, 5.0, 10.0, 15.0, 20.0), robust_members=len(SUITE), crlb_every=4, design_maxiter=60),
@@ -85,11 +88,14 @@ def suite(name: str, description: str):
 
 
 def check_suite(name: str) -> list[str]:
+    """'all', one suite or several, comma-separated, in order."""
     if name == "all":
         return [n for n in SUITES if n not in HIDDEN]
-    if name not in SUITES:
-        raise PayloadIDError(f"unknown suite {name!r}; known: {', '.join(n for n in SUITES if n not in HIDDEN)}, all.")
-    return [name]
+    names = [n.strip() for n in name.split(",") if n.strip()]
+    bad = [n for n in names if n not in SUITES] or ([] if names else [name])
+    if bad:
+        raise PayloadIDError(f"unknown suite {bad[0]!r}; known: {', '.join(n for n in SUITES if n not in HIDDEN)}, all.")
+    return list(dict.fromkeys(names))
 
 
 @dataclass
@@ -154,10 +160,12 @@ class Context:
             self.log(f"  simulated {proto.name}: {len(runs)} runs ({time.perf_counter() - t0:.0f} s)")
         return self._data[key]
 
-    def net_settings(self, **over) -> dict:
-        """Every network's settings; one torch thread a job when jobs run side by side."""
+    def net_settings(self, study: bool = False, **over) -> dict:
+        """Every network's settings (study: those of seed 2's sweeps); one torch thread a job
+        when jobs run side by side."""
         parallel = not isinstance(self.executor, LocalExecutor) or (self.executor.workers or os.cpu_count() or 1) > 1
-        return dict(self.sizes.net, seed=self.seed, **({"threads": 1} if parallel else {}), **over)
+        base = self.sizes.study_net if study else self.sizes.net
+        return dict(base, seed=self.seed, **({"threads": 1} if parallel else {}), **over)
 
     def run(self, jobs: list[tuple]) -> list[dict]:
         """evaluate() of each (method, train, tests, settings, calibrate_on), on the executor,
@@ -273,7 +281,8 @@ def seed2(ctx: Context) -> SuiteResult:
     res.tables.append(Table(
         "seed2_unseen", f"Unseen loads 0-4 kg every {s.unseen_step:g} kg (seed 2 Fig. 13-14, 16)",
         METHOD_COLUMNS + ["theirs: MAE g (seed 2 Fig. 16)"], rows,
-        f"Trained on {len(train.runs) + 1} runs of 9 loads 0-4 kg; TS / GP / PD calibrated on the training set's "
+        f"Trained on {len(train.runs) + 1} runs of 9 loads 0-4 kg ({_settings_text(s.net)}); TS / GP / PD "
+        f"calibrated on the training set's "
         f"unloaded and 2 kg runs. Seed 2 states a mean error of 38 g for FNO_FFNN and 23 g with a variable K, and "
         f"under {published.SEED2_VK_MAX_REL_ABOVE_05:g} % above 0.5 kg. " + _not_built_note(missing),
         theirs=("theirs: MAE g (seed 2 Fig. 16)",)))
@@ -300,7 +309,7 @@ def seed2(ctx: Context) -> SuiteResult:
     if study:
         with part(res, "K sweep"):
             ks = [k for k in s.k_sweep if k <= s.net.get("window", 512) // 2 + 1]
-            kr = ctx.run([(study, train, [test], ctx.net_settings(modes=k), "train") for k in ks])
+            kr = ctx.run([(study, train, [test], ctx.net_settings(study=True, modes=k), "train") for k in ks])
         res.tables.append(Table("seed2_k", "Kept Fourier modes K, FNO_FFNN (seed 2 Fig. 7)",
                                 ["K", "RMSE g", "MAE g", "max rel % (>= 0.5 kg)", "train s"],
                                 [[k, _f(r["tests"][test.label]["metrics"]["rmse_g"], 1),
@@ -308,14 +317,15 @@ def seed2(ctx: Context) -> SuiteResult:
                                   _f(r["tests"][test.label]["metrics"]["max_rel_pct"]), _f(r["train_s"], 1)]
                                  for k, r in zip(ks, kr)],
                                 "Seed 2 shows the error high at small K, low and flat in a middle range and rising "
-                                "again at large K (a figure, no numbers)."))
+                                "again at large K (a figure, no numbers). The studies' networks train with "
+                                f"{_settings_text(s.study_net)}."))
         res.figures["seed2_k"] = ("RMSE against K", figures.sweep(
             ks, {"FNO_FFNN": [r["tests"][test.label]["metrics"]["rmse_g"] for r in kr]}, "kept modes K", "RMSE (g)",
             "seed 2 Fig. 7: kept modes"))
         with part(res, "sample sizes"):
             rng = np.random.default_rng(ctx.seed)
             splits = [_resized(train, n, rng) for n in s.sample_sizes]
-            sr = ctx.run([(study, sp, [test], ctx.net_settings(), "train") for sp in splits])
+            sr = ctx.run([(study, sp, [test], ctx.net_settings(study=True), "train") for sp in splits])
         res.tables.append(Table(
             "seed2_samples", "Samples a run, FNO_FFNN (seed 2 Table 4, Fig. 10)",
             ["samples", "training runs", "RMSE g", "mean rel %", "std of rel error %", "identify ms"],
@@ -329,7 +339,8 @@ def seed2(ctx: Context) -> SuiteResult:
             list(s.sample_sizes), {"FNO_FFNN": [r["tests"][test.label]["metrics"]["mean_rel_pct"] for r in sr]},
             "samples a run", "mean relative error (%)", "seed 2 Table 4 / Fig. 10", categorical=True))
         with part(res, "signal sets"):
-            gr = ctx.run([(study, train, [test], ctx.net_settings(signals=g), "train") for g in s.signal_sets])
+            gr = ctx.run([(study, train, [test], ctx.net_settings(study=True, signals=g), "train")
+                          for g in s.signal_sets])
         res.tables.append(Table(
             "seed2_signals", "Signals a joint, FNO_FFNN (seed 2 Table 5, Fig. 11)",
             ["signals a joint", "RMSE g", "mean rel % (>= 0.5 kg)", "train s", "theirs: mean rel %"],
@@ -345,6 +356,10 @@ def seed2(ctx: Context) -> SuiteResult:
         res.raw["studies"] = {"k": _raw(kr), "samples": _raw(sr), "signals": _raw(gr)}
     res.raw["methods"] = _raw(results)
     return res
+
+
+def _settings_text(d: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in d.items())
 
 
 def _rel_std(r: dict, label: str) -> float:

@@ -325,7 +325,7 @@ class _Deployed(torch.nn.Module):
 
 
 ESTIMATORS = {}
-for _name in ("fno", "fno_ffnn", "ffnn", "fcn"):  # physics_fno: payloadid.neural.physics
+for _name in ("fno", "fno_ffnn", "ffnn", "fcn", "fada_fno", "fada_fno_cnn"):  # physics_fno: neural.physics
     _cls = type(f"{_name.upper().replace('_', '')}Estimator", (NeuralEstimator,), {"default_model": _name,
                                                                                   "__module__": __name__})
     ESTIMATORS[_name] = register(_name, "neural")(_cls)

@@ -72,6 +72,11 @@ class PhysicsFNO(nn.Module):
         self.trunk = FNOTrunk(channels, width, modes, layers)
         self.head = Head(width)
         self.ls_scale = nn.Parameter(torch.ones(1))
+        # untrained, the operator is the least squares: the correction's output starts at zero
+        # (a random start moved the mass by up to the bound and took many epochs to undo)
+        with torch.no_grad():
+            self.head.net[-1].weight[0].zero_()
+            self.head.net[-1].bias[0].zero_()
         self.register_buffer("y", torch.tensor([y_mean, y_std], dtype=torch.float32))
 
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)

@@ -25,11 +25,14 @@ class FNOTrunk(nn.Module):
         self.lift = nn.Conv1d(channels, width, 1)  # P
         self.layers = nn.ModuleList(FourierLayer(width, modes, last=(k == layers - 1)) for k in range(layers))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, width)
-        h = self.lift(x)  # (batch, width, time)
+    def features(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, width, time)
+        h = self.lift(x)
         for layer in self.layers:
             h = layer(h)
-        return h.mean(-1)
+        return h
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, width)
+        return self.features(x).mean(-1)
 
 
 @register_model("fno")
