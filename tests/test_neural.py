@@ -14,7 +14,7 @@ import torch
 from payloadid.errors import PayloadIDError
 from payloadid.identification import REGISTRY, NotFittedError
 from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
-from payloadid.neural.data import Reference, make_reference, split_by_recording, windows, WindowConfig
+from payloadid.neural.data import make_reference, split_by_recording, windows, WindowConfig
 from payloadid.neural.spectral import SpectralConv1d
 from payloadid.recording.record import Recording
 
@@ -74,6 +74,25 @@ def test_spectral_band_above_the_kept_modes_matches_rfft():
     assert SpectralConv1d(3, 4, 8, first=40)(x).abs().max() == 0  # above Nyquist: nothing
 
 
+def test_pinn_residual_is_zero_for_the_true_parameters():
+    """The PINN's physics term: a torque difference made of Y @ theta plus Coulomb and offset
+    terms leaves no residual at theta, and a large one at another mass."""
+    from payloadid.neural.models.pinn import PINN
+
+    rng = np.random.default_rng(2)
+    n, t = 6, 96
+    y = rng.standard_normal((1, n, 10, t))
+    sg = np.sign(rng.standard_normal((1, n, t)))
+    theta = np.array([1.5, 0.05, -0.02, 0.1])
+    dtau = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.1
+    x = torch.from_numpy(np.concatenate([y.reshape(1, 10 * n, t), dtau, sg], axis=1)).double()
+    net = PINN(channels=12 * n, length=t).double()
+    for want, small in ((theta, True), (theta * np.array([2.0, 1, 1, 1]), False)):
+        net.theta = lambda _x, w=want: torch.from_numpy(w)[None]
+        r = float(net.physics_residual(x)[0])
+        assert (r < 1e-5) if small else (r > 0.1), (want, r)
+
+
 def test_compensation_starts_at_zero():
     """FADA-FNO + CNN untrained is FADA-FNO: the compensation's output starts at zero."""
     net = build_model("fada_fno_cnn", channels=18, length=64)
@@ -83,7 +102,7 @@ def test_compensation_starts_at_zero():
 
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_model_shapes_and_gradients(name):
-    c = 72 if name == "physics_fno" else 18  # physics: 12 channels a joint on six joints
+    c = 72 if name in ("physics_fno", "pinn") else 18  # physics: 12 channels a joint on six joints
     net = build_model(name, channels=c, length=64)
     x = torch.randn(5, c, 64, requires_grad=True)
     out = net(x)  # (batch, 2): mass and log variance

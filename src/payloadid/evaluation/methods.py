@@ -20,7 +20,6 @@ CLASSICAL = tuple(METHODS)  # ts, gp, pd
 # The seeds' methods this project has not built yet: tables list them with their published
 # figures and no number of ours.
 NOT_BUILT = {
-    "pinn": "physics-informed network (seed 1 and 2 baseline)",
     "fno_ffnn_vk": "FNO_FFNN with a variable K per load range (seed 2)",
 }
 LABELS = {"ts": "TS", "gp": "GP", "pd": "PD", "fcn": "FCN", "ffnn": "FFNN", "fno": "FNO", "fno_ffnn": "FNO_FFNN",

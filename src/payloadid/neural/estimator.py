@@ -34,6 +34,9 @@ VALIDATION_SHARE = 0.2
 OUT_OF_RANGE = 4.0  # a window whose channel means are this many training std away is warned about
 
 
+PHYSICS_MODELS = ("physics_fno", "pinn")  # models on the pair's physics channels (payloadid.neural.physics)
+
+
 class NeuralEstimator(PayloadEstimator):
     """model: a name in payloadid.neural.models.MODELS (None: the class's own)."""
 
@@ -69,8 +72,9 @@ class NeuralEstimator(PayloadEstimator):
         return {k: v for k, v in pick.items() if k in accepted}
 
     def _check(self):
-        if self.model_name == "physics_fno" and type(self).default_model != "physics_fno":
-            raise PayloadIDError("physics_fno takes physics channels: use payloadid.neural.ESTIMATORS['physics_fno'].")
+        if self.model_name in PHYSICS_MODELS and type(self).default_model != self.model_name:
+            raise PayloadIDError(f"{self.model_name} takes physics channels: use "
+                                 f"payloadid.neural.ESTIMATORS[{self.model_name!r}].")
         TrainConfig(**{k: getattr(self, k) for k in TrainConfig.__dataclass_fields__ if k != "model"},
                     model=self.model_name)
 
@@ -117,7 +121,7 @@ class NeuralEstimator(PayloadEstimator):
                 mse = torch.mean((mean - yt[idx]) ** 2)
                 # the variance head learns the size of the (detached) error: the mean's training stays MSE
                 nll = torch.mean(logvar + (mean.detach() - yt[idx]) ** 2 / torch.exp(logvar))
-                loss = mse + 0.1 * nll
+                loss = mse + 0.1 * nll + self._extra_loss(net, xt[idx])
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -183,6 +187,10 @@ class NeuralEstimator(PayloadEstimator):
 
     def _model_extra(self, ynorm) -> dict:
         return {}
+
+    def _extra_loss(self, net, x):
+        """A term added to the training loss (the PINN's physics residual); none by default."""
+        return 0.0
 
     def _load_extra(self, ck: dict) -> None:
         pass

@@ -199,3 +199,16 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
 
 ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
+
+
+class PINNEstimator(PhysicsFNOEstimator):
+    """The PINN on physics_fno's channels: the rigid-body residual weighs into the loss."""
+
+    default_model = "pinn"
+    physics_weight = 0.1
+
+    def _extra_loss(self, net, x):
+        return self.physics_weight * net.physics_residual(x).mean()
+
+
+ESTIMATORS["pinn"] = register("pinn", "neural")(PINNEstimator)

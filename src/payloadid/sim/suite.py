@@ -14,7 +14,6 @@ parameters), current noise to three times the default, gain errors to +-15 %.
 
 from __future__ import annotations
 
-from functools import lru_cache
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path

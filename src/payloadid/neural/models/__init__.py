@@ -27,7 +27,7 @@ def build_model(name: str, channels: int, length: int, **settings):
 def _load_all():
     import importlib
 
-    for name in ("fno", "fno_ffnn", "ffnn", "fcn", "fada_fno"):  # each file registers its model
+    for name in ("fno", "fno_ffnn", "ffnn", "fcn", "fada_fno", "pinn"):  # each file registers its model
         importlib.import_module(f"payloadid.neural.models.{name}")
 
 
