@@ -10,7 +10,6 @@ import json
 import os
 import platform
 import shutil
-import socket
 import time
 from dataclasses import asdict
 from datetime import datetime, timezone
@@ -37,8 +36,7 @@ def software() -> dict:
 
 
 def machine() -> dict:
-    return {"host": socket.gethostname(), "platform": platform.platform(), "processor": platform.machine(),
-            "cpus": os.cpu_count()}
+    return {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count()}
 
 
 def prepare_out(out: Path, force: bool) -> Path:

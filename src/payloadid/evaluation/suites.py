@@ -391,7 +391,7 @@ def _reps(runs, masses, label, robot, scenario=None):
 def seed1(ctx: Context) -> SuiteResult:
     res = SuiteResult("seed1")
     s = ctx.sizes
-    order = ["ts", "gp", "fno", "fcn", "ffnn", "pinn", "fada_fno", "physics_fno"]
+    order = ["ts", "gp", "fno", "fcn", "ffnn", "pinn", "fada_fno", "fada_fno_cnn", "physics_fno"]
     built, missing = ctx.wanted(order)
     with part(res, "QH165"):
         proto = replace(PROTOCOLS["seed1-qh165"], loads=_steps(4.0, s.seed1_step), repetitions=2)
