@@ -64,34 +64,36 @@ def run_benchmark(suite: str, out: Path, quick: bool = False, force: bool = Fals
     out = prepare_out(out, force)
     ctx = Context(sizes, seed=seed, executor=executor, methods=methods, real_data=real_data, log=log)
     t0 = time.perf_counter()
-    results: list[SuiteResult] = []
-    try:
-        for n in names:
-            log(f"suite {n} ({sizes.name})")
-            t1 = time.perf_counter()
-            r = SUITES[n](ctx)
-            r.parts["total"] = round(time.perf_counter() - t1, 2)
-            results.append(r)
-    finally:
-        ctx.close()
     doc = {
         "schema_version": SCHEMA_VERSION, "title": title or f"payloadid benchmark: {suite}",
         "command": command, "suite": suite, "sizes": asdict(sizes), "seed": seed, "methods": methods,
         "executor": ctx.executor.describe(), "software": software(), "machine": machine(),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "wall_s": round(time.perf_counter() - t0, 1),
-        "suites": {},
+        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "wall_s": 0.0, "suites": {},
     }
-    for r in results:
-        figs = {}
-        for name, (caption, png) in r.figures.items():
-            (out / "figures" / f"{name}.png").write_bytes(png)
-            figs[name] = {"caption": caption, "file": f"figures/{name}.png"}
-        doc["suites"][r.name] = {"description": SUITES[r.name].description, "tables": [t.to_dict() for t in r.tables],
-                                 "figures": figs, "parts_s": r.parts, "notes": r.notes, "raw": _plain(r.raw)}
+    try:
+        for n in names:
+            log(f"suite {n} ({sizes.name})")
+            t1 = time.perf_counter()
+            r: SuiteResult = SUITES[n](ctx)
+            r.parts["total"] = round(time.perf_counter() - t1, 2)
+            figs = {}
+            for name, (caption, png) in r.figures.items():
+                (out / "figures" / f"{name}.png").write_bytes(png)
+                figs[name] = {"caption": caption, "file": f"figures/{name}.png"}
+            doc["suites"][r.name] = {"description": SUITES[r.name].description,
+                                     "tables": [t.to_dict() for t in r.tables], "figures": figs,
+                                     "parts_s": r.parts, "notes": r.notes, "raw": _plain(r.raw)}
+            doc["wall_s"] = round(time.perf_counter() - t0, 1)
+            write_report(doc, out)  # after every suite: a run cut short keeps what finished
+    finally:
+        ctx.close()
+    return doc
+
+
+def write_report(doc: dict, out: Path) -> None:
     (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False, default=_json_default))
     (out / "report.md").write_text(markdown(doc))
     (out / "report.html").write_text(html_page(doc, out))
-    return doc
 
 
 def _plain(x):
