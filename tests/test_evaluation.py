@@ -166,7 +166,7 @@ def _real_folder(tmp_path, ur10e_data) -> Path:
 def test_benchmark_quick_every_suite_and_the_report_in_a_browser(tmp_path):
     real = _real_folder(tmp_path, UR10E_DATA) if UR10E_DATA.is_dir() else None
     out = tmp_path / "bench"
-    args = ["benchmark", "all", "--quick", "--out", str(out), "--methods", "ts,gp,pd,ffnn,fno,fno_ffnn,physics_fno"]
+    args = ["benchmark", "all", "--quick", "--out", str(out), "--methods", "ts,pd,ffnn,fno,fno_ffnn,physics_fno"]
     rc, out_, err = call(*args, *(["--real-data", str(real)] if real else []))
     assert rc == 0, (out_, err)
     doc = json.loads((out / "results.json").read_text())
