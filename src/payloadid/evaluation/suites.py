@@ -22,6 +22,8 @@ from payloadid.evaluation.metrics import SMALL_LOAD, load_metrics
 from payloadid.executors import LocalExecutor
 from payloadid.identification import METHODS, calibrate
 from payloadid.identification.crlb import crlb_difference, twin_current_std
+from payloadid.neural import DEFAULT_MODEL
+from payloadid.neural.data import read_labels
 from payloadid.recording import Recording, read_recording
 from payloadid.recording.dataset import Dataset
 from payloadid.robots import get_robot
@@ -581,6 +583,17 @@ def _cells(results, net_res, t: Split, cl) -> list:
 
 
 # ---- the physical limit ---------------------------------------------------------------------
+def _mass_bounds(split: Split, every: int) -> dict[float, float]:
+    """The Cramer-Rao bound on the mass (kg) of every `every`-th loaded run of the split, by
+    load: mass and COM from the difference with its unloaded run, the default twin's noise."""
+    spec = get_robot(split.robot)
+    noise = twin_current_std(TwinConfig().to_dict())
+    ks = [k for k in range(len(split.runs)) if split.masses[k] > 0][::every]
+    return {float(split.masses[k]): float(np.sqrt(crlb_difference(
+        spec, split.runs[k], noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=split.unloaded)[0, 0]))
+        for k in ks}
+
+
 @suite("limit", "The Cramer-Rao bound on the mass per load for each protocol, and each method's RMSE as a "
                 "multiple of it")
 def limit(ctx: Context) -> SuiteResult:
@@ -593,12 +606,8 @@ def limit(ctx: Context) -> SuiteResult:
     noise = twin_current_std(TwinConfig().to_dict())
     rows, series, raw = [], {}, {}
     for label, train, test in (("seed2-ur5-unseen", train2, test2), ("seed1-qh165", train1, test1)):
-        spec = get_robot(test.robot)
         with part(res, f"bound {label}"):
-            ks = [k for k in range(len(test.runs)) if test.masses[k] > 0][::s.crlb_every]
-            bound = {float(test.masses[k]): float(np.sqrt(crlb_difference(
-                spec, test.runs[k], noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=test.unloaded)[0, 0]))
-                for k in ks}
+            bound = _mass_bounds(test, s.crlb_every)
         b = float(np.median(list(bound.values())))
         built, _ = ctx.wanted(["ts", "gp", "pd", "ffnn", "fno", "fno_ffnn", "physics_fno"])
         with part(res, f"methods {label}"):
@@ -644,8 +653,6 @@ def _pairs(labelled: list[tuple[Path, float]]) -> list[tuple[Path, Path, float]]
 @suite("real", "Real recordings under --real-data DIR (labels.csv: file,mass_kg): calibration on one half of each "
                "loaded pair, identification on the other, both ways")
 def real(ctx: Context) -> SuiteResult:
-    from payloadid.neural.data import read_labels
-
     res = SuiteResult("real")
     folder = ctx.real_data
     if folder is None or not (Path(folder) / "labels.csv").is_file():
@@ -687,20 +694,13 @@ def real(ctx: Context) -> SuiteResult:
 @suite("demo", "The main job: a small UR5 dataset on the twin, TS calibrated on a 2 kg run, the default network "
                "trained on 9 loads, both on unseen loads against the Cramer-Rao bound")
 def demo(ctx: Context) -> SuiteResult:
-    from payloadid.neural import DEFAULT_MODEL
-
     res = SuiteResult("demo")
     with part(res, "data"):
         train, test = _seed2_splits(ctx)
     with part(res, "methods"):
         results = ctx.run([(n, train, [test], ctx.net_settings(), "train") for n in ("ts", DEFAULT_MODEL)])
-    spec = get_robot("ur5")
-    noise = twin_current_std(TwinConfig().to_dict())
     with part(res, "bound"):
-        ks = [k for k in range(len(test.runs)) if test.masses[k] > 0][::ctx.sizes.crlb_every]
-        bound = float(np.median([np.sqrt(crlb_difference(spec, test.runs[k], noise, spec.torque_per_amp(),
-                                                         cols=[0, 1, 2, 3], unloaded=test.unloaded)[0, 0])
-                                 for k in ks]))
+        bound = float(np.median(list(_mass_bounds(test, ctx.sizes.crlb_every).values())))
     rows = []
     for r in results:
         mt = r["tests"][test.label]["metrics"]
