@@ -1035,6 +1035,144 @@ def sim2real(
         console.print(f"warning: {w}")
 
 
+from payloadid.live.config import MonitorConfig  # noqa: E402  (its defaults are the options' defaults)
+
+_MON = MonitorConfig()
+
+
+def _check_source_robot(source: str, spec) -> None:
+    if source.startswith("rtde://") and not spec.name.startswith("ur"):
+        raise PayloadIDError(f"--source rtde:// is a UR controller; robot {spec.name} is not a UR arm.")
+
+
+@app.command()
+def monitor(
+    source: str = typer.Option(..., help="rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real time, "
+                                         "0: as fast as possible)"),
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    unloaded: Optional[Path] = typer.Option(None, help="a run of this robot without payload (any exciting motion, "
+                                                       "at the stream's rate): the arm's own model is fitted on it"),
+    baseline: Optional[Path] = typer.Option(None, help="a baseline written by --save-baseline (instead of "
+                                                       "--unloaded)"),
+    save_baseline: Optional[Path] = typer.Option(None, help="write the baseline fitted on --unloaded here"),
+    method: str = typer.Option("window", help="window: weighted least squares on the sliding window (the only "
+                                              "one so far)"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration file from payloadid calibrate"),
+    configured: Optional[float] = typer.Option(None, help="the payload the controller is set to, kg (default: what "
+                                                          "the source reports, if it does)"),
+    window: float = typer.Option(_MON.window_s, help="seconds of samples per estimate"),
+    hop: float = typer.Option(_MON.hop_s, help="seconds between estimates"),
+    k: float = typer.Option(_MON.k, help="a change is this many std beyond the current level ..."),
+    hold: float = typer.Option(_MON.hold_s, help="... for this many seconds"),
+    min_change: Optional[float] = typer.Option(_MON.min_change_kg, help="kg; smaller changes are not events "
+                                                                        "(default 2 % of the rated payload)"),
+    retries: int = typer.Option(_MON.retries, help="reconnections before giving up (-1: for ever)"),
+    out: Optional[Path] = typer.Option(None, help="also append the JSON lines to this file"),
+    quiet: bool = typer.Option(False, help="print only events, notices and the summary"),
+    drive: Optional[Path] = DRIVE_OPTION,
+):
+    """Watch what the robot carries: one JSON line per estimate (time, mass, std, configured,
+    excitation, event); Ctrl-C or the end of the stream prints a summary."""
+    from payloadid.identification import Calibration
+    from payloadid.live.estimator import Baseline
+    from payloadid.live.monitor import Monitor
+    from payloadid.live.sources import open_source
+
+    spec = _robot(robot, drive)
+    if method != "window":
+        raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window.")
+    if (unloaded is None) == (baseline is None):
+        raise PayloadIDError("give one of --unloaded (a run without payload) or --baseline (a saved baseline).")
+    _check_source_robot(source, spec)
+    cfg = MonitorConfig(window_s=in_range("--window", window, 0, unit="s", lo_open=True),
+                        hop_s=in_range("--hop", hop, 0, unit="s", lo_open=True), k=k, hold_s=hold,
+                        min_change_kg=min_change, retries=retries)
+    writable(out)
+    writable(save_baseline)
+    cal = Calibration.read(calibration) if calibration is not None else None
+    if baseline is not None:
+        base = Baseline.read(baseline)
+        if base.robot != spec.name:
+            raise PayloadIDError(f"{baseline} was fitted on robot {base.robot!r}, not {spec.name!r}.")
+    else:
+        base = Baseline.fit(spec, _read_run(spec, unloaded, None, None), calibration=cal)
+        if save_baseline is not None:
+            base.write(save_baseline)
+    src = open_source(source, spec.dof)
+    sink = out.open("a") if out is not None else None
+
+    def emit(rec: dict) -> None:
+        line = json.dumps(rec)
+        if sink is not None:
+            sink.write(line + "\n")
+            sink.flush()
+        if "notice" in rec:
+            print(line, file=sys.stderr, flush=True)
+        elif not quiet or rec.get("event"):
+            print(line, flush=True)
+
+    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)), emit)
+    try:
+        stats = mon.run()
+    finally:
+        if sink is not None:
+            sink.close()
+    summary = stats.summary()
+    summary.pop("messages", None)
+    print(json.dumps({"summary": summary}), flush=True)
+    if summary["samples"] == 0:
+        raise PayloadIDError(f"{source} delivered no samples.")
+
+
+def _serve(kind: str, replay: Path, host: str, port: int, speed: float, loop: bool, configured):
+    from payloadid.live.servers import RtdeReplayServer, TcpReplayServer
+    from payloadid.recording import read_recording
+
+    rec = read_recording(replay)
+    if configured is not None:
+        rec.meta["configured_payload"] = {"mass_kg": configured, "com_m": [0.0, 0.0, 0.0]}
+    in_range("--speed", speed, 0, lo_open=True)
+    cls = RtdeReplayServer if kind == "rtde" else TcpReplayServer
+    srv = cls(rec, host=host, port=port, speed=speed, loop=loop)
+    print(f"serving {replay} ({rec.n_samples} samples at {rec.rate:.4g} Hz) as {kind} on {srv.host}:{srv.port}; "
+          "Ctrl-C stops", flush=True)
+    try:
+        srv.serve()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        srv.stop()
+    print(f"served {srv.sent} samples to {srv.connections} connection(s)", flush=True)
+
+
+@app.command("serve-rtde")
+def serve_rtde(
+    replay: Path = typer.Option(..., help="a recording of a UR robot to serve"),
+    host: str = typer.Option("127.0.0.1", help="address to bind (127.0.0.1: this machine only)"),
+    port: int = typer.Option(30004, help="TCP port (the ur_rtde client connects to 30004)"),
+    speed: float = typer.Option(1.0, help="x real time"),
+    loop: bool = typer.Option(False, help="start the recording again at its end"),
+    configured: Optional[float] = typer.Option(None, help="the payload to report as configured, kg (default: the "
+                                                          "recording's, else 0)"),
+):
+    """A loopback RTDE server that plays a recording to the ur_rtde client, so the monitor can
+    be tried without a robot."""
+    _serve("rtde", replay, host, port, speed, loop, configured)
+
+
+@app.command("serve-tcp")
+def serve_tcp(
+    replay: Path = typer.Option(..., help="a recording to serve"),
+    host: str = typer.Option("127.0.0.1", help="address to bind"),
+    port: int = typer.Option(30010, help="TCP port"),
+    speed: float = typer.Option(1.0, help="x real time"),
+    loop: bool = typer.Option(False, help="start the recording again at its end"),
+    configured: Optional[float] = typer.Option(None, help="the payload to report as configured, kg"),
+):
+    """Serve a recording as the TCP line stream of docs/LIVE.md (one JSON sample a line)."""
+    _serve("tcp", replay, host, port, speed, loop, configured)
+
+
 @app.command()
 def inspect(file: Path = typer.Argument(..., help="a recording, a dataset folder or its index.parquet, or a "
                                                   "trajectory CSV from excite"),

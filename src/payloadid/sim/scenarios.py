@@ -12,6 +12,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.excitation.fourier import FourierTrajectory
+from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 
 G = 9.81
@@ -75,3 +76,27 @@ def contact_force(amplitude_kg: float, hz: float, phase: float):
     def force(t: float) -> np.ndarray:
         return np.array([0.0, 0.0, -amplitude_kg * G * np.sin(2 * np.pi * hz * t + phase)])
     return force
+
+
+def payload_changes(runs: list, starts: list[float], payloads: list) -> Recording:
+    """One recording in which the payload changes: runs of one trajectory with different
+    payloads (same twin, same clock), cut at `starts` (s) and joined, so that from starts[k]
+    on the arm carries payloads[k] (a Link or None). The schedule goes into the meta as
+    `payload_schedule` [{t, mass_kg, com_m}]: what a pick and a drop look like to the logger."""
+    if not (len(runs) == len(starts) == len(payloads)) or starts[0] != 0 or list(starts) != sorted(starts):
+        raise PayloadIDError("payload_changes: one start per run, the first at 0, in order.")
+    t = runs[0].t
+    if any(r.n_samples != runs[0].n_samples or not np.array_equal(r.t, t) for r in runs):
+        raise PayloadIDError("payload_changes: the runs must share one clock (one trajectory, one twin).")
+    seg = np.searchsorted(starts, t, side="right") - 1  # which run each sample comes from
+    sig = {k: np.empty_like(v) for k, v in runs[0].signals.items()}
+    for k in sig:
+        for i, r in enumerate(runs):
+            sig[k][seg == i] = r.signals[k][seg == i]
+    meta = dict(runs[0].meta)
+    meta["payload_schedule"] = [{"t": float(s), "mass_kg": 0.0 if p is None else float(p.mass),
+                                 "com_m": [0.0, 0.0, 0.0] if p is None else [float(x) for x in p.com]}
+                                for s, p in zip(starts, payloads)]
+    meta.pop("payload", None)
+    meta["scenario"] = "payload-changes"
+    return Recording(t.copy(), sig, meta)

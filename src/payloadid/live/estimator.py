@@ -1,0 +1,279 @@
+"""The online estimator: the payload's mass and centre of mass from a stream, on a window
+that slides at a set hop.
+
+The arm's own torque along any motion comes from a baseline: its base parameters (links,
+rotor inertia, friction) fitted on an unloaded run (identification.basefit, as PD does).
+What the measured torque has beyond it is the payload's, Y(q, qd, qdd) theta with
+theta = [m, m c] in the flange frame, solved by weighted least squares over the window.
+
+The stated std holds every part we can name: the window's noise (raised by its own
+chi-square when the residuals are larger than the baseline's), the baseline's parameter
+covariance carried through the solve, the gain calibration's errors, and static friction
+at joints that rest (their torque is then only known to within the Coulomb level, so those
+rows count for less). A weak prior on theta (centred on the configured payload, std twice
+the rated payload) keeps a motion that hardly excites the payload solvable: it then widens
+the interval instead of giving a confident wrong mass. `excitation` is 1 / condition
+number of the window's equilibrated information (0: nothing to tell mass and COM apart).
+
+Nothing is shared between estimators: each owns its Dynamics (Pinocchio data is not
+thread-safe) and its ring buffers, allocated once.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from payloadid.dynamics.base import full_regressor
+from payloadid.dynamics.model import Dynamics
+from payloadid.errors import PayloadIDError
+from payloadid.identification.basefit import identify_base
+from payloadid.identification.calibration import Calibration, nominal_gain_terms
+from payloadid.identification.classical import resolve_gains
+from payloadid.identification.design import COULOMB_WIDTH, as_spec, base_for, torque_friction
+from payloadid.recording.record import Recording
+from payloadid.recording.sources import Block, SourceError
+from payloadid.signal.causal import CausalStates
+from payloadid.signal.prepare import SignalConfig, prepare
+
+BASELINE_SCHEMA = 1
+P = 4  # [m, m cx, m cy, m cz]
+
+
+@dataclass
+class Baseline:
+    """The unloaded arm's model for a stream: base parameters fitted on an unloaded run,
+    with the gains and signal settings it was made with."""
+    robot: str
+    beta: list[float]  # base parameters [links | armature | friction] then per-joint load friction
+    cov: list[list[float]]
+    residual_std_nm: list[float]  # per joint, what the fit leaves
+    coulomb_nm: list[float]  # per joint: the torque static friction may hold at rest
+    gains: list[float]  # N.m/A per joint
+    gain_terms: list[tuple[list[float], float]]  # (f, variance): the gains' independent errors
+    rate_hz: float  # the unloaded run's sample rate; a stream must match it
+    cutoff_hz: float = 10.0
+    source: str = ""
+    schema_version: int = BASELINE_SCHEMA
+    notes: list[str] = field(default_factory=list)
+
+    @classmethod
+    def fit(cls, robot, unloaded: Recording, gains=None, calibration: Calibration | None = None,
+            cutoff: float = 10.0) -> "Baseline":
+        spec = as_spec(robot)
+        if unloaded.dof != spec.dof:
+            raise PayloadIDError(f"{unloaded.meta.get('source', 'the unloaded run')} has {unloaded.dof} joints; "
+                                 f"{spec.name} has {spec.dof}.")
+        notes: list[str] = []
+        g = resolve_gains(spec, gains, calibration, notes)
+        terms = calibration.scale_terms() if calibration is not None else nominal_gain_terms(spec)
+        m = prepare(unloaded, SignalConfig(cutoff=cutoff))
+        fit = identify_base(spec, m, g, "wls", (), load_friction=True)
+        bp = base_for(spec)
+        nv = spec.dof
+        coul = np.zeros(nv)
+        for j in range(nv):  # the Coulomb columns are base parameters of their own
+            hit = np.flatnonzero(bp.independent == 11 * nv + 3 * j)
+            coul[j] = abs(fit.beta[hit[0]]) if hit.size else 0.0
+        return cls(spec.name, [float(x) for x in fit.beta], np.asarray(fit.cov).tolist(),
+                   [float(x) for x in fit.residual_std], coul.tolist(), [float(x) for x in g],
+                   [([float(v) for v in f], float(var)) for f, var in terms], float(unloaded.rate), float(cutoff),
+                   str(unloaded.meta.get("source", "")), notes=notes)
+
+    def write(self, path) -> None:
+        Path(path).write_text(json.dumps(asdict(self), indent=1) + "\n")
+
+    @classmethod
+    def read(cls, path) -> "Baseline":
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise PayloadIDError(f"{p}: not a readable baseline file ({e}).") from None
+        if not isinstance(d, dict) or "beta" not in d or "robot" not in d:
+            raise PayloadIDError(f"{p}: not a payloadid baseline file (no 'robot' and 'beta' fields).")
+        if d.get("schema_version", 0) > BASELINE_SCHEMA:
+            raise PayloadIDError(f"{p}: baseline schema {d['schema_version']} is newer than this payloadid reads.")
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise PayloadIDError(f"{p}: baseline file has unexpected fields ({e}).") from None
+
+
+@dataclass
+class Estimate:
+    t: float  # s, the source's clock at the window's newest row
+    mass_kg: float
+    mass_std_kg: float  # everything: noise, the baseline's and the gains' errors
+    mass_noise_std_kg: float  # the window's noise alone: what differs between two windows of one payload
+    com_m: list[float]
+    com_std_m: list[float]
+    excitation: float  # 1 / condition number of the equilibrated information, 0..1
+    rows: int  # samples in the window
+    chi2: float  # residual chi-square per degree of freedom
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class OnlineEstimator:
+    """push(block) -> the estimates due. Settings: window_s of rows, one estimate every
+    hop_s; rows are taken at about 2 x the cut-off (the offline decimation), so that their
+    noise is nearly white."""
+
+    def __init__(self, robot, baseline: Baseline, window_s: float = 2.0, hop_s: float = 0.25,
+                 configured: tuple[float, tuple] | None = None, rate: float | None = None, order: int = 2):
+        self.spec = as_spec(robot)
+        if baseline.robot != self.spec.name:
+            raise PayloadIDError(f"the baseline was fitted on robot {baseline.robot!r}, not {self.spec.name!r}.")
+        if not 0 < hop_s <= window_s:
+            raise PayloadIDError(f"the hop ({hop_s} s) must be positive and not longer than the window ({window_s} s).")
+        self.baseline, self.window_s, self.hop_s, self.order = baseline, window_s, hop_s, order
+        self.rate = float(rate or baseline.rate_hz)
+        if abs(self.rate / baseline.rate_hz - 1) > 0.1:
+            raise SourceError(f"the stream runs at {self.rate:.4g} Hz; the baseline was fitted at "
+                              f"{baseline.rate_hz:.4g} Hz (record the unloaded run at the stream's rate).")
+        self.dyn = Dynamics(self.spec)  # our own: Pinocchio data is not shared between threads
+        self.bp = base_for(self.spec)
+        nv = self.nv = self.spec.dof
+        self.beta = np.asarray(baseline.beta)
+        self.r = self.bp.rank
+        self.cov_beta = np.asarray(baseline.cov)
+        self.var0 = np.asarray(baseline.residual_std_nm) ** 2
+        self.coulomb = np.asarray(baseline.coulomb_nm)
+        self.gains = np.asarray(baseline.gains)
+        self.terms = [(np.asarray(f), v) for f, v in baseline.gain_terms]
+        self.step = max(1, int(round(self.rate / (2 * baseline.cutoff_hz))))
+        cap = int(np.ceil(window_s * self.rate / self.step)) + 1
+        self.cap = cap
+        # ring buffers, allocated once
+        self._t = np.full(cap, -np.inf)
+        self._a = np.zeros((cap, nv, P, P))  # per row and joint Y_j' Y_j / var_j
+        self._c = np.zeros((cap, P))
+        self._s = np.zeros(cap)
+        self._d = np.zeros((cap, P, len(self.beta)))  # Y' W / var: how a baseline error moves theta
+        self._n = np.zeros(cap, int)
+        self._head = 0
+        self._count = 0
+        self.set_configured(configured)
+        self.reset_filters()
+        self._stage = np.empty((max(8, int(4 * hop_s * self.rate)), 1 + 3 * nv))  # samples not yet filtered
+        self._staged = 0
+        self._due = None  # source time of the next estimate
+
+    def set_configured(self, configured) -> None:
+        rated = self.spec.rated_payload
+        if configured is None:
+            self.theta0 = np.zeros(P)
+        else:
+            m, c = configured
+            self.theta0 = np.array([m, *(m * np.asarray(c, float))])
+        prior_std = np.array([2 * rated] + [0.6 * rated] * 3)
+        self.prior = np.diag(1 / prior_std**2)
+
+    def reset_filters(self) -> None:
+        """After a gap: the filters start again; the rows already in the window stay."""
+        self.states = CausalStates(self.rate, self.nv, self.baseline.cutoff_hz, self.order)
+        self._k = 0  # rows since the reset (for the decimation phase)
+
+    @property
+    def delay_s(self) -> float:
+        return self.states.delay_s + 1.0 / self.rate
+
+    def push(self, block: Block) -> list[Estimate]:
+        """Stage the block's samples; the filters and regressors run once a hop is complete,
+        on all the samples staged (a block of one sample costs a copy)."""
+        if block.dof != self.nv:
+            raise SourceError(f"the stream has {block.dof} joints; {self.spec.name} has {self.nv}.")
+        n = len(block.t)
+        if self._staged + n > self._stage.shape[0]:
+            self._process()
+            if n > self._stage.shape[0]:
+                self._stage = np.empty((n, 1 + 3 * self.nv))
+        st = self._stage[self._staged:self._staged + n]
+        st[:, 0] = block.t
+        st[:, 1:1 + self.nv], st[:, 1 + self.nv:1 + 2 * self.nv], st[:, 1 + 2 * self.nv:] = block.q, block.qd, block.current
+        self._staged += n
+        if self._due is None:
+            self._due = float(block.t[0]) + self.hop_s
+        out = []
+        if block.t[-1] >= self._due:
+            self._process()
+            newest = self._t[(self._head - 1) % self.cap]
+            while self._count and newest >= self._due - 1.5 / self.rate:
+                out.append(self.estimate())
+                self._due += self.hop_s
+        return out
+
+    def _process(self) -> None:
+        if not self._staged:
+            return
+        st, nv = self._stage[:self._staged], self.nv
+        self._staged = 0
+        t, q, qd, qdd, cur = self.states(st[:, 0], st[:, 1:1 + nv], st[:, 1 + nv:1 + 2 * nv], st[:, 1 + 2 * nv:])
+        if t.size:
+            keep = (self._k + np.arange(t.size)) % self.step == 0
+            self._k += t.size
+            if keep.any():
+                self._add_rows(t[keep], q[keep], qd[keep], qdd[keep], cur[keep])
+
+    def _add_rows(self, t, q, qd, qdd, cur) -> None:
+        nv, r = self.nv, self.r
+        w = full_regressor(self.dyn, q, qd, qdd, with_armature=True, with_friction=False)  # (m, nv, 11 nv)
+        y = (w[:, :, 10 * (nv - 1):10 * nv] @ self.dyn.flange_map)[:, :, :P]  # (m, nv, 4)
+        wb = np.concatenate([w, self.dyn.friction_regressor(qd, COULOMB_WIDTH)], axis=-1)[..., self.bp.independent]
+        model = wb @ self.beta[:r]
+        wl = torque_friction(model, qd)  # (m, nv, nv)
+        wf = np.concatenate([wb, wl], axis=-1)  # (m, nv, r + nv)
+        b = cur * self.gains - (model + wl @ self.beta[r:])  # what the payload adds, N.m
+        rest = 1 - np.abs(np.tanh(qd / COULOMB_WIDTH))
+        var = self.var0 + (self.coulomb * rest) ** 2  # (m, nv)
+        yw = y / var[..., None]  # (m, nv, 4)
+        m = t.size
+        if m > self.cap:  # only the newest rows fit
+            t, y, yw, b, var, wf, m = t[-self.cap:], y[-self.cap:], yw[-self.cap:], b[-self.cap:], var[-self.cap:], \
+                wf[-self.cap:], self.cap
+        idx = (self._head + np.arange(m)) % self.cap
+        self._t[idx] = t
+        self._a[idx] = yw[..., :, None] * y[..., None, :]
+        self._c[idx] = np.einsum("mja,mj->ma", yw, b)
+        self._s[idx] = np.einsum("mj,mj->m", b, b / var)
+        self._d[idx] = np.einsum("mja,mjk->mak", yw, wf)
+        self._n[idx] = nv
+        self._head = (self._head + m) % self.cap
+        self._count = min(self._count + m, self.cap)
+
+    def estimate(self) -> Estimate:
+        newest = self._t[(self._head - 1) % self.cap]
+        sel = self._t > newest - self.window_s  # rows in the window (older ones, and empty slots, are -inf or out)
+        aj = self._a[sel].sum(axis=0)  # (nv, 4, 4)
+        a = aj.sum(axis=0)
+        c = self._c[sel].sum(axis=0)
+        s = self._s[sel].sum()
+        n_obs = int(self._n[sel].sum())
+        info = a + self.prior
+        inv = np.linalg.inv(info)
+        theta = inv @ (c + self.prior @ self.theta0)
+        chi2 = (s - 2 * theta @ c + theta @ a @ theta) / max(n_obs - P, 1)
+        cov = inv * max(1.0, chi2)
+        noise = float(np.sqrt(cov[0, 0]))
+        g = inv @ self._d[sel].sum(axis=0)  # (4, r + nv)
+        cov = cov + g @ self.cov_beta @ g.T
+        for f, v in self.terms:  # a gain error scales the payload's torque on each joint
+            dth = inv @ np.einsum("j,jab,b->a", f, aj, theta)
+            cov = cov + v * np.outer(dth, dth)
+        d = np.sqrt(np.maximum(np.diag(a), 1e-300))
+        ev = np.linalg.eigvalsh(a / np.outer(d, d))
+        excitation = float(max(ev[0], 0.0) / ev[-1]) if ev[-1] > 0 else 0.0
+        m = theta[0]
+        mm = m if abs(m) > 1e-6 else 1e-6
+        com = theta[1:] / mm
+        jac = np.zeros((3, P))  # d(c)/d(theta)
+        jac[:, 0] = -theta[1:] / mm**2
+        jac[:, 1:] = np.eye(3) / mm
+        com_std = np.sqrt(np.maximum(np.diag(jac @ cov @ jac.T), 0.0))
+        return Estimate(float(newest), float(m), float(np.sqrt(cov[0, 0])), noise, com.tolist(), com_std.tolist(),
+                        excitation, int(sel.sum()), float(chi2))
