@@ -3,6 +3,7 @@ whole-robot base-parameter design (GP, PD)."""
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,9 +22,20 @@ def as_spec(robot) -> RobotSpec:
     return robot if isinstance(robot, RobotSpec) else resolve_robot(robot)
 
 
-@lru_cache(maxsize=8)
+_local = threading.local()
+
+
 def dynamics_for(spec: RobotSpec) -> Dynamics:
-    return Dynamics(spec)
+    """One Dynamics per robot and thread: its Pinocchio data is scratch space, so callers on
+    different threads (the monitor's estimator, a server) must not share it."""
+    cache = getattr(_local, "dynamics", None)
+    if cache is None:
+        cache = _local.dynamics = {}
+    if spec not in cache:
+        if len(cache) >= 8:
+            cache.pop(next(iter(cache)))
+        cache[spec] = Dynamics(spec)
+    return cache[spec]
 
 
 @lru_cache(maxsize=8)
