@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REPO
+from tests.test_cli_errors import call
 
 EXE = Path(sys.executable).with_name("payloadid")
 
@@ -157,17 +158,19 @@ def test_identify_bad_input(pair_files, tmp_path):
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--method", "xx"], "unknown --method"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "missing.csv")], "does not exist"),
     ]
-    for args, needle in cases:
-        r = run("identify", "--robot", "ur5", *args)
-        assert r.returncode == 2, (args, r.stderr)
-        assert needle in r.stderr and "Traceback" not in r.stderr, r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1
-    r = run("identify", "--robot", "ur10e", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"))
-    assert r.returncode == 2 and "recorded on robot 'ur5', not 'ur10e'" in r.stderr
+    r = run("identify", "--robot", "ur5", *cases[0][0])  # one through the installed command ...
+    assert r.returncode == 2 and cases[0][1] in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    for args, needle in cases:  # ... the rest in-process (the same main(), without the start-up)
+        code, _, err = call("identify", "--robot", "ur5", *args)
+        assert code == 2, (args, err)
+        assert needle in err and "Traceback" not in err, err
+        assert len(err.strip().splitlines()) == 1
+    code, _, err = call("identify", "--robot", "ur10e", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"))
+    assert code == 2 and "recorded on robot 'ur5', not 'ur10e'" in err
     for g, needle in (("1,2,x", "comma-separated numbers"), ("1,2,3", "6 positive torques per ampere")):
-        r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
-                "--gains", g)
-        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+        code, _, err = call("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded",
+                            str(d / "l.csv"), "--gains", g)
+        assert code == 2 and needle in err and "Traceback" not in err, err
 
 
 def test_identify_with_explicit_gains(pair_files):

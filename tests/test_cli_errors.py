@@ -60,6 +60,7 @@ def test_usage_and_value_errors_exit_2_without_traceback(args, code, needle, tmp
     assert "Traceback" not in out + err
 
 
+@pytest.mark.slow
 def test_simulate_takes_a_workspace(tmp_path):
     from payloadid.recording import Dataset
 

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.test_cli_errors import call
+
 from payloadid.dynamics import Dynamics
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification.design import dynamics_for
@@ -125,6 +127,31 @@ def test_monitor_reports_a_pick_and_a_drop_with_the_new_mass(replays):
     assert len(err) > 15 and np.mean(np.abs(err) <= 2 * std) >= 0.9
 
 
+def test_a_tool_change_while_polishing_on_the_kr20():
+    """Seed 1's dynamic scenario 3 (polishing on the KR20: reciprocating stroke at 0.4 g, a
+    contact load fluctuating +-2 kg at 1 Hz) with the tool changed from 5 to 15 kg at 12 s."""
+    from payloadid.sim import PROTOCOLS
+    from payloadid.sim.scenarios import contact_force, scale_to_peak_acceleration
+
+    spec = get_robot("kuka_kr20")
+    sc = PROTOCOLS["seed1-dynamic"].scenarios[2]
+    assert sc.name == "polishing"
+    base = design_excitation(Dynamics(spec), ExcitationConfig(duration=24.0, maxiter=5, reciprocating=True)).trajectory
+    traj = scale_to_peak_acceleration(spec, base, sc.accel_g[0])
+    twin = Twin(spec, TwinConfig(), seed=5)
+    unloaded = twin.run(traj, None, run=0)
+    force = contact_force(sc.load_fluctuation, sc.fluctuation_hz, 0.3)
+    a, b = payload_link(5.0, (0, 0, 0.1)), payload_link(15.0, (0, 0, 0.1))
+    rec = payload_changes([twin.run(traj, a, run=1, flange_force=force), twin.run(traj, b, run=1, flange_force=force)],
+                          [0.0, 12.0], [a, b])
+    stats = Monitor(RecordingSource(rec), spec, Baseline.fit(spec, unloaded), configured=(5.0, (0, 0, 0.1))).run()
+    picks = [e for e in stats.events if e["type"] in ("pick", "drop")]
+    assert len(picks) == 1 and picks[0]["type"] == "pick", stats.events
+    e = picks[0]
+    assert 12.0 < e["t"] <= 12.0 + REPORT_WITHIN_S
+    assert abs(e["mass_kg"] - 15.0) < min(0.1 * 15.0, 2 * e["mass_std_kg"])
+
+
 def test_a_constant_payload_raises_no_event(replays):
     mon = Monitor(RecordingSource(replays["unloaded"]), replays["spec"], replays["baseline"], configured=(0.0, (0, 0, 0)))
     stats = mon.run()
@@ -191,7 +218,7 @@ def test_monitor_over_rtde_with_the_real_ur_rtde_client(replays, tmp_path):
     if not _free(30004):
         pytest.skip("port 30004 is taken on this machine")
     d = replays["dir"]
-    srv = subprocess.Popen([str(EXE), "serve-rtde", "--replay", str(d / "pickdrop.parquet"), "--speed", "3"],
+    srv = subprocess.Popen([str(EXE), "serve-rtde", "--replay", str(d / "pickdrop.parquet"), "--speed", "1.5"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "serving" in srv.stdout.readline()
@@ -230,16 +257,19 @@ def test_monitor_bad_input(replays, tmp_path):
           str(d / "unloaded.parquet")], "recorded on robot 'ur5'"),
         (["--source", "replay:" + str(d / "pickdrop.parquet"), *common, "--hop", "5"], "must not exceed"),
     ]
-    for args, msg in cases:
-        r = run("monitor", *args)
-        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
-        assert len(r.stderr.strip().splitlines()) <= 3
+    r = run("monitor", *cases[0][0])  # an unreachable host through the installed command ...
+    assert r.returncode == 2 and cases[0][1] in r.stderr and "Traceback" not in r.stderr, r.stderr
+    for args, msg in cases[1:]:  # ... the rest in-process
+        code, _, err = call("monitor", *args)
+        assert code == 2 and msg in err and "Traceback" not in err, (args, err)
+        assert len(err.strip().splitlines()) == 1
     base = tmp_path / "b.json"
-    r = run("monitor", "--source", "replay:" + str(d / "pickdrop.parquet"), *common, "--save-baseline", str(base),
-            "--quiet")
-    assert r.returncode == 0 and json.loads(base.read_text())["robot"] == "ur5"
-    r = run("monitor", "--source", "replay:" + str(d / "pickdrop.parquet"), "--robot", "ur10e", "--baseline", str(base))
-    assert r.returncode == 2 and "fitted on robot 'ur5'" in r.stderr
+    code, _, err = call("monitor", "--source", "replay:" + str(d / "pickdrop.parquet"), *common, "--save-baseline",
+                        str(base), "--quiet")
+    assert code == 0 and json.loads(base.read_text())["robot"] == "ur5"
+    code, _, err = call("monitor", "--source", "replay:" + str(d / "pickdrop.parquet"), "--robot", "ur10e",
+                        "--baseline", str(base))
+    assert code == 2 and "fitted on robot 'ur5'" in err
 
 
 def test_a_stream_at_another_rate_than_the_baseline_is_refused(replays):

@@ -117,6 +117,7 @@ def test_a_lockstep_batch_equals_single_runs(ur5_traj):
         assert single.equals(batch[r], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_seed1_dynamic_scenarios(tmp_path):
     from payloadid.excitation import FourierTrajectory
     from payloadid.recording import Dataset
@@ -197,6 +198,7 @@ def test_joint_elasticity_winds_the_gears_up_by_torque_over_stiffness():
         Twin(get_robot("ur5"), TwinConfig(elasticity=True), seed=0)  # rotor too light for 500 Hz
 
 
+@pytest.mark.slow
 def test_a_dataset_does_not_depend_on_the_core_count(tmp_path):
     a, b = tmp_path / "one", tmp_path / "two"
     simulate(PROTOCOLS["seed2-ur5"], a, seed=4, limit=10, workers=1)

@@ -176,6 +176,7 @@ def test_stuck_arm_holds_no_more_than_its_friction():
     assert np.all(np.abs(held - g) <= 1.05 * FC + 0.5)
 
 
+@pytest.mark.slow
 def test_real_ur10e_twin_fits_and_validates_on_a_run_it_did_not_see(ur10e_data):
     """fit-twin on eight unloaded runs, validate-twin on the ninth (same command as docs/TWIN.md)."""
     from payloadid.recording import read_recording

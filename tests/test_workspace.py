@@ -29,7 +29,7 @@ def _lowest_link_point(dyn, traj):
     return low
 
 
-@pytest.mark.parametrize("robot", ["ur5", "ur10e"])
+@pytest.mark.parametrize("robot", ["ur5", pytest.param("ur10e", marks=pytest.mark.slow)])
 def test_the_floor_keeps_every_link_above_the_table(robot):
     dyn = Dynamics(get_robot(robot))
     free = design_excitation(dyn, ExcitationConfig(maxiter=40, workspace=Workspace.none())).trajectory

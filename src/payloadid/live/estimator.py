@@ -33,6 +33,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import identify_base
 from payloadid.identification.calibration import Calibration, nominal_gain_terms
 from payloadid.identification.classical import resolve_gains
+from payloadid.live.config import MonitorConfig
 from payloadid.identification.design import COULOMB_WIDTH, as_spec, base_for, torque_friction
 from payloadid.recording.record import Recording
 from payloadid.recording.sources import Block, SourceError
@@ -41,6 +42,7 @@ from payloadid.signal.prepare import SignalConfig, prepare
 
 BASELINE_SCHEMA = 1
 P = 4  # [m, m cx, m cy, m cz]
+SETTLE_PERIODS = 3.0  # after a (re)start the filters settle for this many cut-off periods
 
 
 @dataclass
@@ -124,7 +126,8 @@ class OnlineEstimator:
     hop_s; rows are taken at about 2 x the cut-off (the offline decimation), so that their
     noise is nearly white."""
 
-    def __init__(self, robot, baseline: Baseline, window_s: float = 2.0, hop_s: float = 0.25,
+    def __init__(self, robot, baseline: Baseline, window_s: float = MonitorConfig.window_s,
+                 hop_s: float = MonitorConfig.hop_s,
                  configured: tuple[float, tuple] | None = None, rate: float | None = None, order: int = 2):
         self.spec = as_spec(robot)
         if baseline.robot != self.spec.name:
@@ -145,7 +148,8 @@ class OnlineEstimator:
         self.var0 = np.asarray(baseline.residual_std_nm) ** 2
         self.coulomb = np.asarray(baseline.coulomb_nm)
         self.gains = np.asarray(baseline.gains)
-        self.terms = [(np.asarray(f), v) for f, v in baseline.gain_terms]
+        self._f = np.array([f for f, _ in baseline.gain_terms], float).reshape(-1, nv)  # (terms, nv)
+        self._v = np.array([v for _, v in baseline.gain_terms], float)
         self.step = max(1, int(round(self.rate / (2 * baseline.cutoff_hz))))
         cap = int(np.ceil(window_s * self.rate / self.step)) + 1
         self.cap = cap
@@ -178,6 +182,7 @@ class OnlineEstimator:
         """After a gap: the filters start again; the rows already in the window stay."""
         self.states = CausalStates(self.rate, self.nv, self.baseline.cutoff_hz, self.order)
         self._k = 0  # rows since the reset (for the decimation phase)
+        self._settle_until = None  # rows before this time carry the filters' start-up and are not used
 
     @property
     def delay_s(self) -> float:
@@ -203,8 +208,10 @@ class OnlineEstimator:
         if block.t[-1] >= self._due:
             self._process()
             newest = self._t[(self._head - 1) % self.cap]
-            while self._count and newest >= self._due - 1.5 / self.rate:
-                out.append(self.estimate())
+            full = self._count and newest - self._first >= self.window_s - (self.step + 1.5) / self.rate
+            while self._count and newest >= self._due - (self.step + 1.5) / self.rate:  # rows come every step
+                if full:  # the first window must be full: no estimate from a few rows
+                    out.append(self.estimate())
                 self._due += self.hop_s
         return out
 
@@ -215,7 +222,9 @@ class OnlineEstimator:
         self._staged = 0
         t, q, qd, qdd, cur = self.states(st[:, 0], st[:, 1:1 + nv], st[:, 1 + nv:1 + 2 * nv], st[:, 1 + 2 * nv:])
         if t.size:
-            keep = (self._k + np.arange(t.size)) % self.step == 0
+            if self._settle_until is None:
+                self._settle_until = t[0] + SETTLE_PERIODS / self.baseline.cutoff_hz
+            keep = ((self._k + np.arange(t.size)) % self.step == 0) & (t >= self._settle_until)
             self._k += t.size
             if keep.any():
                 self._add_rows(t[keep], q[keep], qd[keep], qdd[keep], cur[keep])
@@ -243,6 +252,8 @@ class OnlineEstimator:
         self._s[idx] = np.einsum("mj,mj->m", b, b / var)
         self._d[idx] = np.einsum("mja,mjk->mak", yw, wf)
         self._n[idx] = nv
+        if self._count == 0:
+            self._first = float(t[0])
         self._head = (self._head + m) % self.cap
         self._count = min(self._count + m, self.cap)
 
@@ -262,9 +273,9 @@ class OnlineEstimator:
         noise = float(np.sqrt(cov[0, 0]))
         g = inv @ self._d[sel].sum(axis=0)  # (4, r + nv)
         cov = cov + g @ self.cov_beta @ g.T
-        for f, v in self.terms:  # a gain error scales the payload's torque on each joint
-            dth = inv @ np.einsum("j,jab,b->a", f, aj, theta)
-            cov = cov + v * np.outer(dth, dth)
+        if self._f.size:  # a gain error scales the payload's torque on each joint
+            dth = inv @ np.einsum("tj,jab,b->at", self._f, aj, theta)  # (4, terms)
+            cov = cov + (dth * self._v) @ dth.T
         d = np.sqrt(np.maximum(np.diag(a), 1e-300))
         ev = np.linalg.eigvalsh(a / np.outer(d, d))
         excitation = float(max(ev[0], 0.0) / ev[-1]) if ev[-1] > 0 else 0.0

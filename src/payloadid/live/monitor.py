@@ -120,7 +120,7 @@ class Monitor:
         dt = dt[dt > 0]
         if dt.size < 5:
             raise SourceError(f"{self.source.name}: too few samples to tell the stream's rate.")
-        rate = float(1.0 / np.median(dt))
+        rate = float(1.0 / np.percentile(dt, 10))  # a low percentile: samples the source missed lengthen steps
         configured = self.configured_override or blocks[-1].payload
         rated = as_spec(self.robot).rated_payload
         min_change = self.cfg.min_change_kg if self.cfg.min_change_kg is not None else 0.02 * rated

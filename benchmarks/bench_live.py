@@ -1,0 +1,108 @@
+"""The monitor's cost: per-sample cost and per-estimate latency at 125 Hz, and how many
+robot streams one process sustains on one core.
+
+    .venv/bin/python benchmarks/bench_live.py [--seconds 30] [--streams 100] [--json out.json]
+
+A UR5 twin replay (every default effect; a 2 kg part picked and dropped) is fed to the
+online estimator one sample at a time, as the RTDE source delivers them. Each push is
+timed: the pushes that complete an estimate give the per-estimate latency, all pushes
+together the cost per sample. Then `--streams` estimators are fed round-robin in one
+process, each from another point of the recording (so that their estimates fall on
+different ticks, as unsynchronised robots' do), paced at 125 Hz each: a stream keeps up when every sample
+is processed before the next one is due; the run reports the share of wall time used and
+the streams one core would sustain at that cost (ratio of the period to the cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from payloadid.dynamics import Dynamics
+from payloadid.excitation import ExcitationConfig, design_excitation
+from payloadid.live import Baseline, OnlineEstimator
+from payloadid.recording.sources import Block
+from payloadid.robots import get_robot
+from payloadid.sim import Twin, TwinConfig, payload_link
+from payloadid.sim.scenarios import payload_changes
+
+
+def replay(seconds: float):
+    spec = get_robot("ur5")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, duration=seconds, periods=2)).trajectory
+    twin = Twin(spec, TwinConfig(), seed=11)
+    unloaded = twin.run(traj, None, run=0)
+    part = payload_link(2.0, (0.0, 0.02, 0.06))
+    runs = [twin.run(traj, None, run=1), twin.run(traj, part, run=1), twin.run(traj, None, run=1)]
+    rec = payload_changes(runs, [0.0, seconds / 3, 2 * seconds / 3], [None, part, None])
+    return spec, Baseline.fit(spec, unloaded), rec
+
+
+def blocks(rec):
+    return [Block(rec.t[i:i + 1], rec["q"][i:i + 1], rec["qd"][i:i + 1], rec["current"][i:i + 1])
+            for i in range(rec.n_samples)]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--streams", type=int, default=100)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    spec, base, rec = replay(a.seconds)
+    bl = blocks(rec)
+    est = OnlineEstimator(spec, base)
+    t_est, t_plain = [], []
+    for b in bl:
+        t0 = time.perf_counter()
+        out = est.push(b)
+        dt = time.perf_counter() - t0
+        (t_est if out else t_plain).append(dt)
+    every = np.concatenate([t_est, t_plain])
+    cost_us = float(every.sum() / len(bl) * 1e6)
+    lat = np.array(t_est) * 1e3
+    period = 1.0 / rec.rate
+    print(f"one stream, {len(bl)} samples at {rec.rate:.0f} Hz, window {est.window_s:g} s, hop {est.hop_s:g} s:")
+    print(f"  cost per sample (mean over all pushes)  {cost_us:8.1f} us")
+    print(f"  push without an estimate  p50 {np.percentile(t_plain, 50) * 1e6:8.1f} us   p99 "
+          f"{np.percentile(t_plain, 99) * 1e6:8.1f} us")
+    print(f"  per-estimate latency      p50 {np.percentile(lat, 50):8.2f} ms   p99 {np.percentile(lat, 99):8.2f} ms"
+          f"   (target p99 <= 5 ms)")
+    print(f"  streams one core sustains at this cost: {period / (cost_us * 1e-6):.0f} (period / cost)")
+
+    # paced: N streams in one process, each at 125 Hz
+    n = a.streams
+    ests = [OnlineEstimator(spec, base) for _ in range(n)]
+    n_steps = min(len(bl) // 2, int(10 * rec.rate))
+    offsets = [(k * 7) % (len(bl) - n_steps) for k in range(n)]
+    busy, late = 0.0, 0
+    start = time.perf_counter()
+    for i in range(n_steps):
+        due = start + i * period
+        wait = due - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        t0 = time.perf_counter()
+        for k, e in enumerate(ests):  # streams start at different points: their hops fall on different ticks
+            e.push(bl[i + offsets[k]])
+        t1 = time.perf_counter()
+        busy += t1 - t0
+        if t1 > due + period:  # this tick's samples were not done before the next tick
+            late += 1
+    wall = time.perf_counter() - start
+    print(f"{n} streams paced at {rec.rate:.0f} Hz for {n_steps} ticks: busy {busy / wall:.0%} of wall time, "
+          f"{late} ticks finished after the next was due ({late / n_steps:.1%})")
+    doc = {"samples": len(bl), "rate_hz": rec.rate, "cost_us_per_sample": cost_us,
+           "latency_ms_p50": float(np.percentile(lat, 50)), "latency_ms_p99": float(np.percentile(lat, 99)),
+           "streams_at_cost": period / (cost_us * 1e-6), "paced_streams": n, "paced_busy": busy / wall,
+           "paced_late_ticks": late, "paced_ticks": n_steps}
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(doc, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
