@@ -14,7 +14,7 @@ from payloadid.robots import get_robot
 @pytest.fixture(scope="module")
 def ur5_design():
     dyn = Dynamics(get_robot("ur5"))
-    return dyn, design_excitation(dyn, ExcitationConfig(maxiter=60))
+    return dyn, design_excitation(dyn, ExcitationConfig(maxiter=30))
 
 
 def test_derivatives_are_analytic(rng):

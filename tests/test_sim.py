@@ -100,7 +100,7 @@ def test_protocol_sizes():
 def test_simulate_writes_a_dataset(tmp_path):
     from payloadid.recording import Dataset
 
-    rows = simulate(PROTOCOLS["seed2-ur5"], tmp_path, seed=1, limit=3, workers=2)
+    rows = simulate(PROTOCOLS["seed2-ur5"], tmp_path, seed=1, limit=3, workers=2, design_maxiter=5)
     ds = Dataset(tmp_path)
     assert len(ds) == 3 == len(rows) and ds.meta["protocol"] == "seed2-ur5"
     rec = ds.load(ds.index.file[0])

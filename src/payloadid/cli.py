@@ -1045,40 +1045,34 @@ def _check_source_robot(source: str, spec) -> None:
         raise PayloadIDError(f"--source rtde:// is a UR controller; robot {spec.name} is not a UR arm.")
 
 
-@app.command()
-def monitor(
-    source: str = typer.Option(..., help="rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real time, "
-                                         "0: as fast as possible)"),
-    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
-    unloaded: Optional[Path] = typer.Option(None, help="a run of this robot without payload (any exciting motion, "
-                                                       "at the stream's rate): the arm's own model is fitted on it"),
-    baseline: Optional[Path] = typer.Option(None, help="a baseline written by --save-baseline (instead of "
-                                                       "--unloaded)"),
-    save_baseline: Optional[Path] = typer.Option(None, help="write the baseline fitted on --unloaded here"),
-    method: str = typer.Option("window", help="window: weighted least squares on the sliding window (the only "
-                                              "one so far)"),
-    calibration: Optional[Path] = typer.Option(None, help="calibration file from payloadid calibrate"),
-    configured: Optional[float] = typer.Option(None, help="the payload the controller is set to, kg (default: what "
-                                                          "the source reports, if it does)"),
-    window: float = typer.Option(_MON.window_s, help="seconds of samples per estimate"),
-    hop: float = typer.Option(_MON.hop_s, help="seconds between estimates"),
-    k: float = typer.Option(_MON.k, help="a change is this many std beyond the current level ..."),
-    hold: float = typer.Option(_MON.hold_s, help="... for this many seconds"),
-    min_change: Optional[float] = typer.Option(_MON.min_change_kg, help="kg; smaller changes are not events "
-                                                                        "(default 2 % of the rated payload)"),
-    retries: int = typer.Option(_MON.retries, help="reconnections before giving up (-1: for ever)"),
-    out: Optional[Path] = typer.Option(None, help="also append the JSON lines to this file"),
-    quiet: bool = typer.Option(False, help="print only events, notices and the summary"),
-    drive: Optional[Path] = DRIVE_OPTION,
-):
-    """Watch what the robot carries: one JSON line per estimate (time, mass, std, configured,
-    excitation, event); Ctrl-C or the end of the stream prints a summary."""
+_LIVE = {  # the options monitor and dashboard share (defaults from MonitorConfig)
+    "unloaded": lambda: typer.Option(None, help="a run of this robot without payload (any exciting motion, at the "
+                                                "stream's rate): the arm's own model is fitted on it"),
+    "baseline": lambda: typer.Option(None, help="a baseline written by --save-baseline (instead of --unloaded)"),
+    "save_baseline": lambda: typer.Option(None, help="write the baseline fitted on --unloaded here"),
+    "method": lambda: typer.Option("window", help="window: weighted least squares on the sliding window (the only "
+                                                  "one so far)"),
+    "calibration": lambda: typer.Option(None, help="calibration file from payloadid calibrate"),
+    "configured": lambda: typer.Option(None, help="the payload the controller is set to, kg (default: what the "
+                                                  "source reports, if it does)"),
+    "window": lambda: typer.Option(_MON.window_s, help="seconds of samples per estimate"),
+    "hop": lambda: typer.Option(_MON.hop_s, help="seconds between estimates"),
+    "k": lambda: typer.Option(_MON.k, help="a change is this many std beyond the current level ..."),
+    "hold": lambda: typer.Option(_MON.hold_s, help="... for this many seconds"),
+    "min_change": lambda: typer.Option(_MON.min_change_kg, help="kg; smaller changes are not events (default 2 % "
+                                                                "of the rated payload)"),
+    "retries": lambda: typer.Option(_MON.retries, help="reconnections before giving up (-1: for ever)"),
+}
+SOURCE_HELP = "rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real time, 0: as fast as possible)"
+
+
+def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop, k, hold,
+                min_change, retries):
+    """Checks, the baseline, the source and the monitor's settings for monitor and dashboard."""
     from payloadid.identification import Calibration
     from payloadid.live.estimator import Baseline
-    from payloadid.live.monitor import Monitor
     from payloadid.live.sources import open_source
 
-    spec = _robot(robot, drive)
     if method != "window":
         raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window.")
     if (unloaded is None) == (baseline is None):
@@ -1087,8 +1081,8 @@ def monitor(
     cfg = MonitorConfig(window_s=in_range("--window", window, 0, unit="s", lo_open=True),
                         hop_s=in_range("--hop", hop, 0, unit="s", lo_open=True), k=k, hold_s=hold,
                         min_change_kg=min_change, retries=retries)
-    writable(out)
     writable(save_baseline)
+    src = open_source(source, spec.dof)
     cal = Calibration.read(calibration) if calibration is not None else None
     if baseline is not None:
         base = Baseline.read(baseline)
@@ -1098,7 +1092,37 @@ def monitor(
         base = Baseline.fit(spec, _read_run(spec, unloaded, None, None), calibration=cal)
         if save_baseline is not None:
             base.write(save_baseline)
-    src = open_source(source, spec.dof)
+    return src, base, cfg
+
+
+@app.command()
+def monitor(
+    source: str = typer.Option(..., help=SOURCE_HELP),
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    unloaded: Optional[Path] = _LIVE["unloaded"](),
+    baseline: Optional[Path] = _LIVE["baseline"](),
+    save_baseline: Optional[Path] = _LIVE["save_baseline"](),
+    method: str = _LIVE["method"](),
+    calibration: Optional[Path] = _LIVE["calibration"](),
+    configured: Optional[float] = _LIVE["configured"](),
+    window: float = _LIVE["window"](),
+    hop: float = _LIVE["hop"](),
+    k: float = _LIVE["k"](),
+    hold: float = _LIVE["hold"](),
+    min_change: Optional[float] = _LIVE["min_change"](),
+    retries: int = _LIVE["retries"](),
+    out: Optional[Path] = typer.Option(None, help="also append the JSON lines to this file"),
+    quiet: bool = typer.Option(False, help="print only events, notices and the summary"),
+    drive: Optional[Path] = DRIVE_OPTION,
+):
+    """Watch what the robot carries: one JSON line per estimate (time, mass, std, configured,
+    excitation, event); Ctrl-C or the end of the stream prints a summary."""
+    from payloadid.live.monitor import Monitor
+
+    spec = _robot(robot, drive)
+    writable(out)
+    src, base, cfg = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop,
+                                 k, hold, min_change, retries)
     sink = out.open("a") if out is not None else None
 
     def emit(rec: dict) -> None:
@@ -1122,6 +1146,73 @@ def monitor(
     print(json.dumps({"summary": summary}), flush=True)
     if summary["samples"] == 0:
         raise PayloadIDError(f"{source} delivered no samples.")
+
+
+@app.command()
+def dashboard(
+    source: Optional[str] = typer.Option(None, help=SOURCE_HELP),
+    recording: Optional[Path] = typer.Option(None, help="open a recording instead of a live source: its signals and "
+                                                        "its identification on the sliding window"),
+    report: Optional[Path] = typer.Option(None, help="a benchmark report folder to serve at /report"),
+    robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
+    unloaded: Optional[Path] = _LIVE["unloaded"](),
+    baseline: Optional[Path] = _LIVE["baseline"](),
+    save_baseline: Optional[Path] = _LIVE["save_baseline"](),
+    method: str = _LIVE["method"](),
+    calibration: Optional[Path] = _LIVE["calibration"](),
+    configured: Optional[float] = _LIVE["configured"](),
+    window: float = _LIVE["window"](),
+    hop: float = _LIVE["hop"](),
+    k: float = _LIVE["k"](),
+    hold: float = _LIVE["hold"](),
+    min_change: Optional[float] = _LIVE["min_change"](),
+    retries: int = _LIVE["retries"](),
+    host: str = typer.Option("127.0.0.1", help="address to serve the page on"),
+    port: int = typer.Option(8765, help="port of the page"),
+    allow_remote: bool = typer.Option(False, help="allow an address other than this machine's loopback"),
+    drive: Optional[Path] = DRIVE_OPTION,
+):
+    """A local web page that shows, live, the payload the robot carries against the one it was
+    told, how sure that is, the events and the stream's health. Read-only."""
+    from payloadid.live.dashboard import DashboardState, check_bind, make_app, serve
+    from payloadid.live.monitor import Monitor
+
+    if (source is None) == (recording is None):
+        raise PayloadIDError("give one of --source (a live stream) or --recording (a file).")
+    if report is not None and not (report / "report.html").is_file():
+        raise PayloadIDError(f"{report} has no report.html (write one with payloadid benchmark).")
+    check_bind(host, port, allow_remote)
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"warning: the dashboard is served on {host}: anyone who can reach port {port} sees the robot's data.",
+              file=sys.stderr)
+    spec = _robot(robot, drive)
+    source = source or f"replay:{recording}"
+    src, base, cfg = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop,
+                                 k, hold, min_change, retries)
+    state = DashboardState({"robot": spec.name, "source": source, "method": f"{method} ({cfg.window_s:g} s, hop "
+                                                                             f"{cfg.hop_s:g} s)"},
+                           window_s=cfg.window_s, hop_s=cfg.hop_s)
+    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)),
+                  state.on_record, state.on_block)
+    state.stats = mon.stats
+
+    def watch():
+        try:
+            mon.run()
+        except PayloadIDError as e:
+            state.on_record({"notice": "error", "why": str(e)})
+            print(f"error: {e}", file=sys.stderr, flush=True)
+        finally:
+            state.ended()
+
+    import threading
+
+    threading.Thread(target=watch, daemon=True).start()
+    print(f"dashboard on http://{host}:{port}/ ({source}); Ctrl-C stops", flush=True)
+    try:
+        serve(make_app(state, report), host, port)
+    finally:
+        mon.stop()
 
 
 def _serve(kind: str, replay: Path, host: str, port: int, speed: float, loop: bool, configured):

@@ -51,14 +51,16 @@ _END = object()
 
 class Monitor:
     """run() until the source ends, retries are spent, or stop() is called; on_record gets
-    each record (estimates, events, notices) as a dict."""
+    each record (estimates, events, notices) as a dict, on_block each block of samples used."""
 
     def __init__(self, source, robot, baseline: Baseline, cfg: MonitorConfig | None = None,
-                 configured: tuple[float, tuple] | None = None, on_record: Callable[[dict], None] | None = None):
+                 configured: tuple[float, tuple] | None = None, on_record: Callable[[dict], None] | None = None,
+                 on_block: Callable[[Block], None] | None = None):
         self.source, self.baseline, self.cfg = source, baseline, cfg or MonitorConfig()
         self.robot = robot
         self.configured_override = configured
         self.on_record = on_record or (lambda r: None)
+        self.on_block = on_block or (lambda b: None)
         self.stats = Stats()
         self._q: queue.Queue = queue.Queue(maxsize=self.cfg.queue_samples)
         self._stop = threading.Event()
@@ -176,6 +178,7 @@ class Monitor:
         gap = b.t[0] - last_t if np.isfinite(last_t) else 0.0
         steps = np.diff(np.concatenate([[last_t if np.isfinite(last_t) else b.t[0]], b.t])) * self._rate
         s.missing += int(np.maximum(np.round(steps) - 1, 0).sum())
+        self.on_block(b)
         if gap > 3.0 / self._rate:  # the filters restart across a gap
             est.reset_filters()
         if b.payload is not None and self.configured_override is None and b.payload != self._configured:
