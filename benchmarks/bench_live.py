@@ -8,9 +8,12 @@ online estimator one sample at a time, as the RTDE source delivers them. Each pu
 timed: the pushes that complete an estimate give the per-estimate latency, all pushes
 together the cost per sample. Then `--streams` estimators are fed round-robin in one
 process, each from another point of the recording (so that their estimates fall on
-different ticks, as unsynchronised robots' do), paced at 125 Hz each: a stream keeps up when every sample
-is processed before the next one is due; the run reports the share of wall time used and
-the streams one core would sustain at that cost (ratio of the period to the cost).
+different ticks, as unsynchronised robots' do), paced at 125 Hz each: the run reports the
+share of wall time used, how far behind the schedule the loop fell (a lag the monitor's
+reader queue absorbs without a drop while it stays bounded) and the streams one core
+would sustain at the single stream's cost (ratio of the period to the cost).
+Last, the dashboard's cost: its state's per-sample cost and one page update with ten
+minutes of estimates.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from payloadid.dynamics import Dynamics
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.live import Baseline, OnlineEstimator
+from payloadid.live.dashboard import DashboardState
 from payloadid.recording.sources import Block
 from payloadid.robots import get_robot
 from payloadid.sim import Twin, TwinConfig, payload_link
@@ -78,7 +82,7 @@ def main():
     ests = [OnlineEstimator(spec, base) for _ in range(n)]
     n_steps = min(len(bl) // 2, int(10 * rec.rate))
     offsets = [(k * 7) % (len(bl) - n_steps) for k in range(n)]
-    busy, late = 0.0, 0
+    busy, late, max_lag, lag = 0.0, 0, 0.0, 0.0
     start = time.perf_counter()
     for i in range(n_steps):
         due = start + i * period
@@ -90,15 +94,36 @@ def main():
             e.push(bl[i + offsets[k]])
         t1 = time.perf_counter()
         busy += t1 - t0
-        if t1 > due + period:  # this tick's samples were not done before the next tick
-            late += 1
+        lag = t1 - (due + period)  # > 0: this tick's samples were done after the next tick was due
+        late += lag > 0
+        max_lag = max(max_lag, lag)
     wall = time.perf_counter() - start
-    print(f"{n} streams paced at {rec.rate:.0f} Hz for {n_steps} ticks: busy {busy / wall:.0%} of wall time, "
-          f"{late} ticks finished after the next was due ({late / n_steps:.1%})")
-    doc = {"samples": len(bl), "rate_hz": rec.rate, "cost_us_per_sample": cost_us,
+    print(f"{n} streams paced at {rec.rate:.0f} Hz for {n_steps} ticks: busy {busy / wall:.0%} of wall time; "
+          f"{late / n_steps:.1%} of ticks done after the next was due, the largest lag {max_lag * 1e3:.0f} ms, "
+          f"at the end {lag * 1e3:.0f} ms (the monitor's queue holds {20000 / rec.rate:.0f} s)")
+    # the dashboard's side: what each sample costs its state, and one page update
+    st = DashboardState({"robot": spec.name, "source": "bench", "method": "window"})
+    t0 = time.perf_counter()
+    for b in bl:
+        st.on_block(b)
+    dash_us = (time.perf_counter() - t0) / len(bl) * 1e6
+    for k in range(1200):  # ten minutes of estimates
+        st.on_record({"t": k * 0.5, "mass_kg": 1.0, "mass_std_kg": 0.01, "configured_kg": 1.0, "excitation": 0.2,
+                      "event": None})
+    t0 = time.perf_counter()
+    msg, cur = st.message((0, 0))
+    first_ms = (time.perf_counter() - t0) * 1e3
+    t0 = time.perf_counter()
+    for _ in range(50):
+        st.message(cur)
+    update_ms = (time.perf_counter() - t0) / 50 * 1e3
+    print(f"dashboard: {dash_us:.1f} us per sample; a page's first message (10 min of estimates) {first_ms:.1f} ms, "
+          f"{len(json.dumps(msg)) / 1e3:.0f} kB; each later update {update_ms:.2f} ms")
+    doc = {"dashboard_us_per_sample": dash_us, "dashboard_first_message_ms": first_ms,
+           "dashboard_update_ms": update_ms, "samples": len(bl), "rate_hz": rec.rate, "cost_us_per_sample": cost_us,
            "latency_ms_p50": float(np.percentile(lat, 50)), "latency_ms_p99": float(np.percentile(lat, 99)),
            "streams_at_cost": period / (cost_us * 1e-6), "paced_streams": n, "paced_busy": busy / wall,
-           "paced_late_ticks": late, "paced_ticks": n_steps}
+           "paced_late_ticks": late, "paced_ticks": n_steps, "paced_max_lag_s": max_lag, "paced_final_lag_s": lag}
     if a.json:
         with open(a.json, "w") as f:
             json.dump(doc, f, indent=1)

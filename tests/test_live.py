@@ -55,6 +55,18 @@ def test_causal_states_do_not_depend_on_block_size():
     assert np.abs(qdd[inner, 0] + np.sin(tt[inner] - d)).max() < 1e-3
 
 
+@pytest.mark.parametrize("order", [2, 4])
+def test_causal_lowpass_equals_scipy_sosfilt_in_blocks(order):
+    import scipy.signal
+
+    x = np.random.default_rng(order).normal(size=(500, 3)) + 5.0
+    f = CausalLowpass(125.0, 10.0, order, channels=3)
+    y = np.concatenate([f(x[i:i + 7]) for i in range(0, 500, 7)])
+    sos = scipy.signal.butter(order, 10.0, fs=125.0, output="sos")
+    ref, _ = scipy.signal.sosfilt(sos, x, axis=0, zi=scipy.signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :])
+    np.testing.assert_allclose(y, ref, atol=1e-12)
+
+
 def test_causal_lowpass_rejects_a_cutoff_above_nyquist():
     with pytest.raises(Exception, match="half the sample rate"):
         CausalLowpass(125.0, 70.0)
@@ -190,8 +202,9 @@ def test_monitor_survives_tcp_faults_and_counts_what_it_lost(replays):
         th.start()
         stats = mon.run()
         th.join()
-    # one drop mid-stream; the server's close at the end of the recording may add one more
-    assert 1 <= stats.reconnects <= 2 and stats.malformed == 2
+    # one drop mid-stream, one reconnection; the server's close at the end adds attempts that find nobody
+    assert sum(m.get("notice") == "reconnected" for m in stats.messages) == 1
+    assert stats.reconnects >= 1 and stats.malformed == 2
     assert stats.missing >= 2 + 1  # the malformed samples and the ones sent while nobody listened
     assert stats.samples + stats.missing >= rec.n_samples - 5
     assert any(m.get("notice") == "disconnected" for m in stats.messages)

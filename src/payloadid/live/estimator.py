@@ -166,6 +166,7 @@ class OnlineEstimator:
         self.reset_filters()
         self._stage = np.empty((max(8, int(4 * hop_s * self.rate)), 1 + 3 * nv))  # samples not yet filtered
         self._staged = 0
+        self._process_every = max(self.step, int(hop_s * self.rate / 4))
         self._due = None  # source time of the next estimate
 
     def set_configured(self, configured) -> None:
@@ -205,6 +206,8 @@ class OnlineEstimator:
         if self._due is None:
             self._due = float(block.t[0]) + self.hop_s
         out = []
+        if self._staged >= self._process_every:  # a quarter hop at a time: less work left for the estimate's push
+            self._process()
         if block.t[-1] >= self._due:
             self._process()
             newest = self._t[(self._head - 1) % self.cap]

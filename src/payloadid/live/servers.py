@@ -113,7 +113,8 @@ class ReplayServer:
             finally:
                 conn.close()
             if self._pos >= self.rec.n_samples:
-                if not self.loop:
+                if not self.loop:  # the recording is over: nobody can connect any more
+                    self.sock.close()
                     self.done.set()
                     break
                 self._pos, self._start = 0, time.monotonic()

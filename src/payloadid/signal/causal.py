@@ -15,7 +15,8 @@ from payloadid.errors import PayloadIDError
 
 
 class CausalLowpass:
-    """Butterworth low-pass, state per channel. Blocks are (n, channels)."""
+    """Butterworth low-pass, state per channel. Blocks are (n, channels). Each second-order
+    section runs as its own lfilter (a few times cheaper than sosfilt on short blocks)."""
 
     def __init__(self, rate: float, cutoff: float = 10.0, order: int = 2, channels: int = 1):
         if not 0 < cutoff < rate / 2:
@@ -23,12 +24,15 @@ class CausalLowpass:
                                  f"({rate / 2:g} Hz).")
         self.rate, self.cutoff, self.order, self.channels = float(rate), float(cutoff), order, channels
         self.sos = scipy.signal.butter(order, cutoff, fs=rate, output="sos")
-        self._zi_unit = scipy.signal.sosfilt_zi(self.sos)  # (sections, 2): steady state for a unit input
-        self.zi = None  # (sections, 2, channels) once the first sample is seen
+        self._sections = [(sec[:3], sec[3:]) for sec in self.sos]
+        dc = [float(np.sum(b) / np.sum(a)) for b, a in self._sections]
+        # steady state of each section for a unit input to the whole cascade
+        self._zi_unit = [scipy.signal.lfilter_zi(b, a) * float(np.prod(dc[:k]))
+                         for k, (b, a) in enumerate(self._sections)]
+        self.zi = None  # per section (2, channels) once the first sample is seen
 
     @property
     def delay_s(self) -> float:
-        """Group delay at zero frequency (what a slowly varying signal lags by)."""
         w, gd = scipy.signal.group_delay(scipy.signal.sos2tf(self.sos), w=[1e-4], fs=self.rate)
         return float(gd[0]) / self.rate
 
@@ -39,8 +43,10 @@ class CausalLowpass:
         if x.shape[0] == 0:
             return x.copy()
         if self.zi is None:  # start at rest on the first value: no step transient
-            self.zi = self._zi_unit[:, :, None] * x[0][None, None, :]
-        y, self.zi = scipy.signal.sosfilt(self.sos, x, axis=0, zi=self.zi)
+            self.zi = [z[:, None] * x[0][None, :] for z in self._zi_unit]
+        y = x
+        for k, (b, a) in enumerate(self._sections):
+            y, self.zi[k] = scipy.signal.lfilter(b, a, y, axis=0, zi=self.zi[k])
         return y
 
 
