@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from payloadid.errors import PayloadIDError
+from payloadid.errors import PayloadIDError, read_json_file
 from payloadid.identification.choice import inflate
 from payloadid.identification.solve import solve_normal, time_blocks
 from payloadid.signal.prepare import SignalConfig
@@ -127,12 +127,7 @@ class Calibration:
     @classmethod
     def read(cls, path) -> "Calibration":
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise PayloadIDError(f"{p}: not a readable calibration file ({e}).") from None
-        if not isinstance(d, dict) or "scales" not in d or "robot" not in d:
-            raise PayloadIDError(f"{p}: not a payloadid calibration file (no 'robot' and 'scales' fields).")
+        d = read_json_file(p, "calibration", ("robot", "scales"))
         if not isinstance(d.get("schema_version", 0), int) or d.get("schema_version", 0) > CALIBRATION_SCHEMA:
             raise PayloadIDError(f"{p}: calibration schema {d['schema_version']} is newer than this payloadid reads "
                                  f"({CALIBRATION_SCHEMA}).")

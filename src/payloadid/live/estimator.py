@@ -29,7 +29,7 @@ import numpy as np
 
 from payloadid.dynamics.base import full_regressor
 from payloadid.dynamics.model import Dynamics
-from payloadid.errors import PayloadIDError
+from payloadid.errors import PayloadIDError, read_json_file
 from payloadid.identification.basefit import identify_base
 from payloadid.identification.calibration import Calibration, nominal_gain_terms
 from payloadid.identification.classical import resolve_gains
@@ -91,12 +91,7 @@ class Baseline:
     @classmethod
     def read(cls, path) -> "Baseline":
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise PayloadIDError(f"{p}: not a readable baseline file ({e}).") from None
-        if not isinstance(d, dict) or "beta" not in d or "robot" not in d:
-            raise PayloadIDError(f"{p}: not a payloadid baseline file (no 'robot' and 'beta' fields).")
+        d = read_json_file(p, "baseline", ("robot", "beta"))
         if d.get("schema_version", 0) > BASELINE_SCHEMA:
             raise PayloadIDError(f"{p}: baseline schema {d['schema_version']} is newer than this payloadid reads.")
         try:

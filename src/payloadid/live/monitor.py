@@ -177,7 +177,8 @@ class Monitor:
             b = Block(b.t[ok], b.q[ok], b.qd[ok], b.current[ok], b.payload, b.received, b.skipped)
         gap = b.t[0] - last_t if np.isfinite(last_t) else 0.0
         steps = np.diff(np.concatenate([[last_t if np.isfinite(last_t) else b.t[0]], b.t])) * self._rate
-        s.missing += int(np.maximum(np.round(steps) - 1, 0).sum())
+        # a step of 2 periods is one missing sample; 1.5 (a controller clock's long tick) is none
+        s.missing += int(np.maximum(np.floor(steps + 0.25) - 1, 0).sum())
         self.on_block(b)
         if gap > 3.0 / self._rate:  # the filters restart across a gap
             est.reset_filters()
