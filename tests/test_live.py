@@ -23,7 +23,7 @@ from payloadid.identification.design import dynamics_for
 from payloadid.live import (
     Baseline, Faults, Monitor, MonitorConfig, OnlineEstimator, TcpReplayServer, TcpSource, parse_line,
 )
-from payloadid.recording.sources import RecordingSource
+from payloadid.recording.sources import Block, RecordingSource
 from payloadid.robots import get_robot
 from payloadid.signal.causal import CausalLowpass, CausalStates
 from payloadid.sim import Twin, TwinConfig, payload_link
@@ -137,6 +137,23 @@ def test_monitor_reports_a_pick_and_a_drop_with_the_new_mass(replays):
             truth.append((r["mass_kg"] - (MASS if PICK < t < DROP else 0.0), r["mass_std_kg"]))
     err, std = np.array(truth).T
     assert len(err) > 15 and np.mean(np.abs(err) <= 2 * std) >= 0.9
+
+
+def test_a_burst_gets_an_estimate_per_hop(replays):
+    """A stall then the whole backlog at once: each hop of it gets its own estimate, at its time."""
+    rec = replays["rec"]
+    est = OnlineEstimator(replays["spec"], replays["baseline"], 2.0, 0.5)
+    burst = est.push(Block(rec.t, rec["q"], rec["qd"], rec["current"]))
+    steady = OnlineEstimator(replays["spec"], replays["baseline"], 2.0, 0.5)
+    paced = [e for b in RecordingSource(rec, block=1).blocks() for e in steady.push(b)]
+    t = np.array([e.t for e in burst])
+    assert len(burst) == len(paced) > 20 and np.all(np.abs(np.diff(t) - 0.5) < 0.15)  # rows every 48 ms, gaps
+    tp = np.array([e.t for e in paced])
+    np.testing.assert_allclose(t, tp, atol=0.2)  # a gap in the recording may shift one by a few rows
+    steady = np.array([all(not (x - 2.5 < c < x + 0.2) for c in (PICK, DROP)) for x in t])
+    assert steady.sum() > 10  # away from the changes the windows a few rows apart agree
+    np.testing.assert_allclose(np.array([e.mass_kg for e in burst])[steady],
+                               np.array([e.mass_kg for e in paced])[steady], atol=0.05)
 
 
 def test_a_tool_change_while_polishing_on_the_kr20():

@@ -24,6 +24,9 @@ from payloadid.errors import PayloadIDError
 from payloadid.live.estimator import Estimate
 
 
+HOLD_SLACK_S = 0.1  # estimates fall on the rows' times (every few samples), not on exact hops
+
+
 @dataclass
 class DetectorConfig:
     k: float = 3.0  # standard deviations
@@ -63,7 +66,7 @@ class ChangeDetector:
             if self._since is None:
                 self._since = e.t
             settled = self._prev is not None and not self._differs(m, s, *self._prev)
-            if e.t - self._since >= self.cfg.hold_s and settled:
+            if e.t - self._since >= self.cfg.hold_s - HOLD_SLACK_S and settled:
                 kind = "pick" if m > self.level[0] else "drop"
                 events.append({"type": kind, "t": e.t, "since": self._since, "from_kg": self.level[0],
                                "mass_kg": m, "mass_std_kg": e.mass_std_kg})

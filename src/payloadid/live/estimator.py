@@ -185,11 +185,19 @@ class OnlineEstimator:
         return self.states.delay_s + 1.0 / self.rate
 
     def push(self, block: Block) -> list[Estimate]:
-        """Stage the block's samples; the filters and regressors run once a hop is complete,
-        on all the samples staged (a block of one sample costs a copy)."""
+        """Stage the block's samples; the filters and regressors run a quarter hop at a time,
+        on all the samples staged (a block of one sample costs a copy). A block that spans
+        several hops (a burst after a stall) gives each hop its own estimate."""
         if block.dof != self.nv:
             raise SourceError(f"the stream has {block.dof} joints; {self.spec.name} has {self.nv}.")
         n = len(block.t)
+        if n > self._process_every:
+            out = []
+            for i in range(0, n, self._process_every):
+                s = slice(i, i + self._process_every)
+                out += self.push(Block(block.t[s], block.q[s], block.qd[s], block.current[s], block.payload,
+                                       block.received))
+            return out
         if self._staged + n > self._stage.shape[0]:
             self._process()
             if n > self._stage.shape[0]:
