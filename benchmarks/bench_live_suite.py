@@ -27,18 +27,19 @@ from payloadid.robots import get_robot
 from payloadid.sim.suite import SUITE, run_member
 
 
-def member_result(idx: int) -> dict:
+def member_result(job) -> dict:
+    idx, drift = job
     m = SUITE[idx]
     runs = run_member(m)
     spec = get_robot(m.robot)
-    cfg = MonitorConfig()
+    cfg = MonitorConfig(friction_drift=drift)
     out = {"member": m.name, "robot": m.robot}
     cal = calibrate(m.robot, runs.unloaded, runs.reference, runs.reference_mass)
     for label, c in (("calibrated", cal), ("nominal gains", None)):
         base = Baseline.fit(spec, runs.unloaded, calibration=c)
         err, std, alarms = [], [], 0
         for rec, mass in zip(runs.unknown, runs.masses):
-            est = OnlineEstimator(spec, base, cfg.window_s, cfg.hop_s)
+            est = OnlineEstimator(spec, base, cfg.window_s, cfg.hop_s, friction_drift=cfg.friction_drift)
             det = ChangeDetector(DetectorConfig(cfg.k, cfg.hold_s, 0.02 * spec.rated_payload))
             for b in RecordingSource(rec, block=25).blocks():
                 for e in est.push(b):
@@ -56,11 +57,14 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--members", type=int, default=len(SUITE))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--drift", type=float, default=MonitorConfig.friction_drift,
+                    help="prior std of the friction change per joint, a fraction of the baseline's (0: none)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     t0 = time.time()
     with ProcessPoolExecutor(a.workers) as ex:
-        rows = list(ex.map(member_result, range(min(a.members, len(SUITE)))))
+        rows = list(ex.map(member_result, [(i, a.drift) for i in range(min(a.members, len(SUITE)))]))
+    print(f"friction drift prior: {a.drift:g}")
     for label in ("calibrated", "nominal gains"):
         print(f"\n{label}: member, estimates, RMS and worst relative mass error, coverage of 2 std, "
               "median std, false alarms")

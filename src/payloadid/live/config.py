@@ -14,6 +14,7 @@ class MonitorConfig:
     k: float = 3.0  # a change is k std beyond the current level ...
     hold_s: float = 2.0  # ... sustained this long (at least the window: the new mass is clean)
     min_change_kg: float | None = None  # smaller changes are not events; None: 2 % of the rated payload
+    friction_drift: float = 0.3  # prior std of each joint's friction change, a fraction of the baseline's; 0: none
     queue_samples: int = 20000  # samples the reader may be ahead of the estimator
     retries: int = -1  # reconnections before giving up; -1: for ever
     backoff_s: float = 0.5  # first wait before a reconnection, doubled each time ...
@@ -27,5 +28,7 @@ class MonitorConfig:
             raise PayloadIDError(f"monitor hop_s ({self.hop_s}) must not exceed window_s ({self.window_s}).")
         if self.hold_s < 0 or (self.min_change_kg is not None and self.min_change_kg < 0):
             raise PayloadIDError("monitor hold_s and min_change_kg must not be negative.")
+        if self.friction_drift < 0:
+            raise PayloadIDError(f"monitor friction_drift must not be negative, got {self.friction_drift}.")
         if self.queue_samples < 1 or self.retries < -1:
             raise PayloadIDError("monitor queue_samples must be at least 1 and retries at least -1.")

@@ -54,6 +54,7 @@ class Baseline:
     cov: list[list[float]]
     residual_std_nm: list[float]  # per joint, what the fit leaves
     coulomb_nm: list[float]  # per joint: the torque static friction may hold at rest
+    viscous_nms: list[float]  # per joint, N.m per rad/s: the scale of its drift while the joints warm
     gains: list[float]  # N.m/A per joint
     gain_terms: list[tuple[list[float], float]]  # (f, variance): the gains' independent errors
     rate_hz: float  # the unloaded run's sample rate; a stream must match it
@@ -76,12 +77,13 @@ class Baseline:
         fit = identify_base(spec, m, g, "wls", (), load_friction=True)
         bp = base_for(spec)
         nv = spec.dof
-        coul = np.zeros(nv)
-        for j in range(nv):  # the Coulomb columns are base parameters of their own
-            hit = np.flatnonzero(bp.independent == 11 * nv + 3 * j)
-            coul[j] = abs(fit.beta[hit[0]]) if hit.size else 0.0
+        coul, visc = np.zeros(nv), np.zeros(nv)
+        for j in range(nv):  # the Coulomb and viscous columns are base parameters of their own
+            for out, k in ((coul, 0), (visc, 1)):
+                hit = np.flatnonzero(bp.independent == 11 * nv + 3 * j + k)
+                out[j] = abs(fit.beta[hit[0]]) if hit.size else 0.0
         return cls(spec.name, [float(x) for x in fit.beta], np.asarray(fit.cov).tolist(),
-                   [float(x) for x in fit.residual_std], coul.tolist(), [float(x) for x in g],
+                   [float(x) for x in fit.residual_std], coul.tolist(), visc.tolist(), [float(x) for x in g],
                    [([float(v) for v in f], float(var)) for f, var in terms], float(unloaded.rate), float(cutoff),
                    str(unloaded.meta.get("source", "")), notes=notes)
 
@@ -123,7 +125,8 @@ class OnlineEstimator:
 
     def __init__(self, robot, baseline: Baseline, window_s: float = MonitorConfig.window_s,
                  hop_s: float = MonitorConfig.hop_s,
-                 configured: tuple[float, tuple] | None = None, rate: float | None = None, order: int = 2):
+                 configured: tuple[float, tuple] | None = None, rate: float | None = None, order: int = 2,
+                 friction_drift: float = MonitorConfig.friction_drift):
         self.spec = as_spec(robot)
         if baseline.robot != self.spec.name:
             raise PayloadIDError(f"the baseline was fitted on robot {baseline.robot!r}, not {self.spec.name!r}.")
@@ -142,6 +145,15 @@ class OnlineEstimator:
         self.cov_beta = np.asarray(baseline.cov)
         self.var0 = np.asarray(baseline.residual_std_nm) ** 2
         self.coulomb = np.asarray(baseline.coulomb_nm)
+        # with friction_drift, per joint a Coulomb and a viscous change join the payload in each
+        # window's solve, with a prior of that fraction of the baseline's values: the joints warm
+        # (and friction falls) after the unloaded run was made
+        self.friction_drift = friction_drift
+        self.k = P + (2 * nv if friction_drift > 0 else 0)
+        effort = np.array([j.effort for j in self.spec.joints])
+        self._drift_std = np.concatenate([np.maximum(friction_drift * self.coulomb, 0.005 * effort),
+                                          np.maximum(friction_drift * np.asarray(baseline.viscous_nms),
+                                                     0.005 * effort)])
         self.gains = np.asarray(baseline.gains)
         self._f = np.array([f for f, _ in baseline.gain_terms], float).reshape(-1, nv)  # (terms, nv)
         self._v = np.array([v for _, v in baseline.gain_terms], float)
@@ -150,10 +162,11 @@ class OnlineEstimator:
         self.cap = cap
         # ring buffers, allocated once
         self._t = np.full(cap, -np.inf)
-        self._a = np.zeros((cap, nv, P, P))  # per row and joint Y_j' Y_j / var_j
-        self._c = np.zeros((cap, P))
+        k = self.k
+        self._a = np.zeros((cap, nv, k, k))  # per row and joint Y_j' Y_j / var_j
+        self._c = np.zeros((cap, k))
         self._s = np.zeros(cap)
-        self._d = np.zeros((cap, P, len(self.beta)))  # Y' W / var: how a baseline error moves theta
+        self._d = np.zeros((cap, k, len(self.beta)))  # Y' W / var: how a baseline error moves theta
         self._n = np.zeros(cap, int)
         self._head = 0
         self._count = 0
@@ -166,12 +179,11 @@ class OnlineEstimator:
 
     def set_configured(self, configured) -> None:
         rated = self.spec.rated_payload
-        if configured is None:
-            self.theta0 = np.zeros(P)
-        else:
+        self.theta0 = np.zeros(self.k)
+        if configured is not None:
             m, c = configured
-            self.theta0 = np.array([m, *(m * np.asarray(c, float))])
-        prior_std = np.array([2 * rated] + [0.6 * rated] * 3)
+            self.theta0[:P] = [m, *(m * np.asarray(c, float))]
+        prior_std = np.concatenate([[2 * rated], [0.6 * rated] * 3, self._drift_std[:self.k - P]])
         self.prior = np.diag(1 / prior_std**2)
 
     def reset_filters(self) -> None:
@@ -239,14 +251,17 @@ class OnlineEstimator:
         nv, r = self.nv, self.r
         w = full_regressor(self.dyn, q, qd, qdd, with_armature=True, with_friction=False)  # (m, nv, 11 nv)
         y = (w[:, :, 10 * (nv - 1):10 * nv] @ self.dyn.flange_map)[:, :, :P]  # (m, nv, 4)
-        wb = np.concatenate([w, self.dyn.friction_regressor(qd, COULOMB_WIDTH)], axis=-1)[..., self.bp.independent]
+        fr = self.dyn.friction_regressor(qd, COULOMB_WIDTH)  # (m, nv, 3 nv): [Coulomb, viscous, offset] per joint
+        if self.k > P:  # the friction-drift columns beside the payload's: (m, nv, 4 + 2 nv)
+            y = np.concatenate([y, fr[:, :, 0::3], fr[:, :, 1::3]], axis=-1)
+        wb = np.concatenate([w, fr], axis=-1)[..., self.bp.independent]
         model = wb @ self.beta[:r]
         wl = torque_friction(model, qd)  # (m, nv, nv)
         wf = np.concatenate([wb, wl], axis=-1)  # (m, nv, r + nv)
         b = cur * self.gains - (model + wl @ self.beta[r:])  # what the payload adds, N.m
         rest = 1 - np.abs(np.tanh(qd / COULOMB_WIDTH))
         var = self.var0 + (self.coulomb * rest) ** 2  # (m, nv)
-        yw = y / var[..., None]  # (m, nv, 4)
+        yw = y / var[..., None]  # (m, nv, k)
         m = t.size
         if m > self.cap:  # only the newest rows fit
             t, y, yw, b, var, wf, m = t[-self.cap:], y[-self.cap:], yw[-self.cap:], b[-self.cap:], var[-self.cap:], \
@@ -266,7 +281,7 @@ class OnlineEstimator:
     def estimate(self) -> Estimate:
         newest = self._t[(self._head - 1) % self.cap]
         sel = self._t > newest - self.window_s  # rows in the window (older ones, and empty slots, are -inf or out)
-        aj = self._a[sel].sum(axis=0)  # (nv, 4, 4)
+        aj = self._a[sel].sum(axis=0)  # (nv, k, k)
         a = aj.sum(axis=0)
         c = self._c[sel].sum(axis=0)
         s = self._s[sel].sum()
@@ -274,16 +289,18 @@ class OnlineEstimator:
         info = a + self.prior
         inv = np.linalg.inv(info)
         theta = inv @ (c + self.prior @ self.theta0)
-        chi2 = (s - 2 * theta @ c + theta @ a @ theta) / max(n_obs - P, 1)
+        chi2 = (s - 2 * theta @ c + theta @ a @ theta) / max(n_obs - self.k, 1)
         cov = inv * max(1.0, chi2)
         noise = float(np.sqrt(cov[0, 0]))
-        g = inv @ self._d[sel].sum(axis=0)  # (4, r + nv)
+        g = inv @ self._d[sel].sum(axis=0)  # (k, r + nv)
         cov = cov + g @ self.cov_beta @ g.T
         if self._f.size:  # a gain error scales the payload's torque on each joint
-            dth = inv @ np.einsum("tj,jab,b->at", self._f, aj, theta)  # (4, terms)
+            dth = inv @ np.einsum("tj,jab,b->at", self._f, aj, theta)  # (k, terms)
             cov = cov + (dth * self._v) @ dth.T
-        d = np.sqrt(np.maximum(np.diag(a), 1e-300))
-        ev = np.linalg.eigvalsh(a / np.outer(d, d))
+        cov, theta = cov[:P, :P], theta[:P]  # the payload's part
+        ap = a[:P, :P]
+        d = np.sqrt(np.maximum(np.diag(ap), 1e-300))
+        ev = np.linalg.eigvalsh(ap / np.outer(d, d))
         excitation = float(max(ev[0], 0.0) / ev[-1]) if ev[-1] > 0 else 0.0
         m = theta[0]
         mm = m if abs(m) > 1e-6 else 1e-6

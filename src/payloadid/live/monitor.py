@@ -127,7 +127,7 @@ class Monitor:
         rated = as_spec(self.robot).rated_payload
         min_change = self.cfg.min_change_kg if self.cfg.min_change_kg is not None else 0.02 * rated
         self.estimator = OnlineEstimator(self.robot, self.baseline, self.cfg.window_s, self.cfg.hop_s, configured,
-                                         rate=rate)
+                                         rate=rate, friction_drift=self.cfg.friction_drift)
         self.detector = ChangeDetector(DetectorConfig(self.cfg.k, self.cfg.hold_s, min_change),
                                        None if configured is None else configured[0])
         self._rate = rate
