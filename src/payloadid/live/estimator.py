@@ -4,7 +4,9 @@ that slides at a set hop.
 The arm's own torque along any motion comes from a baseline: its base parameters (links,
 rotor inertia, friction) fitted on an unloaded run (identification.basefit, as PD does).
 What the measured torque has beyond it is the payload's, Y(q, qd, qdd) theta with
-theta = [m, m c] in the flange frame, solved by weighted least squares over the window.
+theta = [m, m c] in the flange frame, solved by weighted least squares over the window,
+together with a per-joint Coulomb and viscous friction change since the baseline's run
+(weak prior; see friction_drift).
 
 The stated std holds every part we can name: the window's noise (raised by its own
 chi-square when the residuals are larger than the baseline's), the baseline's parameter
