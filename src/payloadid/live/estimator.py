@@ -9,7 +9,8 @@ together with a per-joint Coulomb and viscous friction change since the baseline
 (weak prior; see friction_drift).
 
 The stated std holds every part we can name: the window's noise (raised by its own
-chi-square when the residuals are larger than the baseline's), the baseline's parameter
+chi-square when the residuals are larger than the baseline's, and by (1 + rho) / (1 - rho)
+for the residuals' correlation rho from row to row), the baseline's parameter
 covariance carried through the solve, the gain calibration's errors, and static friction
 at joints that rest (their torque is then only known to within the Coulomb level, so those
 rows count for less). A weak prior on theta (centred on the configured payload, std twice
@@ -170,6 +171,8 @@ class OnlineEstimator:
         self._s = np.zeros(cap)
         self._d = np.zeros((cap, k, len(self.beta)))  # Y' W / var: how a baseline error moves theta
         self._n = np.zeros(cap, int)
+        self._y = np.zeros((cap, nv, k))  # rows and right-hand sides, whitened: the residuals' correlation
+        self._b = np.zeros((cap, nv))
         self._head = 0
         self._count = 0
         self.set_configured(configured)
@@ -275,10 +278,27 @@ class OnlineEstimator:
         self._s[idx] = np.einsum("mj,mj->m", b, b / var)
         self._d[idx] = np.einsum("mja,mjk->mak", yw, wf)
         self._n[idx] = nv
+        sd = np.sqrt(var)
+        self._y[idx] = y / sd[..., None]
+        self._b[idx] = b / sd
         if self._count == 0:
             self._first = float(t[0])
         self._head = (self._head + m) % self.cap
         self._count = min(self._count + m, self.cap)
+
+    def _correlation(self, sel, theta) -> float:
+        """(1 + rho) / (1 - rho) for the residuals' lag-one correlation rho between rows (per
+        joint, averaged): the rows of a model that misses something slowly varying are not
+        independent, and the window then holds fewer independent rows than it counts."""
+        order = np.argsort(self._t[sel])
+        res = (self._b[sel] - np.einsum("mja,a->mj", self._y[sel], theta))[order]  # (rows, nv), time order
+        if res.shape[0] < 8:
+            return 1.0
+        r0 = res - res.mean(axis=0)
+        num = np.sum(r0[1:] * r0[:-1], axis=0)
+        den = np.sum(r0 * r0, axis=0)
+        rho = float(np.clip(np.mean(num / np.maximum(den, 1e-300)), 0.0, 0.95))
+        return (1 + rho) / (1 - rho)
 
     def estimate(self) -> Estimate:
         newest = self._t[(self._head - 1) % self.cap]
@@ -292,7 +312,7 @@ class OnlineEstimator:
         inv = np.linalg.inv(info)
         theta = inv @ (c + self.prior @ self.theta0)
         chi2 = (s - 2 * theta @ c + theta @ a @ theta) / max(n_obs - self.k, 1)
-        cov = inv * max(1.0, chi2)
+        cov = inv * max(1.0, chi2) * self._correlation(sel, theta)
         noise = float(np.sqrt(cov[0, 0]))
         g = inv @ self._d[sel].sum(axis=0)  # (k, r + nv)
         cov = cov + g @ self.cov_beta @ g.T
