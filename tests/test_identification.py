@@ -104,14 +104,16 @@ def test_estimator_contract(name, ur5):
 
 
 def test_standard_error_matches_the_scatter_and_approaches_the_cramer_rao_bound(ur5):
-    """Noise only: the reported standard error is honest and close to the physical limit."""
+    """Noise only: the reported standard error is honest and close to the physical limit.
+    The friction-change part (a prior on friction this twin does not have) is left out: the
+    bound is for the noise."""
     spec, traj = ur5
     cfg = TwinConfig.ideal().with_(current_noise=0.02)
     errs, stds = [], []
     for seed in range(4):
         twin = Twin(spec, cfg, seed=seed)
         u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
-        est = TorqueSolution(spec, gains=spec.torque_per_amp()).fit(lo, u)  # the ideal twin's drive is exact
+        est = TorqueSolution(spec, gains=spec.torque_per_amp(), friction_change=0.0).fit(lo, u)  # exact drive
         errs.append(est.mass_ - 2.0)
         stds.append(est.mass_std_)
     bound = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp(), unloaded=u)[0, 0])

@@ -100,11 +100,31 @@ def test_stated_std_parts_add_up_and_cover_the_noise(ur5_traj):
         u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
         est = TorqueSolution(spec, gains=twin.kt_true * twin.eta_motoring, inertia="mass_com").fit(lo, u)
         p = est.choice_.std_parts
-        total = np.sqrt(p["statistical"] ** 2 + p["model"] ** 2 + p["calibration"] ** 2)
+        total = np.sqrt(p["statistical"] ** 2 + p["model"] ** 2 + p["calibration"] ** 2 + p["friction_change"] ** 2)
         assert est.mass_std_ == pytest.approx(total, rel=1e-6)
         assert p["statistical"] >= p["least_squares"] - 1e-12
         inside += abs(est.mass_ - 2.0) <= 2 * est.mass_std_
     assert inside >= 7
+
+
+def test_friction_change_between_runs_is_in_the_std_and_never_moves_the_mass(ur5_traj):
+    """Torque-dependent friction whose share changes from run to run (as the joints warm):
+    the std allows for it along each run's |torque| sign(qd), in proportion to the setting;
+    the estimate itself is the same with the part on or off."""
+    spec, traj = ur5_traj
+    cfg = TwinConfig.ideal().with_(current_noise=0.02, friction=True, coulomb=0.02, viscous=0.01, stribeck=0.0,
+                                   load_friction=0.06, friction_spread=0.05)
+    twin = Twin(spec, cfg, seed=11)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    gains = twin.kt_true * twin.eta_motoring
+    fits = {fc: TorqueSolution(spec, gains=gains, friction_change=fc, inertia="mass_com").fit(lo, u)
+            for fc in (0.0, 0.005, 0.01)}
+    assert fits[0.0].choice_.std_parts["friction_change"] == 0.0
+    part = {fc: e.choice_.std_parts["friction_change"] for fc, e in fits.items()}
+    assert part[0.005] > 0.1 * fits[0.0].mass_std_  # not negligible against the rest
+    assert part[0.01] == pytest.approx(2 * part[0.005], rel=1e-9)
+    assert fits[0.01].mass_ == fits[0.0].mass_
+    assert fits[0.01].mass_std_ > fits[0.005].mass_std_ > fits[0.0].mass_std_
 
 
 def test_rest_and_velocity_step_at_the_onset_are_dropped():

@@ -20,6 +20,17 @@ def test_butterworth_is_zero_phase_and_removes_high_frequencies():
         butter_lowpass(slow[:, None], RATE, 80.0)
 
 
+def test_butterworth_equals_scipy_sosfiltfilt(rng):
+    """The filter keeps its initial conditions between calls; the output is scipy's."""
+    import scipy.signal
+
+    sos = scipy.signal.butter(4, 10.0, fs=RATE, output="sos")
+    for shape in ((2400, 18), (60, 3), (20,)):
+        x = rng.standard_normal(shape).cumsum(axis=0)
+        ref = scipy.signal.sosfiltfilt(sos, x, axis=0, padlen=min(45, shape[0] - 1))
+        assert np.array_equal(butter_lowpass(x, RATE, 10.0), ref)
+
+
 def test_moving_average_keeps_lines_and_averages_noise(rng):
     x = np.linspace(0, 1, 200)[:, None]
     assert np.allclose(moving_average(x, 5)[5:-5], x[5:-5])

@@ -13,7 +13,14 @@ The stated covariance of the payload is the sum of
   time, or a model error that changes along the trajectory, show up there);
 - the model part: the spread of the payload over the admissible candidates (those whose
   score is within two standard errors of the best);
-- the calibration part: the calibrated gain scales' errors moved through the solve.
+- the calibration part: the calibrated gain scales' errors moved through the solve;
+- the friction-change part: torque-dependent friction (a share of each joint's torque, as
+  harmonic drives lose) that changes from run to run as the joints warm, which no column
+  of the fit can follow: each run's share is taken as unknown with standard deviation
+  `friction_change` per joint, along the direction |tau| sign(qd) of that run's measured
+  torque: the motor torque, friction included, which is what the drive's losses follow.
+  The measured torque is only the direction of an error here, never a column, so its noise
+  does not bias the estimate.
 """
 
 from __future__ import annotations
@@ -22,12 +29,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from payloadid.identification.design import torque_friction
 from payloadid.identification.solve import (
     FULL, MASS_COM, N_BLOCKS, Fit, choose_columns, finish, gram_cond, inertia_resolved, solve_normal, time_blocks,
 )
 
 # Candidates, simplest first: (offset, torque-dependent friction).
 CANDIDATES = ((False, False), (False, True), (True, False), (True, True))
+# Run-to-run change of torque-dependent friction, as a share of the joint's torque (1 sd per
+# joint and run): chosen on the model-mismatch suite and the members drawn around a twin
+# fitted to the real UR10e (benchmarks/bench_robust.py prints the coverage it gives).
+FRICTION_CHANGE = 0.005
+
 NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "offset": ((True, False),),
             "offset+load": ((True, True),)}
 
@@ -42,20 +55,46 @@ class BlockFit:
     x: np.ndarray  # [payload (len(cols)) | nuisance]
     cov: np.ndarray  # statistical covariance of x
     inv: np.ndarray  # (A^T W A)^-1
-    aw: np.ndarray  # (A W)^T rows, for moving right-hand-side errors through the solve
     residual: np.ndarray  # (R,)
     var_j: np.ndarray  # (nv,) residual variance per joint
     cv: np.ndarray  # (K,) weighted squared prediction error of each held-out block
     jack: np.ndarray  # (K, p) delete-one-block estimates
+    a: np.ndarray  # (R, P) the regressor the columns were taken from
+    idx: np.ndarray  # (p,) the columns of a this fit uses
+    w: np.ndarray  # (R,) row weights
+
+    def moved(self, d: np.ndarray) -> np.ndarray:
+        """How x moves for a right-hand-side change d, (R,) or (R, k): (A^T W A)^-1 A^T W d."""
+        wd = d * (self.w if d.ndim == 1 else self.w[:, None])
+        return self.inv @ (self.a.T @ wd)[self.idx]
+
+
+def block_slices(blk) -> list[slice]:
+    k = int(blk.max()) + 1
+    edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
+    return [slice(edges[i], edges[i + 1]) for i in range(k)]
 
 
 def block_grams(a, b, w, blk):
     """Per time block: (A_k^T W_k A_k, A_k^T W_k b_k) and the blocks' row slices."""
-    k = int(blk.max()) + 1
+    sl = block_slices(blk)
     aw = a * w[:, None]
-    edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
-    sl = [slice(edges[i], edges[i + 1]) for i in range(k)]
     return np.stack([aw[s].T @ a[s] for s in sl]), np.stack([aw[s].T @ b[s] for s in sl]), sl
+
+
+def extend_grams(grams, a, new, b, w):
+    """block_grams of [a | new] from those of a: only the new columns' products are formed."""
+    gk, rk, sl = grams
+    nw = new * w[:, None]
+    k, p, q = len(sl), a.shape[1], new.shape[1]
+    g = np.empty((k, p + q, p + q))
+    g[:, :p, :p] = gk
+    for i, s in enumerate(sl):
+        cross = nw[s].T @ a[s]  # (q, p)
+        g[i, p:, :p], g[i, :p, p:] = cross, cross.T
+        g[i, p:, p:] = nw[s].T @ new[s]
+    r = np.concatenate([rk, np.stack([nw[s].T @ b[s] for s in sl])], axis=1)
+    return g, r, sl
 
 
 def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True, grams=None,
@@ -63,30 +102,44 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
     """Weighted least squares of b on a (rows weighted by w), with the held-out prediction
     error of each time block (weighted by w_cv, the same for every candidate) and the
     delete-one-block estimates. grams: block_grams of a (all its columns), to fit only the
-    columns idx without recomputing them."""
-    if grams is None:
-        gk, rk, sl = block_grams(a, b, w, blk)
-    else:
-        gk, rk, sl = grams
-        if idx is not None:
-            gk, rk, a = gk[:, idx][:, :, idx], rk[:, idx], a[:, idx]
+    columns idx without recomputing them or copying a."""
+    gk, rk, sl = block_grams(a, b, w, blk) if grams is None else grams
+    idx = np.arange(a.shape[1]) if idx is None else np.asarray(idx)
+    if len(idx) != a.shape[1]:
+        gk, rk = gk[:, idx][:, :, idx], rk[:, idx]
     k = len(sl)
-    aw = a * w[:, None]
     g, r = gk.sum(0), rk.sum(0)
     x, inv = solve_normal(g, r)
-    res = b - a @ x
-    dof = max(len(b) - a.shape[1], 1)
+    full = np.zeros(a.shape[1])
+    full[idx] = x
+    res = b - a @ full
+    dof = max(len(b) - len(idx), 1)
     var_j = np.maximum(np.mean(res.reshape(-1, nv) ** 2, axis=0) * len(b) / dof, 1e-30)  # rows sample-major
     if weighting == "wls":
         cov = inv * float(np.sum(res**2 * w) / dof)
     else:  # sandwich: the rows are weighted alike, their noise is not alike
+        aw = a[:, idx] * w[:, None]
         cov = inv @ ((aw * var_j[joint][:, None]).T @ aw) @ inv
-    cv, jack = np.zeros(k), np.zeros((k, a.shape[1]))
-    for i, m in enumerate(sl if folds else []):
-        xi = _solve_only(g - gk[i], r - rk[i])
-        cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ xi) ** 2))
-        jack[i] = xi
-    return BlockFit(list(cols), x, cov, inv, aw.T, res, var_j, cv, jack)
+    cv, jack = np.zeros(k), np.zeros((k, len(idx)))
+    if folds:
+        jack = _solve_folds(g[None] - gk, r[None] - rk, np.sqrt(np.clip(np.diag(g), 0, None)))
+        for i, m in enumerate(sl):
+            full[idx] = jack[i]
+            cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ full) ** 2))
+    return BlockFit(list(cols), x, cov, inv, res, var_j, cv, jack, a, idx, w)
+
+
+def _solve_folds(gs, rs, d):
+    """G_i^-1 r_i for every fold at once, columns scaled by d (the full Gram's); one fold at
+    a time where that fails (a column that one fold does not see)."""
+    d = np.where(d > 0, d, 1.0)
+    try:
+        x = np.linalg.solve(gs / np.outer(d, d), (rs / d)[..., None])[..., 0] / d
+        if np.all(np.isfinite(x)):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.stack([_solve_only(g, r) for g, r in zip(gs, rs)])
 
 
 def _solve_only(g, r):
@@ -123,12 +176,14 @@ class Choice:
 
 def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                    cond_limit: float = 300.0, nuisance: str = "auto", gain_terms=(), n_blocks: int = N_BLOCKS,
-                   uncertainty: bool = True, load: bool | None = None) -> tuple[Fit, Choice]:
+                   uncertainty: bool = True, load: bool | None = None,
+                   friction_change: float = FRICTION_CHANGE) -> tuple[Fit, Choice]:
     """TS on a DifferenceDesign: candidates fitted and scored, one chosen, the payload with
     its full covariance. gain_terms: (f (nv,), variance) pairs, the calibration's errors (an
     error e changes the measured torque difference by db_gain * f * e). load: keep only the
     candidates with (True) or without (False) the torque-dependent term: a calibration fixes
-    it, since that term and a gain scale are nearly the same column where a joint only drives."""
+    it, since that term and a gain scale are nearly the same column where a joint only drives.
+    friction_change: see the module docstring (0: leave that part out)."""
     if nuisance not in NUISANCE:
         raise ValueError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
     cands = NUISANCE[nuisance] or CANDIDATES
@@ -148,19 +203,32 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     w_cv = 1.0 / base.var_j[joint]
     w = w_cv if weighting == "wls" else ones
 
+    # One pool of columns [payload | friction | offset | torque-dependent, per seed], their
+    # block Gram matrices formed once and extended; each candidate fits a subset of them.
+    pool = np.concatenate([design.y_pay, design.friction, design.offset], axis=-1).reshape(n * nv, -1)
+    grams = block_grams(pool, rhs, w, blk)
+    nf, no = design.friction.shape[-1], design.offset.shape[-1]
+    fric, offs = list(range(10, 10 + nf)), list(range(10 + nf, 10 + nf + no))
+    load_cols: dict = {}
+
     def fit_one(offset, load, theta):
-        y_n = design.nuisance(offset, load, theta)
-        a_full = np.concatenate([design.y_pay, y_n], axis=-1).reshape(n * nv, -1)
-        grams = block_grams(a_full, rhs, w, blk)
-        cond_full = gram_cond(grams[0].sum(0))  # of the weighted regressor: each joint counts by its noise
+        nonlocal pool, grams
+        nz = fric + (offs if offset else [])
+        if load:
+            if offset not in load_cols:
+                new = design.load(theta).reshape(n * nv, -1)
+                grams = extend_grams(grams, pool, new, rhs, w)
+                load_cols[offset] = list(range(pool.shape[1], pool.shape[1] + new.shape[1]))
+                pool = np.concatenate([pool, new], axis=1)
+            nz = nz + load_cols[offset]
+        every = FULL + nz
+        cond_full = gram_cond(grams[0][:, every][:, :, every].sum(0))  # weighted: each joint counts by its noise
         wl: list[str] = []
         cols = choose_columns(cond_full, inertia, cond_limit, wl)
-        nn = y_n.shape[-1]
-        sel = lambda c: list(c) + list(range(10, 10 + nn))  # noqa: E731
-        f = block_fit(a_full, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=sel(cols))
+        f = block_fit(pool, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=list(cols) + nz)
         if inertia == "auto" and cols is FULL and not inertia_resolved(f.x, f.cov, wl):
             cols = MASS_COM
-            f = block_fit(a_full, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=sel(cols))
+            f = block_fit(pool, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=list(cols) + nz)
         return f, cond_full, wl
 
     fits = {}
@@ -199,9 +267,15 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         cov_model += np.outer(d, d) / len(admissible)
     cov_cal = np.zeros((m, m))
     for fj, var in gain_terms:
-        dx = (f.inv @ (f.aw @ (design.db_gain * fj).reshape(-1)))[:m]
+        dx = f.moved((design.db_gain * fj).reshape(-1))[:m]
         cov_cal += var * np.outer(dx, dx)
-    cov = cov_stat + cov_model + cov_cal
+    cov_fc = np.zeros((m, m))
+    if uncertainty and friction_change > 0 and design.torque_u is not None:
+        dirs = np.concatenate([torque_friction(design.torque_l, design.qd_l),
+                               torque_friction(design.torque_u, design.qd_u)], axis=-1).reshape(n * nv, -1)
+        dm = f.moved(dirs)[:m]  # (m, 2 nv): how the payload moves per unit share, each joint and run
+        cov_fc = friction_change**2 * dm @ dm.T
+    cov = cov_stat + cov_model + cov_cal + cov_fc
 
     params, full_cov, shift = finish(theta, cov, f.cols, physical, warnings, metric=cov_stat + cov_model)
     residual_std = np.sqrt(f.var_j)
@@ -211,9 +285,10 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
               "mass_kg": float(fits[c][0].x[0]), "admissible": c in admissible, "chosen": c == chosen}
              for c in cands]
     parts = {"least_squares": float(np.sqrt(cov_ls[0, 0])), "statistical": float(np.sqrt(cov_stat[0, 0])),
-             "model": float(np.sqrt(cov_model[0, 0])), "calibration": float(np.sqrt(cov_cal[0, 0]))}
+             "model": float(np.sqrt(cov_model[0, 0])), "calibration": float(np.sqrt(cov_cal[0, 0])),
+             "friction_change": float(np.sqrt(cov_fc[0, 0]))}
     return fit, Choice(candidate_name(*chosen), table, parts)
 
 
-__all__ = ["CANDIDATES", "Choice", "NUISANCE", "block_fit", "candidate_name", "fit_difference", "inflate",
+__all__ = ["CANDIDATES", "Choice", "FRICTION_CHANGE", "NUISANCE", "block_fit", "block_grams", "extend_grams", "candidate_name", "fit_difference", "inflate",
            "jackknife_cov"]

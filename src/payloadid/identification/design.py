@@ -73,6 +73,8 @@ class DifferenceDesign:
     qd_u: np.ndarray
     qd_l: np.ndarray
     db_gain: np.ndarray  # (N, nv) the measured torque difference (what a gain scale error multiplies)
+    torque_u: np.ndarray | None = None  # (N, nv) the measured (smoothed) torque of each run: only the direction
+    torque_l: np.ndarray | None = None  # of an error in the stated std (choice.fit_difference), never a column
 
     def load(self, theta: np.ndarray) -> np.ndarray:
         """(N, nv, 2 nv) torque-dependent friction columns for a payload estimate theta (10,):
@@ -89,13 +91,14 @@ class DifferenceDesign:
 
 def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True) -> DifferenceDesign:
     tau_u, tau_l = dyn.rnea(u.q, u.qd, u.qdd), dyn.rnea(lo.q, lo.qd, lo.qdd)
-    db = lo.torque(gains) - u.torque(gains)
+    meas_u, meas_l = u.torque(gains), lo.torque(gains)
+    db = meas_l - meas_u
     b = db - (tau_l - tau_u) if tracking_correction else db
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
     return DifferenceDesign(b, dyn.payload_regressor(lo.q, lo.qd, lo.qdd), fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
-                            tau_u, tau_l, u.qd, lo.qd, db)
+                            tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l)
 
 
 def torque_friction(tau, qd) -> np.ndarray:

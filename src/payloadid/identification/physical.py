@@ -22,9 +22,12 @@ def _from_pseudo(j: np.ndarray) -> np.ndarray:
     return np.array([j[3, 3], *j[:3, 3], i_o[0, 0], i_o[0, 1], i_o[1, 1], i_o[0, 2], i_o[1, 2], i_o[2, 2]])
 
 
+_EF = _E.reshape(10, 16)  # J = (theta @ _EF).reshape(4, 4)
+
+
 def _chol(theta):
     try:
-        return np.linalg.cholesky(np.einsum("k,kij->ij", theta, _E))
+        return np.linalg.cholesky((theta @ _EF).reshape(4, 4))
     except np.linalg.LinAlgError:
         return None
 
@@ -41,25 +44,32 @@ def nearest_physical(p: np.ndarray, information: np.ndarray, margin: float = 1e-
     w, v = np.linalg.eigh(pseudo_inertia(p))
     floor = max(abs(p[0]), 1e-6) * 1e-4
     x = _from_pseudo((v * np.maximum(w, floor)) @ v.T)
-    f = lambda th, mu, c: 0.5 * (th - p) @ pm @ (th - p) - 2 * mu * np.log(np.diag(c)).sum()  # noqa: E731
-    mu = 1.0  # chi-square units: the barrier first allows moves of about one standard deviation
-    for _ in range(3):  # mu = 1, 1e-2, 1e-4: the last moves the answer by ~1e-2 standard deviations
-        for _ in range(20):
-            c = _chol(x)
-            jinv = np.linalg.inv(c @ c.T)
-            a = np.einsum("ij,kjl->kil", jinv, _E)  # J^-1 E_k
-            g = pm @ (x - p) - mu * np.einsum("kii->k", a)
-            h = pm + mu * np.einsum("kij,lji->kl", a, a)
+    c = _chol(x)
+    mu = 0.1  # chi-square units: the barrier first allows moves of about a third of a standard deviation
+    for _ in range(2):  # mu = 0.1, then 1e-4: the last moves the answer by ~1e-2 standard deviations
+        f0 = 0.5 * (x - p) @ pm @ (x - p) - 2 * mu * np.log(np.diag(c)).sum()
+        for _ in range(30):
+            ci = np.linalg.inv(c)
+            jinv = ci.T @ ci
+            # gradient and Hessian of -log det J: -tr(J^-1 E_k) and tr(J^-1 E_k J^-1 E_l)
+            g = pm @ (x - p) - mu * (_EF @ jinv.reshape(-1))
+            h = pm + mu * (_EF @ (jinv[:, None, :, None] * jinv[None, :, None, :]).reshape(16, 16) @ _EF.T)
             step = -np.linalg.solve(h, g)
-            if -g @ step < 1e-9:
+            dec = -g @ step
+            if dec < max(1e-8, 1e-3 * mu):  # Newton decrement: near enough this mu's centre, exact at the last
                 break
-            s, f0 = 1.0, f(x, mu, c)
+            s = 1.0
             while s > 1e-10:
-                cn = _chol(x + s * step)
-                if cn is not None and f(x + s * step, mu, cn) <= f0 + 0.25 * s * (g @ step):
-                    break
+                y = x + s * step
+                cn = _chol(y)
+                if cn is not None:
+                    fy = 0.5 * (y - p) @ pm @ (y - p) - 2 * mu * np.log(np.diag(cn)).sum()
+                    if fy <= f0 - 0.25 * s * dec:
+                        break
                 s *= 0.5
-            x = x + s * step
-        mu *= 0.01
+            else:
+                break
+            x, c, f0 = y, cn, fy
+        mu *= 1e-3
     d = x - p
     return x, float(np.sqrt(max(d @ pm @ d, 0.0)))

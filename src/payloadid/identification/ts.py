@@ -11,7 +11,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
 from payloadid.identification.classical import ClassicalEstimator
 from payloadid.identification.design import difference_design, dynamics_for
-from payloadid.identification.choice import NUISANCE, fit_difference
+from payloadid.identification.choice import FRICTION_CHANGE, NUISANCE, fit_difference
 from payloadid.identification.solve import equilibrated_cond
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare_pair
@@ -21,15 +21,17 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 class TorqueSolution(ClassicalEstimator):
     """nuisance: 'auto' (chosen per fit by cross-validation over time blocks, see
     identification.choice), or one of 'none', 'load', 'offset', 'offset+load'.
-    uncertainty: include the jackknife and model-spread parts in the stated std."""
+    uncertainty: include the jackknife, model-spread and friction-change parts in the stated std.
+    friction_change: run-to-run change of torque-dependent friction the std allows for, as a
+    share of each joint's torque (identification.choice)."""
 
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                  nuisance: str = "auto", tracking_correction: bool = True, signal: SignalConfig | None = None,
                  gains=None, calibration=None, cond_limit: float = 300.0, min_excitation: float = 1e4,
-                 uncertainty: bool = True):
+                 uncertainty: bool = True, friction_change: float = FRICTION_CHANGE):
         self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
-        self.nuisance, self.uncertainty = nuisance, uncertainty
+        self.nuisance, self.uncertainty, self.friction_change = nuisance, uncertainty, friction_change
         self.tracking_correction, self.signal = tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
@@ -49,7 +51,8 @@ class TorqueSolution(ClassicalEstimator):
         fit, self.choice_ = fit_difference(design, weighting=self.weighting, inertia=self.inertia,
                                            physical=self.physical, cond_limit=self.cond_limit,
                                            nuisance=self.nuisance, gain_terms=terms, uncertainty=self.uncertainty,
-                                           load=None if cal is None else cal.load_friction)
+                                           load=None if cal is None else cal.load_friction,
+                                           friction_change=self.friction_change)
         self.gains_ = gains
         # what a plot of the fit shows: the aligned runs, the torque difference and the model's part of it
         self.samples_ = {"t": u.t, "q_unloaded": u.q, "q_loaded": lo.q, "torque_difference": design.b,

@@ -34,14 +34,21 @@ def butter_lowpass(x, rate: float, cutoff: float = 10.0, order: int = 4) -> np.n
     if not 0 < cutoff < rate / 2:
         raise PayloadIDError(f"low-pass cut-off {cutoff:g} Hz must lie between 0 and half the sample rate "
                              f"({rate / 2:g} Hz).")
-    sos = _butter(order, float(cutoff), float(rate))
+    sos, zi = _butter(order, float(cutoff), float(rate))
     padlen = min(3 * (2 * len(sos) + 1) * 3, x.shape[0] - 1)
-    return scipy.signal.sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    # scipy's sosfiltfilt with its steady-state initial conditions computed once per filter
+    ext = np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]]) if padlen else x
+    state = zi.reshape(zi.shape + (1,) * (x.ndim - 1))
+    y, _ = scipy.signal.sosfilt(sos, ext, axis=0, zi=state * ext[:1])
+    y, _ = scipy.signal.sosfilt(sos, y[::-1], axis=0, zi=state * y[-1:])
+    y = y[::-1]
+    return y[padlen:len(y) - padlen]
 
 
 @lru_cache(maxsize=32)
-def _butter(order: int, cutoff: float, rate: float) -> np.ndarray:
-    return scipy.signal.butter(order, cutoff, fs=rate, output="sos")
+def _butter(order: int, cutoff: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    sos = scipy.signal.butter(order, cutoff, fs=rate, output="sos")
+    return sos, scipy.signal.sosfilt_zi(sos)
 
 
 def rloess(x, span: int = 25, iterations: int = 2) -> np.ndarray:

@@ -1,7 +1,8 @@
 """From recordings to what the identifiers regress on: states, accelerations and torques.
 
 Order: uniform clock (and alignment for a pair) -> smoothing -> accelerations by central
-differences of the smoothed velocity, smoothed again -> trimming of start/stop transients
+differences of the smoothed velocity (through the same filter as the current, so that the
+regression compares like with like) -> trimming of start/stop transients
 and filter edges -> decimation to about `decimate_to` x the cut-off, so that residuals of
 the low-passed signals are close to white and least-squares standard errors stay honest.
 """
@@ -128,7 +129,7 @@ def _motion(rec: Recording, cfg: SignalConfig, valid: np.ndarray | None = None) 
     nv = rec.dof
     both = f(np.hstack([rec["q"], rec["qd"], rec[cfg.current]]))  # one filter pass for all three
     q, qd, cur = both[:, :nv], both[:, nv:2 * nv], both[:, 2 * nv:]
-    qdd = f(central_difference(qd, 1.0 / rate))
+    qdd = central_difference(qd, 1.0 / rate)  # of the smoothed velocity: filtered once, like the current
     keep = (rec.t >= rec.t[0] + cfg.trim) & (rec.t <= rec.t[-1] - cfg.trim)
     if valid is not None:
         keep &= valid
