@@ -5,7 +5,6 @@ and RTDE servers (the real ur_rtde client) with injected faults, and bad input.
 The replays come from the MuJoCo twin (payloadid.sim), not from the monitor's code."""
 
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -18,11 +17,13 @@ import pytest
 from tests.test_cli_errors import call
 
 from payloadid.dynamics import Dynamics
+from payloadid.errors import PayloadIDError
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification.design import dynamics_for
 from payloadid.live import (
     Baseline, Faults, Monitor, MonitorConfig, OnlineEstimator, TcpReplayServer, TcpSource, parse_line,
 )
+from payloadid.live.dashboard import check_bind
 from payloadid.recording.sources import Block, RecordingSource
 from payloadid.robots import get_robot
 from payloadid.signal.causal import CausalLowpass, CausalStates
@@ -230,15 +231,11 @@ def test_monitor_survives_tcp_faults_and_counts_what_it_lost(replays):
 
 
 def _free(port: int) -> bool:
-    s = socket.socket()
     try:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(("127.0.0.1", port))
+        check_bind("127.0.0.1", port, allow_remote=False)
         return True
-    except OSError:
+    except PayloadIDError:
         return False
-    finally:
-        s.close()
 
 
 def test_monitor_over_rtde_with_the_real_ur_rtde_client(replays, tmp_path):

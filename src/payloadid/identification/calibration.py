@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError, read_json_file
-from payloadid.identification.choice import inflate
+from payloadid.identification.choice import FRICTION_CHANGE, inflate
+from payloadid.identification.design import torque_friction
 from payloadid.identification.solve import solve_normal, time_blocks
 from payloadid.signal.prepare import SignalConfig
 
@@ -162,7 +163,8 @@ class ScaleFit:
 
 
 def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio_prior: float,
-               thetas=None, n_blocks: int = 10, iterations: int = 40) -> ScaleFit:
+               thetas=None, n_blocks: int = 10, iterations: int = 40,
+               friction_change: float = FRICTION_CHANGE) -> ScaleFit:
     """Gain scales from reference pairs (DifferenceDesign made with the nominal gains, so
     b = k_nom di - tracking correction), by Gauss-Newton on
 
@@ -173,7 +175,9 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
     cannot see is held near the others however the bilinear fit pulls. The measured current stays on the left-hand side and the nuisance
     columns come from the model's torque (thetas: per pair, the body the torque-dependent
     columns are built for), so its noise does not bias the scales (errors in variables).
-    Block cross-validation and the jackknife are linearised at the solution."""
+    Block cross-validation and the jackknife are linearised at the solution. The scales'
+    covariance also carries each reference run's unknown change of torque-dependent friction
+    (friction_change, as in TS: identification.choice), which every later result inherits."""
     nv = designs[0].b.shape[1]
     rest = [c for c in cols if c != 0]
     r = len(rest)
@@ -259,6 +263,13 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         cv[i] = sum(float(np.sum(w * (res - jac @ delta) ** 2)) for res, jac, w in parts)
         jack[i] = x[:nv + 1] + delta[:nv + 1]
     cov_u = inflate(cov[:nv + 1, :nv + 1], (k - 1) * np.cov(jack.T, bias=True))
+    for (res, jac), w, d in zip(data, weights, designs) if friction_change > 0 else ():
+        if d.torque_u is None:
+            continue
+        dirs = np.concatenate([torque_friction(d.torque_l, d.qd_l), torque_friction(d.torque_u, d.qd_u)],
+                              axis=-1).reshape(len(res), -1)
+        dx = (inv @ ((jac * w[:, None]).T @ dirs))[:nv + 1]  # (nv + 1, 2 nv) per unit share
+        cov_u = cov_u + friction_change**2 * dx @ dx.T
     scales = np.exp(-x[:nv + 1])  # s = 1 / g = exp(-u): ds/du = -s
     cov_s = cov_u * np.outer(scales, scales)
     thetas_out = []

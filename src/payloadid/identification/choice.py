@@ -290,5 +290,6 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     return fit, Choice(candidate_name(*chosen), table, parts)
 
 
-__all__ = ["CANDIDATES", "Choice", "FRICTION_CHANGE", "NUISANCE", "block_fit", "block_grams", "extend_grams", "candidate_name", "fit_difference", "inflate",
+__all__ = ["CANDIDATES", "Choice", "FRICTION_CHANGE", "NUISANCE", "block_fit", "block_grams", "extend_grams",
+           "candidate_name", "fit_difference", "inflate",
            "jackknife_cov"]

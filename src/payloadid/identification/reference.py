@@ -7,7 +7,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.calibration import RATIO_PRIOR, Calibration, drive_prior, fit_scales
-from payloadid.identification.choice import CANDIDATES, NUISANCE, candidate_name
+from payloadid.identification.choice import CANDIDATES, FRICTION_CHANGE, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
 from payloadid.identification.solve import FULL, MASS_COM
 from payloadid.identification.ts import TorqueSolution
@@ -22,11 +22,14 @@ def _as_list(x):
 
 def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None, inertia: str = "mass_com",
               per_joint_tol: float = 0.02, tracking_correction: bool = True, sources: dict | None = None,
-              nuisance: str = "auto", ratio_prior: float | None = None, leave_one_out: bool = True) -> Calibration:
+              nuisance: str = "auto", ratio_prior: float | None = None, leave_one_out: bool = True,
+              friction_change: float = FRICTION_CHANGE) -> Calibration:
     """Gain correction from reference pairs carrying known masses (kg): unloaded, loaded and
     mass each one value or lists of equal length (one pair per entry, e.g. several masses or
     days). inertia: the reference bodies' parameters besides the mass: 'mass_com' (a compact
-    reference), 'full', or 'point' (a point mass at the flange origin)."""
+    reference), 'full', or 'point' (a point mass at the flange origin). friction_change: the
+    reference runs' unknown change of torque-dependent friction, carried in the scales'
+    covariance (identification.choice)."""
     us, ls, ms = _as_list(unloaded), _as_list(loaded), [float(m) for m in _as_list(mass)]
     if not (len(us) == len(ls) == len(ms)) or not us:
         raise PayloadIDError(f"calibrate needs one unloaded run, one loaded run and one mass per pair; got "
@@ -57,9 +60,11 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
         thetas = None
         if load:  # the torque-dependent columns are built for the body found without them
             if (offset, False) not in fits:
-                fits[(offset, False)] = fit_scales(designs, ms, cols, offset, False, prior)
+                fits[(offset, False)] = fit_scales(designs, ms, cols, offset, False, prior,
+                                                   friction_change=friction_change)
             thetas = fits[(offset, False)].thetas
-        fits[(offset, load)] = fit_scales(designs, ms, cols, offset, load, prior, thetas)
+        fits[(offset, load)] = fit_scales(designs, ms, cols, offset, load, prior, thetas,
+                                          friction_change=friction_change)
     best = min(cands, key=lambda c: fits[c].cv.sum())
     se = {c: float(np.std(fits[c].cv - fits[best].cv, ddof=1) * np.sqrt(len(fits[c].cv))) for c in cands}
     chosen = next(c for c in cands if fits[c].cv.sum() <= fits[best].cv.sum() + se[c])
@@ -83,18 +88,20 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
         reference_masses=ms, signal=cfg.to_dict())
     if leave_one_out and len(ms) > 1:
         cal.leave_one_out = _leave_one_out(spec, us, ls, ms, cfg, inertia, per_joint_tol, tracking_correction,
-                                           name, prior)
+                                           name, prior, friction_change)
     return cal
 
 
-def _leave_one_out(spec, us, ls, ms, cfg, inertia, tol, tracking, nuisance, prior) -> list[dict]:
+def _leave_one_out(spec, us, ls, ms, cfg, inertia, tol, tracking, nuisance, prior, friction_change) -> list[dict]:
     """Each pair identified by TS with the calibration made from the others."""
     out = []
     for p in range(len(ms)):
         rest = [i for i in range(len(ms)) if i != p]
         cal = calibrate(spec, [us[i] for i in rest], [ls[i] for i in rest], [ms[i] for i in rest], cfg, inertia, tol,
-                        tracking, nuisance=nuisance, ratio_prior=prior, leave_one_out=False)
-        est = TorqueSolution(spec, signal=cfg, calibration=cal, tracking_correction=tracking).fit(ls[p], us[p])
+                        tracking, nuisance=nuisance, ratio_prior=prior, leave_one_out=False,
+                        friction_change=friction_change)
+        est = TorqueSolution(spec, signal=cfg, calibration=cal, tracking_correction=tracking,
+                             friction_change=friction_change).fit(ls[p], us[p])
         out.append({"pair": p, "mass_kg": ms[p], "estimate_kg": est.mass_, "std_kg": est.mass_std_,
                     "error_kg": est.mass_ - ms[p]})
     return out
