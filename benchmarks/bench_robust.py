@@ -34,6 +34,7 @@ SETTINGS = {
     "TS nuisance offset+load": (TorqueSolution, {"nuisance": "offset+load"}, {"nuisance": "offset+load"}),
     "TS least-squares std only": (TorqueSolution, {"uncertainty": False}, {}),
     "TS friction change 0": (TorqueSolution, {"friction_change": 0.0}, {"friction_change": 0.0}),
+    "TS friction change 0.0025": (TorqueSolution, {"friction_change": 0.0025}, {"friction_change": 0.0025}),
     "TS friction change 0.01": (TorqueSolution, {"friction_change": 0.01}, {"friction_change": 0.01}),
     "PD": (ParameterDifference, {}, {}),
     "GP (nominal model)": (GlobalParameters, {}, {}),
