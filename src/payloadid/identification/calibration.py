@@ -26,7 +26,6 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError, read_json_file
 from payloadid.identification.choice import FRICTION_CHANGE, inflate
-from payloadid.identification.design import torque_friction
 from payloadid.identification.solve import solve_normal, time_blocks
 from payloadid.signal.prepare import SignalConfig
 
@@ -263,13 +262,10 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         cv[i] = sum(float(np.sum(w * (res - jac @ delta) ** 2)) for res, jac, w in parts)
         jack[i] = x[:nv + 1] + delta[:nv + 1]
     cov_u = inflate(cov[:nv + 1, :nv + 1], (k - 1) * np.cov(jack.T, bias=True))
-    for (res, jac), w, d in zip(data, weights, designs) if friction_change > 0 else ():
-        if d.torque_u is None:
-            continue
-        dirs = np.concatenate([torque_friction(d.torque_l, d.qd_l), torque_friction(d.torque_u, d.qd_u)],
-                              axis=-1).reshape(len(res), -1)
-        dx = (inv @ ((jac * w[:, None]).T @ dirs))[:nv + 1]  # (nv + 1, 2 nv) per unit share
-        cov_u = cov_u + friction_change**2 * dx @ dx.T
+    if friction_change > 0:
+        for (_, jac), w, d in zip(data, weights, designs):
+            dx = (inv @ ((jac * w[:, None]).T @ d.friction_change_directions()))[:nv + 1]  # (nv + 1, 2 nv)
+            cov_u = cov_u + friction_change**2 * dx @ dx.T
     scales = np.exp(-x[:nv + 1])  # s = 1 / g = exp(-u): ds/du = -s
     cov_s = cov_u * np.outer(scales, scales)
     thetas_out = []

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payloadid.identification.design import torque_friction
 from payloadid.identification.solve import (
     FULL, MASS_COM, N_BLOCKS, Fit, choose_columns, finish, gram_cond, inertia_resolved, solve_normal, time_blocks,
 )
@@ -69,16 +68,12 @@ class BlockFit:
         return self.inv @ (self.a.T @ wd)[self.idx]
 
 
-def block_slices(blk) -> list[slice]:
-    k = int(blk.max()) + 1
-    edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
-    return [slice(edges[i], edges[i + 1]) for i in range(k)]
-
-
 def block_grams(a, b, w, blk):
     """Per time block: (A_k^T W_k A_k, A_k^T W_k b_k) and the blocks' row slices."""
-    sl = block_slices(blk)
+    k = int(blk.max()) + 1
     aw = a * w[:, None]
+    edges = np.searchsorted(blk, np.arange(k + 1))  # blocks are contiguous runs of rows
+    sl = [slice(edges[i], edges[i + 1]) for i in range(k)]
     return np.stack([aw[s].T @ a[s] for s in sl]), np.stack([aw[s].T @ b[s] for s in sl]), sl
 
 
@@ -270,10 +265,8 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         dx = f.moved((design.db_gain * fj).reshape(-1))[:m]
         cov_cal += var * np.outer(dx, dx)
     cov_fc = np.zeros((m, m))
-    if uncertainty and friction_change > 0 and design.torque_u is not None:
-        dirs = np.concatenate([torque_friction(design.torque_l, design.qd_l),
-                               torque_friction(design.torque_u, design.qd_u)], axis=-1).reshape(n * nv, -1)
-        dm = f.moved(dirs)[:m]  # (m, 2 nv): how the payload moves per unit share, each joint and run
+    if uncertainty and friction_change > 0:
+        dm = f.moved(design.friction_change_directions())[:m]  # (m, 2 nv): per unit share, each joint and run
         cov_fc = friction_change**2 * dm @ dm.T
     cov = cov_stat + cov_model + cov_cal + cov_fc
 

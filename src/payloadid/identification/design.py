@@ -73,8 +73,8 @@ class DifferenceDesign:
     qd_u: np.ndarray
     qd_l: np.ndarray
     db_gain: np.ndarray  # (N, nv) the measured torque difference (what a gain scale error multiplies)
-    torque_u: np.ndarray | None = None  # (N, nv) the measured (smoothed) torque of each run: only the direction
-    torque_l: np.ndarray | None = None  # of an error in the stated std (choice.fit_difference), never a column
+    torque_u: np.ndarray  # (N, nv) the measured (smoothed) torque of each run: only the direction
+    torque_l: np.ndarray  # of an error in the stated std (friction_change_directions), never a column
 
     def load(self, theta: np.ndarray) -> np.ndarray:
         """(N, nv, 2 nv) torque-dependent friction columns for a payload estimate theta (10,):
@@ -83,6 +83,14 @@ class DifferenceDesign:
         th = np.where(np.isnan(theta), 0.0, theta)
         return np.concatenate([torque_friction(self.tau_l + self.y_pay @ th, self.qd_l),
                                -torque_friction(self.tau_u, self.qd_u)], axis=-1)
+
+    def friction_change_directions(self) -> np.ndarray:
+        """(N nv, 2 nv): how a change of each run's torque-dependent friction share moves the
+        torque difference, per joint and run: |tau| sign(qd) of that run's measured torque,
+        friction included (what a drive's losses follow). For the stated std only."""
+        n, nv = self.b.shape
+        return np.concatenate([torque_friction(self.torque_l, self.qd_l), torque_friction(self.torque_u, self.qd_u)],
+                              axis=-1).reshape(n * nv, -1)
 
     def nuisance(self, offset: bool, load: bool, theta=None) -> np.ndarray:
         blocks = [self.friction] + ([self.offset] if offset else []) + ([self.load(theta)] if load else [])

@@ -44,10 +44,11 @@ def nearest_physical(p: np.ndarray, information: np.ndarray, margin: float = 1e-
     w, v = np.linalg.eigh(pseudo_inertia(p))
     floor = max(abs(p[0]), 1e-6) * 1e-4
     x = _from_pseudo((v * np.maximum(w, floor)) @ v.T)
+    barrier = lambda th, c, mu: 0.5 * (th - p) @ pm @ (th - p) - 2 * mu * np.log(np.diag(c)).sum()  # noqa: E731
     c = _chol(x)
     mu = 0.1  # chi-square units: the barrier first allows moves of about a third of a standard deviation
     for _ in range(2):  # mu = 0.1, then 1e-4: the last moves the answer by ~1e-2 standard deviations
-        f0 = 0.5 * (x - p) @ pm @ (x - p) - 2 * mu * np.log(np.diag(c)).sum()
+        f0 = barrier(x, c, mu)
         for _ in range(30):
             ci = np.linalg.inv(c)
             jinv = ci.T @ ci
@@ -63,7 +64,7 @@ def nearest_physical(p: np.ndarray, information: np.ndarray, margin: float = 1e-
                 y = x + s * step
                 cn = _chol(y)
                 if cn is not None:
-                    fy = 0.5 * (y - p) @ pm @ (y - p) - 2 * mu * np.log(np.diag(cn)).sum()
+                    fy = barrier(y, cn, mu)
                     if fy <= f0 - 0.25 * s * dec:
                         break
                 s *= 0.5
