@@ -12,8 +12,15 @@ different ticks, as unsynchronised robots' do), paced at 125 Hz each: the run re
 share of wall time used, how far behind the schedule the loop fell (a lag the monitor's
 reader queue absorbs without a drop while it stays bounded) and the streams one core
 would sustain at the single stream's cost (ratio of the period to the cost).
-Last, the dashboard's cost: its state's per-sample cost and one page update with ten
+Then the dashboard's cost: its state's per-sample cost and one page update with ten
 minutes of estimates.
+
+With --network, the monitor's estimator for a trained network (`monitor --model`): each
+network of NETWORKS at its default size (payloadid.neural.TrainConfig) is trained for a
+few epochs on twin runs of the replay's trajectory (0-3 kg; q, qd and current, what a stream
+carries; what it learned does not
+matter for the time), and the replay is pushed through it one sample at a time: the
+per-estimate latency, and the mass over the windows wholly inside the loaded segment.
 """
 
 from __future__ import annotations
@@ -28,10 +35,15 @@ from payloadid.dynamics import Dynamics
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.live import Baseline, OnlineEstimator
 from payloadid.live.dashboard import DashboardState
+from payloadid.live.network import NetworkEstimator
+from payloadid.neural import ESTIMATORS, TrainConfig
 from payloadid.recording.sources import Block
 from payloadid.robots import get_robot
 from payloadid.sim import Twin, TwinConfig, payload_link
 from payloadid.sim.scenarios import payload_changes
+
+
+NETWORKS = ("physics_fno", "fno_ffnn")
 
 
 def replay(seconds: float):
@@ -42,7 +54,38 @@ def replay(seconds: float):
     part = payload_link(2.0, (0.0, 0.02, 0.06))
     runs = [twin.run(traj, None, run=1), twin.run(traj, part, run=1), twin.run(traj, None, run=1)]
     rec = payload_changes(runs, [0.0, seconds / 3, 2 * seconds / 3], [None, part, None])
-    return spec, Baseline.fit(spec, unloaded), rec
+    return spec, Baseline.fit(spec, unloaded), rec, (twin, traj)
+
+
+def network_latency(spec, rec, twin, traj, seconds: float, epochs: int = 3) -> dict:
+    masses = [0.0, 1.0, 2.0, 3.0]
+    train = [twin.run(traj, None if m == 0 else payload_link(m, (0.0, 0.02, 0.06)), run=2 + k)
+             for k, m in enumerate(masses)]
+    hop = TrainConfig().predict_hop
+    out = {}
+    for name in NETWORKS:
+        t0 = time.perf_counter()
+        model = ESTIMATORS[name](robot=spec.name, epochs=epochs, signals="3").fit(train, masses)  # what a stream carries
+        fit_s = time.perf_counter() - t0
+        est = NetworkEstimator(spec, model, 0.5, rec.rate)
+        lat, inside = [], []
+        for b in blocks(rec):
+            t0 = time.perf_counter()
+            got = est.push(b)
+            if got:
+                lat.append(time.perf_counter() - t0)
+                t = got[-1].t
+                if seconds / 3 + est.window_s < t < 2 * seconds / 3:
+                    inside.append(got[-1].mass_kg)
+        lat = np.array(lat) * 1e3
+        out[name] = {"window_s": est.window_s, "estimates": len(lat), "latency_ms_p50": float(np.percentile(lat, 50)),
+                     "latency_ms_p99": float(np.percentile(lat, 99)), "train_s": fit_s,
+                     "mass_inside_median_kg": float(np.median(inside)) if inside else None}
+        print(f"network {name} (default size, {epochs} epochs, trained in {fit_s:.0f} s; window {est.window_s:.2f} s, "
+              f"predict hop {hop}): {len(lat)} estimates, latency p50 {out[name]['latency_ms_p50']:.1f} ms, "
+              f"p99 {out[name]['latency_ms_p99']:.1f} ms; median mass while the 2 kg part is held: "
+              f"{out[name]['mass_inside_median_kg'] if inside else float('nan'):.3f} kg")
+    return out
 
 
 def blocks(rec):
@@ -55,8 +98,9 @@ def main():
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--streams", type=int, default=100)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--network", action="store_true", help="also time the monitor with each trained network")
     a = ap.parse_args()
-    spec, base, rec = replay(a.seconds)
+    spec, base, rec, (twin, traj) = replay(a.seconds)
     bl = blocks(rec)
     est = OnlineEstimator(spec, base)
     t_est, t_plain = [], []
@@ -124,6 +168,8 @@ def main():
            "latency_ms_p50": float(np.percentile(lat, 50)), "latency_ms_p99": float(np.percentile(lat, 99)),
            "streams_at_cost": period / (cost_us * 1e-6), "paced_streams": n, "paced_busy": busy / wall,
            "paced_late_ticks": late, "paced_ticks": n_steps, "paced_max_lag_s": max_lag, "paced_final_lag_s": lag}
+    if a.network:
+        doc["networks"] = network_latency(spec, rec, twin, traj, a.seconds)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(doc, f, indent=1)

@@ -142,3 +142,19 @@ def test_dashboard_bad_input(pick, tmp_path):
             assert code == 2 and msg in err and "Traceback" not in err, (args, err)
     finally:
         busy.close()
+
+
+def test_monitor_and_dashboard_take_the_same_live_options():
+    """Both commands list the shared options (cli._LIVE) with the same defaults and help,
+    --model among them."""
+    import typer.main
+
+    from payloadid.cli import _LIVE, app
+
+    cmds = typer.main.get_command(app).commands
+    mon = {p.name: p for p in cmds["monitor"].params}
+    dash = {p.name: p for p in cmds["dashboard"].params}
+    assert "model" in _LIVE
+    for name in _LIVE:
+        assert name in mon and name in dash, name
+        assert (mon[name].default, mon[name].help) == (dash[name].default, dash[name].help), name

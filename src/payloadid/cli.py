@@ -1047,11 +1047,15 @@ def _check_source_robot(source: str, spec) -> None:
 
 _LIVE = {  # the options monitor and dashboard share (defaults from MonitorConfig)
     "unloaded": lambda: typer.Option(None, help="a run of this robot without payload (any exciting motion, at the "
-                                                "stream's rate): the arm's own model is fitted on it"),
+                                                "stream's rate): the arm's own model is fitted on it; with --model "
+                                                "(physics_fno), the unloaded run of the model's trajectory"),
     "baseline": lambda: typer.Option(None, help="a baseline written by --save-baseline (instead of --unloaded)"),
     "save_baseline": lambda: typer.Option(None, help="write the baseline fitted on --unloaded here"),
     "method": lambda: typer.Option("window", help="window: weighted least squares on the sliding window (the only "
-                                                  "one so far)"),
+                                                  "classical one so far)"),
+    "model": lambda: typer.Option(None, help="a trained network (payloadid train) instead of --method: it estimates "
+                                             "on the newest samples while the robot runs the trajectory it was "
+                                             "trained on"),
     "calibration": lambda: typer.Option(None, help="calibration file from payloadid calibrate"),
     "configured": lambda: typer.Option(None, help="the payload the controller is set to, kg (default: what the "
                                                   "source reports, if it does)"),
@@ -1067,15 +1071,29 @@ SOURCE_HELP = "rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real 
 
 
 def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop, k, hold,
-                min_change, retries):
-    """Checks, the baseline, the source and the monitor's settings for monitor and dashboard."""
+                min_change, retries, model=None):
+    """Checks, the estimator's inputs, the source and the monitor's settings for monitor and
+    dashboard: (source, baseline or None, config, model or None, the model's unloaded run or None)."""
     from payloadid.identification import Calibration
     from payloadid.live.estimator import Baseline
     from payloadid.live.sources import open_source
 
     if method != "window":
         raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window.")
-    if (unloaded is None) == (baseline is None):
+    net = net_unloaded = None
+    if model is not None:
+        from payloadid.live.network import check_model
+        from payloadid.neural.estimator import NeuralEstimator
+
+        for opt, v in (("--baseline", baseline), ("--save-baseline", save_baseline), ("--calibration", calibration)):
+            if v is not None:
+                raise PayloadIDError(f"{opt} belongs to the window's least squares; a --model carries what it needs.")
+        net = NeuralEstimator.load(model)
+        check_model(net, spec, str(model))
+        if unloaded is not None and not net.needs_unloaded:
+            raise PayloadIDError(f"{model} ({net.model_name}) reads the stream alone; it takes no --unloaded.")
+        net_unloaded = _read_run(spec, unloaded, None, None) if unloaded is not None else None
+    elif (unloaded is None) == (baseline is None):
         raise PayloadIDError("give one of --unloaded (a run without payload) or --baseline (a saved baseline).")
     _check_source_robot(source, spec)
     cfg = MonitorConfig(window_s=in_range("--window", window, 0, unit="s", lo_open=True),
@@ -1083,6 +1101,8 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
                         min_change_kg=min_change, retries=retries)
     writable(save_baseline)
     src = open_source(source, spec.dof)
+    if net is not None:
+        return src, None, cfg, net, net_unloaded
     cal = Calibration.read(calibration) if calibration is not None else None
     if baseline is not None:
         base = Baseline.read(baseline)
@@ -1092,7 +1112,7 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
         base = Baseline.fit(spec, _read_run(spec, unloaded, None, None), calibration=cal)
         if save_baseline is not None:
             base.write(save_baseline)
-    return src, base, cfg
+    return src, base, cfg, None, None
 
 
 @app.command()
@@ -1103,6 +1123,7 @@ def monitor(
     baseline: Optional[Path] = _LIVE["baseline"](),
     save_baseline: Optional[Path] = _LIVE["save_baseline"](),
     method: str = _LIVE["method"](),
+    model: Optional[Path] = _LIVE["model"](),
     calibration: Optional[Path] = _LIVE["calibration"](),
     configured: Optional[float] = _LIVE["configured"](),
     window: float = _LIVE["window"](),
@@ -1121,8 +1142,8 @@ def monitor(
 
     spec = _robot(robot, drive)
     writable(out)
-    src, base, cfg = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop,
-                                 k, hold, min_change, retries)
+    src, base, cfg, net, net_unloaded = _live_setup(source, spec, unloaded, baseline, save_baseline, method,
+                                                    calibration, window, hop, k, hold, min_change, retries, model)
     sink = out.open("a") if out is not None else None
 
     def emit(rec: dict) -> None:
@@ -1130,12 +1151,13 @@ def monitor(
         if sink is not None:
             sink.write(line + "\n")
             sink.flush()
-        if "notice" in rec:
+        if "notice" in rec or "warning" in rec:
             print(line, file=sys.stderr, flush=True)
         elif not quiet or rec.get("event"):
             print(line, flush=True)
 
-    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)), emit)
+    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)), emit,
+                  model=net, unloaded=net_unloaded)
     try:
         stats = mon.run()
     finally:
@@ -1159,6 +1181,7 @@ def dashboard(
     baseline: Optional[Path] = _LIVE["baseline"](),
     save_baseline: Optional[Path] = _LIVE["save_baseline"](),
     method: str = _LIVE["method"](),
+    model: Optional[Path] = _LIVE["model"](),
     calibration: Optional[Path] = _LIVE["calibration"](),
     configured: Optional[float] = _LIVE["configured"](),
     window: float = _LIVE["window"](),
@@ -1187,13 +1210,14 @@ def dashboard(
               file=sys.stderr)
     spec = _robot(robot, drive)
     source = source or f"replay:{recording}"
-    src, base, cfg = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop,
-                                 k, hold, min_change, retries)
-    state = DashboardState({"robot": spec.name, "source": source, "method": f"{method} ({cfg.window_s:g} s, hop "
-                                                                             f"{cfg.hop_s:g} s)"},
-                           window_s=cfg.window_s, hop_s=cfg.hop_s)
+    src, base, cfg, net, net_unloaded = _live_setup(source, spec, unloaded, baseline, save_baseline, method,
+                                                    calibration, window, hop, k, hold, min_change, retries, model)
+    how = f"{method} ({cfg.window_s:g} s, hop {cfg.hop_s:g} s)" if net is None else \
+        f"{net.model_name} network {model.name} (hop {cfg.hop_s:g} s)"
+    state = DashboardState({"robot": spec.name, "source": source, "method": how}, window_s=cfg.window_s,
+                           hop_s=cfg.hop_s)
     mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)),
-                  state.on_record, state.on_block)
+                  state.on_record, state.on_block, model=net, unloaded=net_unloaded)
     state.stats = mon.stats
 
     def watch():

@@ -111,11 +111,11 @@ class Estimate:
     mass_kg: float
     mass_std_kg: float  # everything: noise, the baseline's and the gains' errors
     mass_noise_std_kg: float  # the window's noise alone: what differs between two windows of one payload
-    com_m: list[float]
-    com_std_m: list[float]
-    excitation: float  # 1 / condition number of the equilibrated information, 0..1
+    com_m: list[float] | None  # None: the estimator tells no centre of mass (a network)
+    com_std_m: list[float] | None
+    excitation: float | None  # 1 / condition number of the equilibrated information, 0..1
     rows: int  # samples in the window
-    chi2: float  # residual chi-square per degree of freedom
+    chi2: float | None  # residual chi-square per degree of freedom
 
     def to_dict(self) -> dict:
         return asdict(self)

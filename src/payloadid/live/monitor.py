@@ -6,6 +6,11 @@ Counts: samples received, dropped (queue full), missing (gaps in the source's cl
 samples the source never delivered), late (a timestamp not after the last), malformed
 (lines or packets the source skipped), reconnects. Latency is from a sample's arrival to
 the estimate it completed.
+
+The estimator is the window's least squares on a baseline (live.estimator), or a trained
+network when the monitor is given a model (live.network). A network that refuses the
+recent samples (not on its trajectory) gives a {"warning": why} record when the reason
+first appears and {"warning": null} when estimates resume.
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ from payloadid.identification.design import as_spec
 from payloadid.live.detect import ChangeDetector, DetectorConfig
 from payloadid.live.config import MonitorConfig
 from payloadid.live.estimator import Baseline, OnlineEstimator
+from payloadid.live.network import NetworkEstimator
+from payloadid.neural.estimator import NeuralEstimator
+from payloadid.recording.record import Recording
 from payloadid.recording.sources import Block, SourceError, SourceLost
 
 
@@ -51,11 +59,17 @@ _END = object()
 
 class Monitor:
     """run() until the source ends, retries are spent, or stop() is called; on_record gets
-    each record (estimates, events, notices) as a dict, on_block each block of samples used."""
+    each record (estimates, events, notices) as a dict, on_block each block of samples used.
+    Give a baseline (the window's least squares) or a model (a trained network; unloaded:
+    the unloaded run of its trajectory, for a model that takes the torque difference)."""
 
-    def __init__(self, source, robot, baseline: Baseline, cfg: MonitorConfig | None = None,
+    def __init__(self, source, robot, baseline: Baseline | None, cfg: MonitorConfig | None = None,
                  configured: tuple[float, tuple] | None = None, on_record: Callable[[dict], None] | None = None,
-                 on_block: Callable[[Block], None] | None = None):
+                 on_block: Callable[[Block], None] | None = None, model: NeuralEstimator | None = None,
+                 unloaded: Recording | None = None):
+        if (baseline is None) == (model is None):
+            raise ValueError("Monitor needs a baseline or a model, not both.")
+        self.model, self.model_unloaded = model, unloaded
         self.source, self.baseline, self.cfg = source, baseline, cfg or MonitorConfig()
         self.robot = robot
         self.configured_override = configured
@@ -65,7 +79,8 @@ class Monitor:
         self._q: queue.Queue = queue.Queue(maxsize=self.cfg.queue_samples)
         self._stop = threading.Event()
         self._error: Exception | None = None
-        self.estimator: OnlineEstimator | None = None
+        self.estimator: OnlineEstimator | NetworkEstimator | None = None
+        self._skipped: str | None = None
         self.detector: ChangeDetector | None = None
 
     def stop(self) -> None:
@@ -126,8 +141,12 @@ class Monitor:
         configured = self.configured_override or blocks[-1].payload
         rated = as_spec(self.robot).rated_payload
         min_change = self.cfg.min_change_kg if self.cfg.min_change_kg is not None else 0.02 * rated
-        self.estimator = OnlineEstimator(self.robot, self.baseline, self.cfg.window_s, self.cfg.hop_s, configured,
-                                         rate=rate, friction_drift=self.cfg.friction_drift)
+        if self.model is not None:
+            self.estimator = NetworkEstimator(self.robot, self.model, self.cfg.hop_s, rate, self.model_unloaded,
+                                              self.cfg.window_s)
+        else:
+            self.estimator = OnlineEstimator(self.robot, self.baseline, self.cfg.window_s, self.cfg.hop_s, configured,
+                                             rate=rate, friction_drift=self.cfg.friction_drift)
         self.detector = ChangeDetector(DetectorConfig(self.cfg.k, self.cfg.hold_s, min_change),
                                        None if configured is None else configured[0])
         self._rate = rate
@@ -185,7 +204,12 @@ class Monitor:
         if b.payload is not None and self.configured_override is None and b.payload != self._configured:
             self._configured = b.payload
             est.set_configured(b.payload)
-        for e in est.push(b):
+        estimates = est.push(b)
+        why = getattr(est, "skipped", None)
+        if why != self._skipped:
+            self._skipped = why
+            self.on_record({"t": float(b.t[-1]), "warning": why})
+        for e in estimates:
             lat = (time.monotonic() - b.received) * 1e3
             s.latency_ms.append(lat)
             s.estimates += 1

@@ -171,6 +171,13 @@ class NeuralEstimator(PayloadEstimator):
         ref = make_reference(recordings[0], win)
         return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses
 
+    needs_unloaded = False  # physics_fno: True
+
+    @property
+    def input_signals(self) -> tuple[str, ...]:
+        """The signals predict reads from a recording."""
+        return self.signals_
+
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
         return windows(self.reference_, rec, self.signals_, self.window_.length, self.reference_.predict_offsets)
 

@@ -156,7 +156,14 @@ class PhysicsFNOEstimator(NeuralEstimator):
         ref = Reference(u.t - u.t[0], u.signals["q"], float(u.rate), np.zeros(0, int), np.zeros(0, int))
         return SIGNALS, ref, xs, masses[keep]
 
-    def _unloaded_recording(self) -> Recording:
+    needs_unloaded = True  # predict takes the torque difference against an unloaded run
+
+    @property
+    def input_signals(self) -> tuple[str, ...]:
+        return ("q", "qd", PAIR_SIGNAL.current)
+
+    def unloaded_recording(self) -> Recording:
+        """The training set's unloaded run (what predict compares with by default)."""
         d = self.unloaded_
         return Recording(np.asarray(d["t"]), {s: np.asarray(d[s]) for s in SIGNALS},
                          {"source": "the training set's unloaded run", "robot": self.robot_})
@@ -164,7 +171,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
         if not hasattr(self, "_dyn"):
             self._dyn = Dynamics(self._spec(self.robot_))
-        u = unloaded if unloaded is not None else self._unloaded_recording()
+        u = unloaded if unloaded is not None else self.unloaded_recording()
         x = physics_channels(self._dyn, self.gains_, u, rec)
         return pair_windows(x, self.window_.length, self.window_.predict_hop, rec.meta.get("source", "the run"))
 
