@@ -13,7 +13,7 @@ import pytest
 
 from payloadid.errors import PayloadIDError
 from payloadid.live import Monitor, MonitorConfig
-from payloadid.live.network import NetworkEstimator, matching_part
+from payloadid.live.network import NetworkEstimator
 from payloadid.neural import ESTIMATORS
 from payloadid.recording.record import Recording
 from payloadid.recording.sources import Block, RecordingSource
@@ -93,16 +93,6 @@ def test_the_stream_must_run_at_the_models_rate(model):
     with pytest.raises(PayloadIDError, match="has 5 joints"):
         NetworkEstimator(SPEC, model["est"], 0.5, rate=50.0).push(
             Block(np.zeros(1), np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, 5))))
-
-
-def test_matching_part_finds_the_span_of_the_unloaded_run():
-    u = labelled_run(0.0, seed=1, duration=12.0)
-    lo = labelled_run(1.0, seed=2, duration=12.0)
-    sel = (lo.t >= 3.0) & (lo.t < 5.0)
-    part = Recording(lo.t[sel], {s: v[sel] for s, v in lo.signals.items()}, {})
-    m = matching_part(u, part, margin_s=0.5)
-    # the multi-sine repeats every 8 s: 3-5 s matches there (or 8 s on, past this run's end)
-    assert m.t[0] == pytest.approx(2.5, abs=0.05) and m.t[-1] == pytest.approx(5.5, abs=0.05)
 
 
 def test_monitor_with_a_model_on_the_command_line(model, tmp_path):

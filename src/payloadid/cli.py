@@ -1051,8 +1051,11 @@ _LIVE = {  # the options monitor and dashboard share (defaults from MonitorConfi
                                                 "(physics_fno), the unloaded run of the model's trajectory"),
     "baseline": lambda: typer.Option(None, help="a baseline written by --save-baseline (instead of --unloaded)"),
     "save_baseline": lambda: typer.Option(None, help="write the baseline fitted on --unloaded here"),
-    "method": lambda: typer.Option("window", help="window: weighted least squares on the sliding window (the only "
-                                                  "classical one so far)"),
+    "method": lambda: typer.Option("window", help="window: weighted least squares on the sliding window against the "
+                                                  "arm's model fitted on --unloaded (any motion); ts: TS on the "
+                                                  "window against the matching part of --unloaded, a run of the "
+                                                  "same cycle (the robot repeats one trajectory; window 4 s at "
+                                                  "least)"),
     "model": lambda: typer.Option(None, help="a trained network (payloadid train) instead of --method: it estimates "
                                              "on the newest samples while the robot runs the trajectory it was "
                                              "trained on"),
@@ -1073,13 +1076,13 @@ SOURCE_HELP = "rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real 
 def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop, k, hold,
                 min_change, retries, model=None):
     """Checks, the estimator's inputs, the source and the monitor's settings for monitor and
-    dashboard: (source, baseline or None, config, model or None, the model's unloaded run or None)."""
+    dashboard: (source, baseline or None, config, the Monitor's other estimator arguments)."""
     from payloadid.identification import Calibration
     from payloadid.live.estimator import Baseline
     from payloadid.live.sources import open_source
 
-    if method != "window":
-        raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window.")
+    if method not in ("window", "ts"):
+        raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window or ts.")
     net = net_unloaded = None
     if model is not None:
         from payloadid.live.network import check_model
@@ -1093,6 +1096,12 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
         if unloaded is not None and not net.needs_unloaded:
             raise PayloadIDError(f"{model} ({net.model_name}) reads the stream alone; it takes no --unloaded.")
         net_unloaded = _read_run(spec, unloaded, None, None) if unloaded is not None else None
+    elif method == "ts":
+        for opt, v in (("--baseline", baseline), ("--save-baseline", save_baseline)):
+            if v is not None:
+                raise PayloadIDError(f"{opt} belongs to --method window; ts compares with --unloaded itself.")
+        if unloaded is None:
+            raise PayloadIDError("--method ts needs --unloaded: a run of the robot's cycle without payload.")
     elif (unloaded is None) == (baseline is None):
         raise PayloadIDError("give one of --unloaded (a run without payload) or --baseline (a saved baseline).")
     _check_source_robot(source, spec)
@@ -1102,8 +1111,12 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
     writable(save_baseline)
     src = open_source(source, spec.dof)
     if net is not None:
-        return src, None, cfg, net, net_unloaded
+        return src, None, cfg, {"model": net, "unloaded": net_unloaded}
     cal = Calibration.read(calibration) if calibration is not None else None
+    if method == "ts":
+        if cal is not None:
+            cal.check_robot(spec.name)
+        return src, None, cfg, {"method": "ts", "calibration": cal, "unloaded": _read_run(spec, unloaded, None, None)}
     if baseline is not None:
         base = Baseline.read(baseline)
         if base.robot != spec.name:
@@ -1112,7 +1125,7 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
         base = Baseline.fit(spec, _read_run(spec, unloaded, None, None), calibration=cal)
         if save_baseline is not None:
             base.write(save_baseline)
-    return src, base, cfg, None, None
+    return src, base, cfg, {}
 
 
 @app.command()
@@ -1142,8 +1155,8 @@ def monitor(
 
     spec = _robot(robot, drive)
     writable(out)
-    src, base, cfg, net, net_unloaded = _live_setup(source, spec, unloaded, baseline, save_baseline, method,
-                                                    calibration, window, hop, k, hold, min_change, retries, model)
+    src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
+                                      hop, k, hold, min_change, retries, model)
     sink = out.open("a") if out is not None else None
 
     def emit(rec: dict) -> None:
@@ -1156,8 +1169,7 @@ def monitor(
         elif not quiet or rec.get("event"):
             print(line, flush=True)
 
-    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)), emit,
-                  model=net, unloaded=net_unloaded)
+    mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)), emit, **how)
     try:
         stats = mon.run()
     finally:
@@ -1210,14 +1222,14 @@ def dashboard(
               file=sys.stderr)
     spec = _robot(robot, drive)
     source = source or f"replay:{recording}"
-    src, base, cfg, net, net_unloaded = _live_setup(source, spec, unloaded, baseline, save_baseline, method,
-                                                    calibration, window, hop, k, hold, min_change, retries, model)
-    how = f"{method} ({cfg.window_s:g} s, hop {cfg.hop_s:g} s)" if net is None else \
-        f"{net.model_name} network {model.name} (hop {cfg.hop_s:g} s)"
-    state = DashboardState({"robot": spec.name, "source": source, "method": how}, window_s=cfg.window_s,
+    src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
+                                      hop, k, hold, min_change, retries, model)
+    what = f"{how['model'].model_name} network {model.name} (hop {cfg.hop_s:g} s)" if "model" in how else \
+        f"{method} ({cfg.window_s:g} s, hop {cfg.hop_s:g} s)"
+    state = DashboardState({"robot": spec.name, "source": source, "method": what}, window_s=cfg.window_s,
                            hop_s=cfg.hop_s)
     mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)),
-                  state.on_record, state.on_block, model=net, unloaded=net_unloaded)
+                  state.on_record, state.on_block, **how)
     state.stats = mon.stats
 
     def watch():

@@ -117,8 +117,16 @@ class ClassicalEstimator(PayloadEstimator):
             terms = []
         return spec, warnings, gains, cal, terms
 
-    def _store(self, fit: Fit, robot: str, warnings: list[str]) -> None:
+    def _store(self, fit: Fit, robot: str, warnings: list[str], allow_empty: bool = False) -> None:
         p = fit.params
+        if not p[0] > 0 and allow_empty:  # nothing carried: the mass is all there is to say
+            self.fit_, self.robot_, self.params_, self.cov_, self.identified_ = fit, robot, p, fit.cov, fit.identified
+            self.mass_, self.mass_std_ = float(p[0]), float(np.sqrt(fit.cov[0, 0]))
+            self.com_ = self.com_std_ = self.inertia_ = self.inertia_std_ = None
+            self.physical_ = False
+            self.warnings_ = list(fit.warnings) + list(warnings) + [
+                f"the identified mass {p[0]:.3g} kg is not positive: no payload to speak of, and no centre of mass."]
+            return
         if not p[0] > 0:
             std = float(np.sqrt(fit.cov[0, 0]))
             raise PayloadIDError(

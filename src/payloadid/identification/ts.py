@@ -23,15 +23,18 @@ class TorqueSolution(ClassicalEstimator):
     identification.choice), or one of 'none', 'load', 'offset', 'offset+load'.
     uncertainty: include the jackknife, model-spread and friction-change parts in the stated std.
     friction_change: run-to-run change of torque-dependent friction the std allows for, as a
-    share of each joint's torque (identification.choice)."""
+    share of each joint's torque (identification.choice).
+    allow_empty: the loaded run may carry nothing (the monitor's windows): a mass that is not
+    positive is reported, with no centre of mass, instead of refused (use physical=False)."""
 
 
     def __init__(self, robot="ur5", weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                  nuisance: str = "auto", tracking_correction: bool = True, signal: SignalConfig | None = None,
                  gains=None, calibration=None, cond_limit: float = 300.0, min_excitation: float = 1e4,
-                 uncertainty: bool = True, friction_change: float = FRICTION_CHANGE):
+                 uncertainty: bool = True, friction_change: float = FRICTION_CHANGE, allow_empty: bool = False):
         self.robot, self.weighting, self.inertia, self.physical = robot, weighting, inertia, physical
         self.nuisance, self.uncertainty, self.friction_change = nuisance, uncertainty, friction_change
+        self.allow_empty = allow_empty
         self.tracking_correction, self.signal = tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
@@ -59,7 +62,7 @@ class TorqueSolution(ClassicalEstimator):
                          "model": design.b - fit.residual}
         self.goodness_ = goodness(fit.residual_std, design.b, gains, u, lo)
         warnings += goodness_warnings(self.goodness_)
-        self._store(fit, spec.name, warnings)
+        self._store(fit, spec.name, warnings, self.allow_empty)
         self.fit_time_s_ = time.perf_counter() - t0
         return self
 

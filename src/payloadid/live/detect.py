@@ -10,7 +10,10 @@ by more than their noise where the gains are not calibrated. The configured payl
 sustained for hold_s becomes an event once the estimate has settled (it agrees with the one
 before: a window that straddles the change still moves from hop to hop), so the event's
 mass comes from windows that hold only samples after the change. Noise does not alarm: it
-would have to stay k std away for the whole hold.
+would have to stay k std away for the whole hold. An estimate whose noise std is more than
+UNINFORMATIVE times the level's does not move the level (a window that straddles a change
+fits badly and says so with a wide std: it lies within the band only because the band is
+wide, and following it would walk the level across the change without an event).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from payloadid.live.estimator import Estimate
 
 
 HOLD_SLACK_S = 0.1  # estimates fall on the rows' times (every few samples), not on exact hops
+UNINFORMATIVE = 3.0  # an estimate whose noise std is this many times the level's does not move the level
 
 
 @dataclass
@@ -73,9 +77,12 @@ class ChangeDetector:
                 self.level, self._since, self._full = (m, s), None, e.mass_std_kg
                 self._hist.clear()
         else:
-            self._hist.append(m)
             self._since = None
-            self.level, self._full = (m, s), e.mass_std_kg  # follows the estimate while it stays within the band
+            if s <= UNINFORMATIVE * self.level[1]:
+                self._hist.append(m)
+                self.level, self._full = (m, s), e.mass_std_kg  # follows the estimate while it stays within the band
+            # else: an estimate far less certain than the level (a window that straddles a change
+            # and fits badly) is within the band because it is wide: it does not move the level
         self._prev = (m, s)
         if self.configured_kg is not None and self._since is None:
             bad = self._differs(self.level[0], self._full, self.configured_kg, 0.0)

@@ -7,10 +7,12 @@ samples the source never delivered), late (a timestamp not after the last), malf
 (lines or packets the source skipped), reconnects. Latency is from a sample's arrival to
 the estimate it completed.
 
-The estimator is the window's least squares on a baseline (live.estimator), or a trained
-network when the monitor is given a model (live.network). A network that refuses the
-recent samples (not on its trajectory) gives a {"warning": why} record when the reason
-first appears and {"warning": null} when estimates resume.
+The estimator is the window's least squares on a baseline (live.estimator, method
+"window"), TS on the window against an unloaded run of the robot's cycle (live.cycle,
+method "ts"), or a trained network when the monitor is given a model (live.network). One
+that refuses the recent samples (off the cycle, too little excitation) gives a
+{"warning": why} record when the reason first appears and {"warning": null} when
+estimates resume.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ import numpy as np
 from payloadid.identification.design import as_spec
 from payloadid.live.detect import ChangeDetector, DetectorConfig
 from payloadid.live.config import MonitorConfig
+from payloadid.identification.calibration import Calibration
+from payloadid.live.cycle import CycleEstimator, TsCycleEstimator
 from payloadid.live.estimator import Baseline, OnlineEstimator
 from payloadid.live.network import NetworkEstimator
 from payloadid.neural.estimator import NeuralEstimator
@@ -60,16 +64,22 @@ _END = object()
 class Monitor:
     """run() until the source ends, retries are spent, or stop() is called; on_record gets
     each record (estimates, events, notices) as a dict, on_block each block of samples used.
-    Give a baseline (the window's least squares) or a model (a trained network; unloaded:
-    the unloaded run of its trajectory, for a model that takes the torque difference)."""
+    The estimator: method "window" with a baseline; method "ts" with unloaded (a run of the
+    cycle without payload) and optionally a calibration; or a model (a trained network;
+    unloaded: the unloaded run of its trajectory, for a model that takes the torque
+    difference; default the one it was trained with)."""
 
     def __init__(self, source, robot, baseline: Baseline | None, cfg: MonitorConfig | None = None,
                  configured: tuple[float, tuple] | None = None, on_record: Callable[[dict], None] | None = None,
                  on_block: Callable[[Block], None] | None = None, model: NeuralEstimator | None = None,
-                 unloaded: Recording | None = None):
-        if (baseline is None) == (model is None):
-            raise ValueError("Monitor needs a baseline or a model, not both.")
-        self.model, self.model_unloaded = model, unloaded
+                 unloaded: Recording | None = None, method: str = "window", calibration: Calibration | None = None):
+        if model is None and method == "window" and baseline is None:
+            raise ValueError("the window's least squares needs a baseline.")
+        if model is None and method == "ts" and unloaded is None:
+            raise ValueError("TS on the window needs an unloaded run of the cycle.")
+        if method not in ("window", "ts"):
+            raise ValueError(f"method must be window or ts, not {method!r}.")
+        self.model, self.unloaded, self.method, self.calibration = model, unloaded, method, calibration
         self.source, self.baseline, self.cfg = source, baseline, cfg or MonitorConfig()
         self.robot = robot
         self.configured_override = configured
@@ -79,7 +89,7 @@ class Monitor:
         self._q: queue.Queue = queue.Queue(maxsize=self.cfg.queue_samples)
         self._stop = threading.Event()
         self._error: Exception | None = None
-        self.estimator: OnlineEstimator | NetworkEstimator | None = None
+        self.estimator: OnlineEstimator | CycleEstimator | None = None
         self._skipped: str | None = None
         self.detector: ChangeDetector | None = None
 
@@ -142,8 +152,11 @@ class Monitor:
         rated = as_spec(self.robot).rated_payload
         min_change = self.cfg.min_change_kg if self.cfg.min_change_kg is not None else 0.02 * rated
         if self.model is not None:
-            self.estimator = NetworkEstimator(self.robot, self.model, self.cfg.hop_s, rate, self.model_unloaded,
+            self.estimator = NetworkEstimator(self.robot, self.model, self.cfg.hop_s, rate, self.unloaded,
                                               self.cfg.window_s)
+        elif self.method == "ts":
+            self.estimator = TsCycleEstimator(self.robot, self.unloaded, self.cfg.hop_s, rate, self.cfg.window_s,
+                                              self.calibration)
         else:
             self.estimator = OnlineEstimator(self.robot, self.baseline, self.cfg.window_s, self.cfg.hop_s, configured,
                                              rate=rate, friction_drift=self.cfg.friction_drift)
