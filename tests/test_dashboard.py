@@ -9,6 +9,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -83,6 +84,13 @@ def test_dashboard_in_a_browser(pick, tmp_path):
                 assert abs(float(pick_line.split()[5]) - 2.0) <= 2 * std  # the event: "t = 6.5 s  pick  1.98 kg"
                 assert tab.inner_text("#state") == "live"
                 assert int(tab.inner_text("#samples")) > 500
+                # the window's positions instead of its currents: the stream starts again, history and all
+                tab.select_option("#signal", "q")
+                tab.wait_for_function("document.getElementById('sigtitle').textContent.startsWith('Joint positions')",
+                                      timeout=10000)
+                assert tab.evaluate("window_.signal") == "q" and len(tab.evaluate("window_.values")) == 6
+                tab.wait_for_function("document.getElementById('events').textContent.includes('mismatch')",
+                                      timeout=10000)
                 srv.stop()  # the source goes away
                 tab.wait_for_function("document.getElementById('state').textContent === 'reconnecting'",
                                       timeout=15000)
@@ -99,6 +107,8 @@ def test_dashboard_in_a_browser(pick, tmp_path):
         assert errors == []
         state = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state", timeout=5).read())
         assert state["state"] == "reconnecting" and state["info"]["robot"] == "ur5"
+        with pytest.raises(urllib.error.HTTPError, match="400"):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/events?signal=torque", timeout=5)
     finally:
         srv.stop()
         dash.terminate()
@@ -121,6 +131,9 @@ def test_ten_minutes_of_history_stay_thin():
     assert len(json.dumps(msg)) < 300_000
     msg2, _ = st.message(cur)  # nothing new: only the window and the counts
     assert msg2["estimates"] == [] and len(json.dumps(msg2)) < 30_000
+    q, _ = st.message(cur, "q")  # the window's positions instead of its currents
+    assert q["window"]["signal"] == "q" and np.all(np.array(q["window"]["values"]) == 0.0)
+    assert np.all(np.array(msg2["window"]["values"]) == 1.0)
 
 
 def test_dashboard_bad_input(pick, tmp_path):

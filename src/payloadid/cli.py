@@ -1228,8 +1228,15 @@ def dashboard(
         f"{method} ({cfg.window_s:g} s, hop {cfg.hop_s:g} s)"
     state = DashboardState({"robot": spec.name, "source": source, "method": what}, window_s=cfg.window_s,
                            hop_s=cfg.hop_s)
+    def on_block(b):  # the page shows the window the estimator uses (TS's and a network's are longer)
+        if mon.estimator is not None and state.window_s != mon.estimator.window_s:
+            state.window_s = mon.estimator.window_s
+            if "model" not in how:
+                state.info["method"] = f"{method} ({state.window_s:g} s, hop {cfg.hop_s:g} s)"
+        state.on_block(b)
+
     mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)),
-                  state.on_record, state.on_block, **how)
+                  state.on_record, on_block, **how)
     state.stats = mon.stats
 
     def watch():

@@ -1,7 +1,7 @@
 """The dashboard: a local web page that shows, live, what the monitor sees: the estimated
 mass with its 2-std band over the last minutes, the configured payload, the events, the
-joint currents of the window being identified, the stream's counts and latency, and a
-clear state when the stream is lost.
+joint signals of the window being identified (currents, positions or velocities, chosen
+on the page), the stream's counts and latency, and a clear state when the stream is lost.
 
 Read-only: the server has no route that writes anything, and it talks to the robot only
 through the monitor's source. A Starlette app on uvicorn; the page gets Server-Sent Events
@@ -33,6 +33,7 @@ from payloadid.recording.sources import Block
 PUSH_PERIOD_S = 0.2  # the page updates 5 times a second
 WINDOW_POINTS = 200  # per joint, of the current window
 LATENCY_KEPT = 2000  # recent latencies the percentiles are taken over
+WINDOW_SIGNALS = ("current", "q", "qd")  # what the page can plot of the window, by the stream's names
 
 
 class DashboardState:
@@ -48,7 +49,7 @@ class DashboardState:
         self.state = "connecting"
         self.window_s = window_s
         self._win_t: deque = deque()
-        self._win_i: deque = deque()
+        self._win: deque = deque()  # per sample, the WINDOW_SIGNALS in their order
         self.stats = None  # the monitor's Stats
 
     def on_record(self, rec: dict) -> None:
@@ -68,20 +69,22 @@ class DashboardState:
         with self.lock:
             if self.state == "connecting":
                 self.state = "live"
-            for t, i in zip(b.t, b.current):
+            for t, q, qd, i in zip(b.t, b.q, b.qd, b.current):
                 self._win_t.append(float(t))
-                self._win_i.append(i)
+                self._win.append((i, q, qd))
             while self._win_t and self._win_t[0] < self._win_t[-1] - self.window_s:
                 self._win_t.popleft()
-                self._win_i.popleft()
+                self._win.popleft()
 
     def ended(self) -> None:
         with self.lock:
             if self.state in ("live", "connecting"):
                 self.state = "ended"
 
-    def message(self, cursor: tuple[int, int]) -> tuple[dict, tuple[int, int]]:
-        """What is new for a page that has seen `cursor` (estimates, events)."""
+    def message(self, cursor: tuple[int, int], signal: str = "current") -> tuple[dict, tuple[int, int]]:
+        """What is new for a page that has seen `cursor` (estimates, events), with the window's
+        `signal` (one of WINDOW_SIGNALS)."""
+        col = WINDOW_SIGNALS.index(signal)
         with self.lock:
             n_est, n_ev = cursor
             first = self.n_estimates - len(self.estimates)  # index of the oldest estimate kept
@@ -89,9 +92,9 @@ class DashboardState:
             window = None
             if self._win_t:
                 t = np.asarray(self._win_t)
-                cur = np.asarray(self._win_i)
                 idx = np.unique(np.linspace(0, len(t) - 1, min(len(t), WINDOW_POINTS)).astype(int))
-                window = {"t": np.round(t[idx], 4).tolist(), "current": np.round(cur[idx].T, 4).tolist()}
+                y = np.asarray([self._win[k][col] for k in idx])
+                window = {"t": np.round(t[idx], 4).tolist(), "signal": signal, "values": np.round(y.T, 4).tolist()}
             stats = {"samples": 0, "dropped": 0, "missing": 0, "latency_ms_p50": None, "latency_ms_p99": None}
             if self.stats is not None:
                 s = self.stats
@@ -119,12 +122,16 @@ def make_app(state: DashboardState, report: Path | None = None) -> Starlette:
         return JSONResponse(msg)
 
     async def events(request):
+        signal = request.query_params.get("signal", "current")
+        if signal not in WINDOW_SIGNALS:
+            return Response(f"signal must be one of {', '.join(WINDOW_SIGNALS)}", status_code=400)
+
         async def stream():
             cursor = (0, 0)
             while True:
                 if await request.is_disconnected():
                     break
-                msg, cursor = state.message(cursor)
+                msg, cursor = state.message(cursor, signal)
                 yield f"data: {json.dumps(msg)}\n\n"
                 await asyncio.sleep(PUSH_PERIOD_S)
         return StreamingResponse(stream(), media_type="text/event-stream",
