@@ -147,3 +147,22 @@ def test_ts_on_the_window_on_the_real_ur10e(ur10e_data):
     m, s = np.array(m), np.array(s)
     assert m.size > 30
     assert abs(np.median(m) - 2.805) < 0.03 * 2.805 and np.mean(np.abs(m - 2.805) <= 2 * s) >= 0.9
+
+
+def test_motion_off_the_cycle_warns_and_gives_no_estimate(cycle):
+    """From 10 s the arm runs another motion: TS's alignment refuses the windows there."""
+    rec = cycle["rec"]
+    t = rec.t
+    q = rec.signals["q"].copy()
+    late = t > 10.0
+    q[late] = q[late][::-1]  # the same poses, in another order
+    other = Recording(t, {"q": q, "qd": np.gradient(q, t, axis=0), "current": rec.signals["current"]},
+                      {"robot": "ur5", "source": "changed"})
+    records = []
+    Monitor(RecordingSource(other), SPEC, None, MonitorConfig(), on_record=records.append, method="ts",
+            unloaded=cycle["unloaded"], calibration=cycle["cal"]).run()
+    warnings = [r["warning"] for r in records if "warning" in r and r["warning"]]
+    assert 1 <= len(warnings) <= 4, warnings  # a reason once, not once a hop with other figures
+    assert any("not runs of the same trajectory" in w for w in warnings)
+    est_t = [r["t"] for r in records if "excitation" in r]
+    assert est_t and max(est_t) < 10.0 + TS_WINDOW_S

@@ -11,13 +11,14 @@ The estimator is the window's least squares on a baseline (live.estimator, metho
 "window"), TS on the window against an unloaded run of the robot's cycle (live.cycle,
 method "ts"), or a trained network when the monitor is given a model (live.network). One
 that refuses the recent samples (off the cycle, too little excitation) gives a
-{"warning": why} record when the reason first appears and {"warning": null} when
-estimates resume.
+{"warning": why} record when the reason first appears (the same reason with other
+figures is not repeated) and {"warning": null} when estimates resume.
 """
 
 from __future__ import annotations
 
 import queue
+import re
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -219,8 +220,9 @@ class Monitor:
             est.set_configured(b.payload)
         estimates = est.push(b)
         why = getattr(est, "skipped", None)
-        if why != self._skipped:
-            self._skipped = why
+        kind = None if why is None else re.sub(r"\d+(\.\d+)?", "#", why)  # the same reason with other figures
+        if kind != self._skipped:
+            self._skipped = kind
             self.on_record({"t": float(b.t[-1]), "warning": why})
         for e in estimates:
             lat = (time.monotonic() - b.received) * 1e3
