@@ -133,6 +133,7 @@ def test_monitor_with_a_model_bad_input(model, tmp_path):
         assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_physics_model_follows_a_pick_and_a_drop_on_the_twin(tmp_path):
     """physics_fno takes the torque difference against the unloaded run of its trajectory:
     the live window is matched to its part of that run, and the least squares inside the

@@ -282,3 +282,62 @@ def test_train_config_is_what_the_estimator_and_cli_default_to():
             assert est[k].default == v, k
         if k in cli:
             assert cli[k].default.default == v, k
+
+
+def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tmp_path):
+    """Seed 2's variable K: one network per K, the load range cut at the training masses'
+    quantiles, per part the K with the smallest held-out error, routed by a coarse estimate."""
+    from payloadid.neural.data import split_by_recording
+    from payloadid.neural.estimator import VALIDATION_SHARE
+
+    recs, masses = runs
+    masses = np.asarray(masses)
+    est = ESTIMATORS["fno_ffnn_vk"](**{**FAST, "modes": 6}, ks=(2, 4), ranges=2).fit(recs, masses)
+    assert sorted(est.members_) == [2, 4, 6] and [m.modes for m in est.members_.values()] == [2, 4, 6]
+    assert est.edges_.tolist() == [float(np.quantile(masses, 0.5))]
+    _, va = split_by_recording(len(recs), VALIDATION_SHARE, FAST.get("seed", 0))
+    for row, k in zip(est.sweep_, est.best_k_):  # the sweep's choice, recomputed from the members
+        here = [i for i in va if np.searchsorted(est.edges_, masses[i], side="right") == row["part"]]
+        if here:
+            errs = {kk: np.mean([abs(m.predict([recs[i]])[0]["mass_kg"] - masses[i]) for i in here])
+                    for kk, m in est.members_.items()}
+            assert k == min(errs, key=errs.get)
+    run = labelled_run(1.7, seed=31)
+    out = est.predict([run])[0]
+    coarse = est.members_[6].predict([run])[0]["mass_kg"]
+    k = est.best_k_[int(np.searchsorted(est.edges_, coarse, side="right"))]
+    assert out["k"] == k and out["coarse_kg"] == pytest.approx(coarse)
+    assert out["mass_kg"] == pytest.approx(est.members_[k].predict([run])[0]["mass_kg"])
+    est.save(tmp_path / "vk.pt")
+    back = NeuralEstimator.load(tmp_path / "vk.pt")
+    assert type(back) is type(est) and back.predict([run])[0]["mass_kg"] == pytest.approx(out["mass_kg"], abs=1e-6)
+    with pytest.raises(PayloadIDError, match="single-K network"):
+        back.export_onnx(tmp_path / "vk.onnx")
+
+
+@pytest.mark.slow
+def test_cli_trains_and_predicts_with_variable_k(tmp_path, runs):
+    recs, masses = runs
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    lines = ["file,mass_kg"]
+    for k, (r, m) in enumerate(zip(recs, masses)):
+        r.write_parquet(folder / f"run{k}.parquet")
+        lines.append(f"run{k}.parquet,{m}")
+    (folder / "labels.csv").write_text("\n".join(lines) + "\n")
+    ck = tmp_path / "vk.pt"
+    args = ["train", "--robot", "ur5", "--data", str(folder), "--out", str(ck), "--model", "fno_ffnn_vk"]
+    for k, v in FAST.items():
+        if k != "predict_hop":
+            args += [f"--{k}", str(v)]
+    code, out, err = call(*args)
+    assert code == 0, err
+    assert "variable K from the held-out runs (coarse K 6)" in " ".join(out.split())
+    test = tmp_path / "test.parquet"
+    labelled_run(1.2, seed=77).write_parquet(test)
+    code, out, err = call("predict", "--model", str(ck), str(test), "--json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["model"] == "fno_ffnn_vk" and row["k"] in (4, 6, 8, 12, 16, 20, 24)
+    code, _, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "vk.onnx"))
+    assert code == 2 and "single-K network" in err and len(err.strip().splitlines()) == 1

@@ -845,13 +845,17 @@ def _labelled_runs(spec, data: Path, format, mapping):
     return [_read_run(spec, f, format, mapping) for f in files], masses, files
 
 
+MODEL_HELP = ("physics_fno | fno | fno_ffnn | fno_ffnn_vk (variable K: one fno_ffnn per K of 4-24, chosen per load "
+              "range; --modes gives the coarse one) | fada_fno | fada_fno_cnn | ffnn | fcn | pinn")
+
+
 @app.command()
 def train(
     robot: str = typer.Option(..., help="catalog name or a URDF / MJCF file"),
     data: Path = typer.Option(..., help="a payloadid dataset folder, or a folder of recordings with labels.csv "
                                         "(file,mass_kg)"),
     out: Path = typer.Option(..., help="checkpoint to write (.pt); the loss curve goes beside it (.loss.png)"),
-    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | fada_fno | fada_fno_cnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help=MODEL_HELP),
     signals: str = typer.Option(_T.signals, help="auto | 3 | 6 | 9 signals per joint (seed 2 Table 5)"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
@@ -895,6 +899,10 @@ def train(
                   f"held out), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
                   f"{s['best_val_mse']:.3g} (normalised), std scale {s['std_scale']:.2f}")
+    if "best_k" in s:  # variable K: the sweep's choice
+        parts = [f"{lo}-{hi} kg: K {k}" for lo, hi, k in zip(["min", *s["edges_kg"]], [*s["edges_kg"], "max"],
+                                                               s["best_k"])]
+        console.print(f"variable K from the held-out runs (coarse K {s['coarse_k']}): " + "; ".join(parts))
     console.print(f"wrote {out} and {curve}")
 
 
@@ -961,7 +969,7 @@ def sim2real(
                                                           "twin, and TS identifies the pair beside the network"),
     masses: str = typer.Option("0,0.5,1,1.5,2,2.5,3,3.5,4,4.5,5", help="training masses, kg, comma-separated"),
     repetitions: int = typer.Option(2, help="twin runs of each training mass"),
-    model: str = typer.Option(_T.model, help="physics_fno | fno | fno_ffnn | fada_fno | fada_fno_cnn | ffnn | fcn"),
+    model: str = typer.Option(_T.model, help=MODEL_HELP),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
     start: Optional[float] = typer.Option(None, help="predict the loaded run from this time on (s, its own clock)"),

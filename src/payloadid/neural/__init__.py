@@ -16,6 +16,7 @@ def __getattr__(name):
 
         mod = importlib.import_module(f"payloadid.neural.{_LAZY[name]}")
         importlib.import_module("payloadid.neural.physics")  # the physics operator registers itself
+        importlib.import_module("payloadid.neural.variable_k")  # and so does variable K
         return getattr(mod, name)
     raise AttributeError(name)
 

@@ -253,8 +253,12 @@ class NeuralEstimator(PayloadEstimator):
 
     # ---- checkpoint ---------------------------------------------------------------------
     def save(self, path) -> None:
+        torch.save(self.checkpoint(), str(path))
+
+    def checkpoint(self) -> dict:
+        """Everything load() needs, as plain types and tensors."""
         self._check_fitted()
-        ck = {"kind": "payloadid neural", "schema_version": CHECKPOINT_SCHEMA, "payloadid": __version__,
+        return {"kind": "payloadid neural", "schema_version": CHECKPOINT_SCHEMA, "payloadid": __version__,
               "estimator": self.method, "settings": self.get_params(deep=False), "model": self.model_name,
               "model_settings": self._model_settings(), "state": self.net_.state_dict(),
               "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
@@ -262,14 +266,14 @@ class NeuralEstimator(PayloadEstimator):
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
               "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_,
               "channels": self.channels_, "model_extra": self._model_extra(self.y_norm_), **self._extra_state()}
-        torch.save(ck, str(path))
 
     @staticmethod
     def load(path) -> "NeuralEstimator":
         from payloadid.identification.base import REGISTRY
         import importlib
 
-        importlib.import_module("payloadid.neural.physics")  # registers physics_fno
+        for mod in ("physics", "variable_k"):  # they register physics_fno, pinn and fno_ffnn_vk
+            importlib.import_module(f"payloadid.neural.{mod}")
 
         p = Path(path)
         try:
@@ -282,7 +286,10 @@ class NeuralEstimator(PayloadEstimator):
             raise PayloadIDError(f"{p}: not a payloadid model checkpoint.")
         if ck.get("schema_version", 0) > CHECKPOINT_SCHEMA:
             raise PayloadIDError(f"{p}: checkpoint schema {ck['schema_version']} is newer than this payloadid reads.")
-        cls = REGISTRY.get(ck.get("estimator"), NeuralEstimator)
+        return REGISTRY.get(ck.get("estimator"), NeuralEstimator).from_checkpoint(ck)
+
+    @classmethod
+    def from_checkpoint(cls, ck: dict) -> "NeuralEstimator":
         est = cls(**ck["settings"])
         ref = Reference.from_dict(ck["reference"])
         win = WindowConfig(**ck["window"])
