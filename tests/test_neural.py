@@ -20,7 +20,9 @@ from payloadid.recording.record import Recording
 
 from tests.test_cli_errors import call
 
-FAST = dict(epochs=6, window=64, hop=16, predict_hop=32, width=8, modes=6, layers=2, patience=50, batch=32)
+# threads=1: the test workers share two cores, and torch's own threads would fight over them
+FAST = dict(epochs=6, window=64, hop=16, predict_hop=32, width=8, modes=6, layers=2, patience=50, batch=32, threads=1)
+CHEAP = {"fno_ffnn_vk": {"ks": (4,)}}  # the contract test trains two of its networks, not seven
 
 
 def labelled_run(mass, seed=0, rest=0.0, duration=8.0, rate=50.0, robot="ur5"):
@@ -202,7 +204,7 @@ def test_shared_estimator_contract(name, runs, tmp_path):
     from sklearn.base import clone
 
     cls = REGISTRY[name]
-    est = cls(**(FAST if cls.family == "neural" else {}))
+    est = cls(**({**FAST, **CHEAP.get(name, {})} if cls.family == "neural" else {}))
     assert est.method == name and cls.family in ("classical", "neural")
     params = est.get_params()
     assert set(params) == set(cls._param_names())
@@ -233,7 +235,8 @@ def test_shared_estimator_contract(name, runs, tmp_path):
     assert json.loads(json.dumps(back.result()))["method"] == name
 
 
-def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
+def _labelled_folder(tmp_path, runs):
+    """The labelled runs as files in a folder with labels.csv (what `train --data` reads)."""
     recs, masses = runs
     folder = tmp_path / "runs"
     folder.mkdir()
@@ -242,10 +245,15 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
         r.write_parquet(folder / f"run{k}.parquet")
         lines.append(f"run{k}.parquet,{m}")
     (folder / "labels.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
+    folder = _labelled_folder(tmp_path, runs)
     ck = tmp_path / "m.pt"
     args = ["train", "--robot", "ur5", "--data", str(folder), "--out", str(ck)]
     for k, v in FAST.items():
-        if k != "predict_hop":
+        if k not in ("predict_hop", "threads"):
             args += [f"--{k}", str(v)]
     code, out, err = call(*args)
     assert code == 0, err
@@ -317,18 +325,11 @@ def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tm
 
 @pytest.mark.slow
 def test_cli_trains_and_predicts_with_variable_k(tmp_path, runs):
-    recs, masses = runs
-    folder = tmp_path / "runs"
-    folder.mkdir()
-    lines = ["file,mass_kg"]
-    for k, (r, m) in enumerate(zip(recs, masses)):
-        r.write_parquet(folder / f"run{k}.parquet")
-        lines.append(f"run{k}.parquet,{m}")
-    (folder / "labels.csv").write_text("\n".join(lines) + "\n")
+    folder = _labelled_folder(tmp_path, runs)
     ck = tmp_path / "vk.pt"
     args = ["train", "--robot", "ur5", "--data", str(folder), "--out", str(ck), "--model", "fno_ffnn_vk"]
     for k, v in FAST.items():
-        if k != "predict_hop":
+        if k not in ("predict_hop", "threads"):
             args += [f"--{k}", str(v)]
     code, out, err = call(*args)
     assert code == 0, err
