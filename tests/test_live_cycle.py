@@ -15,7 +15,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification import TorqueSolution, calibrate
 from payloadid.live import Monitor, MonitorConfig
-from payloadid.live.cycle import TS_WINDOW_S, TsCycleEstimator, matching_part
+from payloadid.live.cycle import TS_WINDOW_S, TsCycleEstimator, UnloadedCycle
 from payloadid.recording.record import Recording
 from payloadid.recording.sources import RecordingSource
 from payloadid.robots import get_robot
@@ -75,7 +75,7 @@ def test_a_window_that_carries_nothing_reads_near_zero(cycle):
     rec = cycle["rec"]
     sel = rec.t < PICK
     empty = Recording(rec.t[sel], {s: v[sel] for s, v in rec.signals.items()}, {"source": "empty", "robot": "ur5"})
-    u = matching_part(cycle["unloaded"], empty)
+    u = UnloadedCycle(cycle["unloaded"]).part(empty)
     ts = TorqueSolution(SPEC, calibration=cycle["cal"], inertia="mass_com", physical=False, allow_empty=True)
     ts.fit(empty, u)
     assert abs(ts.mass_) < 3 * ts.mass_std_ + 0.01
@@ -91,7 +91,7 @@ def test_matching_part_finds_the_span_of_the_unloaded_run():
     lo = labelled_run(1.0, seed=2, duration=12.0)
     sel = (lo.t >= 3.0) & (lo.t < 5.0)
     part = Recording(lo.t[sel], {s: v[sel] for s, v in lo.signals.items()}, {})
-    m = matching_part(u, part, margin_s=0.5)
+    m = UnloadedCycle(u).part(part, margin_s=0.5)
     # the multi-sine repeats every 8 s: 3-5 s matches there (or 8 s on, past this run's end)
     assert m.t[0] == pytest.approx(2.5, abs=0.05) and m.t[-1] == pytest.approx(5.5, abs=0.05)
 

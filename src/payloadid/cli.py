@@ -1232,15 +1232,18 @@ def dashboard(
     source = source or f"replay:{recording}"
     src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
                                       hop, k, hold, min_change, retries, model)
+    def windowed(window_s):  # what the page says of the estimator
+        return f"{method} ({window_s:g} s, hop {cfg.hop_s:g} s)"
+
     what = f"{how['model'].model_name} network {model.name} (hop {cfg.hop_s:g} s)" if "model" in how else \
-        f"{method} ({cfg.window_s:g} s, hop {cfg.hop_s:g} s)"
+        windowed(cfg.window_s)
     state = DashboardState({"robot": spec.name, "source": source, "method": what}, window_s=cfg.window_s,
                            hop_s=cfg.hop_s)
     def on_block(b):  # the page shows the window the estimator uses (TS's and a network's are longer)
         if mon.estimator is not None and state.window_s != mon.estimator.window_s:
             state.window_s = mon.estimator.window_s
             if "model" not in how:
-                state.info["method"] = f"{method} ({state.window_s:g} s, hop {cfg.hop_s:g} s)"
+                state.info["method"] = windowed(state.window_s)
         state.on_block(b)
 
     mon = Monitor(src, spec, base, cfg, None if configured is None else (configured, (0.0, 0.0, 0.0)),

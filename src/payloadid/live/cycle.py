@@ -18,7 +18,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.calibration import Calibration
 from payloadid.identification.design import as_spec
 from payloadid.identification.ts import TorqueSolution
-from payloadid.live.estimator import Estimate
+from payloadid.live.estimator import Estimate, check_stream_rate
 from payloadid.recording.record import Recording
 from payloadid.recording.sources import Block, SourceError
 from payloadid.signal.align import resample
@@ -27,23 +27,31 @@ MARGIN_S = 0.5  # s of the unloaded run kept on each side of the matching part (
 TS_WINDOW_S = 4.0  # s: TS's window at least (shorter ones excite too little; 6 s gives a third of the std)
 
 
-def matching_part(unloaded: Recording, part: Recording, margin_s: float = MARGIN_S) -> Recording:
-    """The span of `unloaded` whose positions match `part` (a few seconds of the same
-    trajectory) best, among the places where all of `part` lies inside it, with margin_s on
-    each side (the pair preparation then aligns the two to a fraction of a sample)."""
-    rate = unloaded.rate
-    uq, pq = resample(unloaded, rate, signals=["q"])["q"], resample(part, rate, signals=["q"])["q"]
-    n = pq.shape[0]
-    if n > uq.shape[0]:
-        raise PayloadIDError(f"{part.meta.get('source', 'the window')} is longer than the unloaded run it is to be "
-                             "compared with.")
-    # mean squared difference at every lag where the part fits: |u|^2 - 2 u.p + |p|^2
-    cu = np.concatenate([[0.0], np.cumsum((uq**2).sum(1))])
-    cross = sum(np.correlate(uq[:, j], pq[:, j], mode="valid") for j in range(uq.shape[1]))
-    msd = cu[n:] - cu[:-n] - 2 * cross + (pq**2).sum()
-    t0 = unloaded.t[0] + int(np.argmin(msd)) / rate
-    sel = (unloaded.t >= t0 - margin_s) & (unloaded.t <= t0 + (part.t[-1] - part.t[0]) + margin_s)
-    return Recording(unloaded.t[sel], {s: v[sel] for s, v in unloaded.signals.items()}, dict(unloaded.meta))
+class UnloadedCycle:
+    """An unloaded run of the cycle, ready to be matched to window after window: its
+    positions on a uniform clock and their running sum of squares are computed once."""
+
+    def __init__(self, unloaded: Recording):
+        self.run, self.rate = unloaded, unloaded.rate
+        self._q = resample(unloaded, self.rate, signals=["q"])["q"]  # (N, nv)
+        self._cum = np.concatenate([[0.0], np.cumsum((self._q**2).sum(1))])
+
+    def part(self, window: Recording, margin_s: float = MARGIN_S) -> Recording:
+        """The span of the run whose positions match `window` (a few seconds of the same
+        trajectory) best, among the places where all of `window` lies inside it, with
+        margin_s on each side (the pair preparation then aligns the two to a fraction of a
+        sample)."""
+        u, pq = self.run, resample(window, self.rate, signals=["q"])["q"]
+        n = pq.shape[0]
+        if n > self._q.shape[0]:
+            raise PayloadIDError(f"{window.meta.get('source', 'the window')} is longer than the unloaded run it is "
+                                 "to be compared with.")
+        # mean squared difference at every lag where the window fits: |u|^2 - 2 u.p + |p|^2
+        cross = sum(np.correlate(self._q[:, j], pq[:, j], mode="valid") for j in range(self._q.shape[1]))
+        msd = self._cum[n:] - self._cum[:-n] - 2 * cross + (pq**2).sum()
+        t0 = u.t[0] + int(np.argmin(msd)) / self.rate
+        sel = (u.t >= t0 - margin_s) & (u.t <= t0 + (window.t[-1] - window.t[0]) + margin_s)
+        return Recording(u.t[sel], {s: v[sel] for s, v in u.signals.items()}, dict(u.meta))
 
 
 class CycleEstimator:
@@ -137,21 +145,20 @@ class TsCycleEstimator(CycleEstimator):
         if unloaded.dof != self.spec.dof:
             raise PayloadIDError(f"{unloaded.meta.get('source', 'the unloaded run')} has {unloaded.dof} joints; "
                                  f"{self.spec.name} has {self.spec.dof}.")
-        if abs(self.rate / unloaded.rate - 1) > 0.1:
-            raise SourceError(f"the stream runs at {self.rate:.4g} Hz; the unloaded run was recorded at "
-                              f"{unloaded.rate:.4g} Hz (record it at the stream's rate).")
+        check_stream_rate(self.rate, unloaded.rate, "the unloaded run was recorded at",
+                          " (record it at the stream's rate)")
         if unloaded.t[-1] - unloaded.t[0] < self.window_s + 2 * MARGIN_S:
             raise PayloadIDError(f"{unloaded.meta.get('source', 'the unloaded run')} lasts "
                                  f"{unloaded.t[-1] - unloaded.t[0]:.1f} s, shorter than TS's window "
                                  f"({self.window_s:g} s) and its margins.")
-        self.unloaded = unloaded
+        self.unloaded = UnloadedCycle(unloaded)
         # mass and COM from a few seconds: no inertia, no projection onto a rigid body (nothing
         # carried is an answer here: a mass near zero is reported, not refused)
         self.ts = TorqueSolution(self.spec, calibration=calibration, inertia="mass_com", physical=False,
                                  allow_empty=True)
 
     def identify(self, part: Recording) -> Estimate:
-        ts = self.ts.fit(part, matching_part(self.unloaded, part))
+        ts = self.ts.fit(part, self.unloaded.part(part))
         p = ts.choice_.std_parts
         noise = float(np.hypot(p["statistical"], p["model"]))
         com = None if ts.com_ is None else [float(x) for x in ts.com_]

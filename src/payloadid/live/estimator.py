@@ -46,6 +46,14 @@ from payloadid.signal.prepare import SignalConfig, prepare
 BASELINE_SCHEMA = 1
 P = 4  # [m, m cx, m cy, m cz]
 SETTLE_PERIODS = 3.0  # after a (re)start the filters settle for this many cut-off periods
+RATE_TOLERANCE = 0.1  # a stream may run this share faster or slower than what it is compared with
+
+
+def check_stream_rate(rate: float, ref_rate: float, what: str, hint: str = "") -> None:
+    """One sentence when the stream's rate is more than RATE_TOLERANCE off ref_rate; what
+    says where ref_rate comes from ("the baseline was fitted at")."""
+    if abs(rate / ref_rate - 1) > RATE_TOLERANCE:
+        raise SourceError(f"the stream runs at {rate:.4g} Hz; {what} {ref_rate:.4g} Hz{hint}.")
 
 
 @dataclass
@@ -137,9 +145,8 @@ class OnlineEstimator:
             raise PayloadIDError(f"the hop ({hop_s} s) must be positive and not longer than the window ({window_s} s).")
         self.baseline, self.window_s, self.hop_s, self.order = baseline, window_s, hop_s, order
         self.rate = float(rate or baseline.rate_hz)
-        if abs(self.rate / baseline.rate_hz - 1) > 0.1:
-            raise SourceError(f"the stream runs at {self.rate:.4g} Hz; the baseline was fitted at "
-                              f"{baseline.rate_hz:.4g} Hz (record the unloaded run at the stream's rate).")
+        check_stream_rate(self.rate, baseline.rate_hz, "the baseline was fitted at",
+                          " (record the unloaded run at the stream's rate)")
         self.dyn = Dynamics(self.spec)  # our own: Pinocchio data is not shared between threads
         self.bp = base_for(self.spec)
         nv = self.nv = self.spec.dof

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.design import as_spec
-from payloadid.live.cycle import CycleEstimator, matching_part
-from payloadid.live.estimator import Estimate
+from payloadid.live.cycle import CycleEstimator, UnloadedCycle
+from payloadid.live.estimator import Estimate, check_stream_rate
 from payloadid.neural.estimator import NeuralEstimator
 from payloadid.recording.record import Recording
-from payloadid.recording.sources import STREAM_SIGNALS, SourceError
+from payloadid.recording.sources import STREAM_SIGNALS
 
 EDGE_S = 1.0  # s on each side beyond the model's window (filter edges and near-rests the pair preparation drops)
 
@@ -43,18 +43,17 @@ class NetworkEstimator(CycleEstimator):
                  window_s: float = 0.0, name: str = "the model"):
         check_model(model, robot, name)
         ref_rate = float(model.reference_.rate)
-        if abs(rate / ref_rate - 1) > 0.1:
-            raise SourceError(f"the stream runs at {rate:.4g} Hz; {name} was trained at {ref_rate:.4g} Hz.")
+        check_stream_rate(rate, ref_rate, f"{name} was trained at")
         win = model.window_
         need = (win.length + win.predict_hop) / ref_rate + 2 * EDGE_S
         super().__init__(robot, hop_s, rate, max(float(window_s), need))
         self.model = model
-        self.unloaded = unloaded
-        if model.needs_unloaded and unloaded is None:
-            self.unloaded = model.unloaded_recording()
+        self.unloaded = None
+        if model.needs_unloaded:
+            self.unloaded = UnloadedCycle(unloaded if unloaded is not None else model.unloaded_recording())
 
     def identify(self, part: Recording) -> Estimate:
-        unloaded = matching_part(self.unloaded, part) if self.model.needs_unloaded else None
+        unloaded = self.unloaded.part(part) if self.unloaded is not None else None
         p = self.model.predict([part], unloaded=unloaded)[0]
         return Estimate(float(part.t[-1]), float(p["mass_kg"]), float(p["mass_std_kg"]), float(p["mass_std_kg"]),
                         None, None, None, part.n_samples, None)

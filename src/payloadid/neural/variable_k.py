@@ -25,6 +25,9 @@ from payloadid.neural.estimator import CHECKPOINT_SCHEMA, ESTIMATORS, VALIDATION
 from payloadid.recording.record import Recording
 
 KS = (4, 8, 12, 16, 20, 24)  # seed 2's sweep of K
+# what the monitor and the checks read, taken from the coarse network: its trajectory and signals
+FROM_COARSE = ("net_", "signals_", "reference_", "window_", "x_norm_", "y_norm_", "robot_", "dof_", "channels_",
+               "history_", "std_scale_")
 
 
 class VariableKEstimator(NeuralEstimator):
@@ -74,22 +77,19 @@ class VariableKEstimator(NeuralEstimator):
             best.append(min(ks, key=lambda k: row[k]) if here.any() else overall)
             table.append({"part": b, "validation_recordings": int(here.sum()),
                           "mean_abs_error_kg": {str(k): v for k, v in row.items()}, "k": best[-1]})
-        coarse = members[int(self.modes)]
         self.members_, self.edges_, self.best_k_, self.sweep_ = members, edges, best, table
-        # what the monitor and the checks read: the coarse network's trajectory and signals
-        self.net_, self.signals_, self.reference_, self.window_ = coarse.net_, coarse.signals_, coarse.reference_, \
-            coarse.window_
-        self.x_norm_, self.y_norm_, self.robot_, self.dof_ = coarse.x_norm_, coarse.y_norm_, coarse.robot_, coarse.dof_
-        self.channels_, self.history_, self.std_scale_ = coarse.channels_, coarse.history_, coarse.std_scale_
+        coarse = self._take_coarse()
         self.summary_ = {**coarse.summary_, "model": self.method, "ks": ks, "coarse_k": int(self.modes),
                          "edges_kg": [float(x) for x in edges], "best_k": [int(k) for k in best], "sweep": table,
                          "train_time_s": float(sum(m.summary_["train_time_s"] for m in members.values()))}
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
-    @property
-    def model_name(self) -> str:  # the networks' architecture
-        return self.model or self.default_model
+    def _take_coarse(self) -> NeuralEstimator:
+        coarse = self.members_[int(self.modes)]
+        for a in FROM_COARSE:
+            setattr(self, a, getattr(coarse, a))
+        return coarse
 
     @property
     def needs_unloaded(self) -> bool:
@@ -128,10 +128,7 @@ class VariableKEstimator(NeuralEstimator):
         members = [NeuralEstimator.from_checkpoint(m) for m in ck["members"]]
         est.members_ = {int(m.modes): m for m in members}
         est.edges_, est.best_k_, est.sweep_ = np.asarray(ck["edges"], float), list(ck["best_k"]), ck["sweep"]
-        coarse = est.members_[int(est.modes)]
-        for a in ("net_", "signals_", "reference_", "window_", "x_norm_", "y_norm_", "robot_", "dof_", "channels_",
-                  "history_", "std_scale_"):
-            setattr(est, a, getattr(coarse, a))
+        est._take_coarse()
         est.summary_ = ck["summary"]
         return est
 
