@@ -10,10 +10,13 @@ import pytest
 from payloadid.dynamics import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.excitation import FourierTrajectory
-from payloadid.identification.twinfit import clock_stats, compare, decimals, fit_twin, rest_segments, run_stats
+from payloadid.identification.twinfit import (clock_stats, compare, decimals, fit_links, fit_twin, rest_segments,
+                                              run_stats)
 from payloadid.recording.record import Recording
 from payloadid.robots import get_robot
+from payloadid.robots.spec import Link
 from payloadid.sim import SplineTrajectory, Twin, TwinConfig, read_twin, trajectory_from
+from payloadid.sim.twin import arm_spec
 
 from tests.test_cli_errors import call
 
@@ -31,9 +34,9 @@ def logger_clock(duration, period=0.0107, tick=0.002):
     return np.unique(np.ceil(k * period / tick - 1e-9)) * tick
 
 
-def synthetic_log(seed=0, held=(), duration=22.0):
-    """Rest 2 s, a smooth multi-sine motion, rest 3 s; current = (inverse dynamics + Coulomb +
-    viscous) / k + AR(1) noise; four decimals like a UR log."""
+def synthetic_log(seed=0, held=(), duration=22.0, spec=SPEC):
+    """Rest 2 s, a smooth multi-sine motion, rest 3 s; current = (inverse dynamics of `spec` +
+    Coulomb + viscous) / k + AR(1) noise; four decimals like a UR log."""
     rng = np.random.default_rng(seed)
     t = logger_clock(duration)
     a, b = np.clip((t - 2.0) / 1.5, 0, 1), np.clip((duration - 3.0 - t) / 1.5, 0, 1)
@@ -48,7 +51,7 @@ def synthetic_log(seed=0, held=(), duration=22.0):
     q = np.asarray(SPEC.home) + amp * env[:, None] * s
     qd = amp * (denv[:, None] * s + env[:, None] * w * c)
     qdd = np.gradient(qd, t, axis=0)
-    tau = Dynamics(SPEC).rnea(q, qd, qdd)
+    tau = Dynamics(spec).rnea(q, qd, qdd)
     e = rng.standard_normal(q.shape)
     for k in range(1, e.shape[0]):
         e[k] = RHO * e[k - 1] + np.sqrt(1 - RHO**2) * e[k]
@@ -85,6 +88,53 @@ def test_run_stats_recover_friction_noise_and_correlation():
     assert np.all(np.abs(st["ar1_rest"] - RHO) < 0.2)
     assert np.all(st["standstill_a"] < 3 * SIGMA)  # nothing held beyond gravity: the log has no stick
     assert st["decimals"] == 4 and st["clock_tick_s"] == pytest.approx(0.002, abs=1e-6)
+
+
+def other_arm():
+    """The UR10e with links and rotor inertias changed by hand: heavier upper arm and forearm,
+    the forearm's COM 3 cm further out, the wrist-1 link 40 % heavier, rotor inertias doubled."""
+    from dataclasses import replace
+
+    links = list(SPEC.links)
+    for j, scale, dz in ((1, 1.25, 0.0), (2, 1.3, 0.03), (3, 1.4, 0.0)):
+        l = links[j]
+        links[j] = Link(l.name, l.mass * scale, (l.com[0], l.com[1], l.com[2] + dz), l.inertia)
+    joints = tuple(replace(j, armature=2 * j.armature) for j in SPEC.joints)
+    return replace(SPEC.with_links(links), joints=joints)
+
+
+def test_fit_links_finds_the_arms_own_rigid_body():
+    """Logs of an arm whose links differ from the published ones: the fitted body predicts that
+    arm's torque on a motion it was not fitted on several times better than the published one."""
+    arm = other_arm()
+    own, armature, rep = fit_links(SPEC, [synthetic_log(1, spec=arm), synthetic_log(2, spec=arm)], K)
+    fitted = arm_spec(SPEC, TwinConfig(links=own, armature=armature))
+    t = np.linspace(0, 8, 800)
+    w = 2 * np.pi / np.array([3.1, 4.3, 2.7, 3.3, 2.9, 2.3])
+    q = np.asarray(SPEC.home) + 0.5 * np.sin(np.outer(t, w) + 1.0)
+    qd = 0.5 * w * np.cos(np.outer(t, w) + 1.0)
+    qdd = -0.5 * w**2 * np.sin(np.outer(t, w) + 1.0)
+    truth = Dynamics(arm).rnea(q, qd, qdd)
+    err = lambda s: np.sqrt(np.mean((Dynamics(s).rnea(q, qd, qdd) - truth) ** 2, 0))  # noqa: E731
+    before, after = err(SPEC), err(fitted)
+    assert np.all(after[:3] < 0.3 * before[:3]), (before, after)
+    assert np.all(after < before + 0.05)
+    pub, fit = np.array(rep["held_out_rms_nm"]["published"]), np.array(rep["held_out_rms_nm"]["fitted"])
+    assert np.all(fit[:3] < pub[:3]) and np.all(fit[1:3] < 0.5 * pub[1:3])  # joint 1: at the noise already
+    for l in own:  # every fitted link is a rigid body MuJoCo and Pinocchio accept
+        Link("check", l[0], tuple(l[1:4]), tuple(l[4:]))
+
+
+def test_twin_takes_the_arms_own_links():
+    own = tuple((l.mass, *l.com, *l.inertia) for l in SPEC.links)
+    same = Twin(SPEC, TwinConfig(perturbation=0.0, links=own, armature=[j.armature for j in SPEC.joints]))
+    assert same.true_spec == SPEC
+    other = Twin(SPEC, TwinConfig(perturbation=0.0, links=own[:3] + ((9.0, 0, 0, 0.1, 0.1, 0.1, 0.1, 0, 0, 0),) + own[4:]))
+    assert other.true_spec.links[3].mass == 9.0 and other.known_spec == other.true_spec
+    with pytest.raises(PayloadIDError, match="links"):
+        TwinConfig(links=((1.0, 0.0),))
+    with pytest.raises(PayloadIDError, match="links has 2 entries"):
+        Twin(SPEC, TwinConfig(links=own[:2]))
 
 
 def test_fit_twin_names_the_joint_that_does_not_move():

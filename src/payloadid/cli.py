@@ -733,8 +733,10 @@ def fit_twin(
     format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
     map: Optional[str] = MAP_OPTION,
     drive: Optional[Path] = DRIVE_OPTION,
+    published_links: bool = typer.Option(False, "--published-links", help="keep the robot's published link "
+                                         "parameters instead of fitting the arm's own rigid body"),
 ):
-    """Fit a twin of your own robot from its unloaded logs: friction per joint, current noise
+    """Fit a twin of your own robot from its unloaded logs: its rigid body, friction per joint, current noise
     and its correlation, standstill hold, position ripple, the controller's target current,
     the log's clock and decimals. Without --calibration the torque per ampere is the
     controller's own (from its target current and torque)."""
@@ -751,7 +753,7 @@ def fit_twin(
     mapping = parse_map(map)
     recs = [_read_run(spec, p, format, mapping) for p in runs]
     t0 = time.perf_counter()
-    cfg, rep = run_fit(spec, recs, gains=gains, names=[str(p) for p in runs])
+    cfg, rep = run_fit(spec, recs, gains=gains, names=[str(p) for p in runs], links=not published_links)
     write_twin(out, spec, cfg, rep)
     table = Table(title=f"twin of {spec.name} from {len(runs)} run(s), {time.perf_counter() - t0:.1f} s; torque per "
                         f"ampere: {rep['gain_source']}")
@@ -770,9 +772,17 @@ def fit_twin(
     clock = ("uniform" if cfg.clock_period is None else
              f"{cfg.clock_period * 1e3:.2f} ms mean on {cfg.clock_tick * 1e3:g} ms ticks (jitter "
              f"{cfg.clock_jitter * 1e3:.2f} ms)")
-    scale = np.nanmedian(np.array([r["model_torque_scale"] for r in rep["runs"]], float), 0)
-    console.print("rigid-body torque beyond the nominal model (share of it, median over runs; not in the twin, whose "
-                  "links are the nominal ones): " + ", ".join(_f(x, 100, 0) + " %" for x in scale))
+    lk = rep.get("links")
+    if lk:
+        held = lk["held_out_rms_nm"]
+        console.print("rigid body: the arm's own, fitted (masses " + ", ".join(_f(x) for x in lk["mass_kg"]) +
+                      " kg; rotor inertias " + ", ".join(_f(x, 1, 3) for x in lk["armature"]) + " kg m^2). Torque "
+                      "residual on each run left out of the fit, published links -> fitted, N.m: " +
+                      ", ".join(f"{_f(a)} -> {_f(b)}" for a, b in zip(held["published"], held["fitted"])))
+    else:
+        scale = np.nanmedian(np.array([r["model_torque_scale"] for r in rep["runs"]], float), 0)
+        console.print("rigid-body torque beyond the published model (share of it, median over runs; not in the twin, "
+                      "whose links are the published ones): " + ", ".join(_f(x, 100, 0) + " %" for x in scale))
     console.print(f"clock: {clock}; dropped {cfg.drop_rate * 100:.2f} %; decimals {cfg.log_decimals}; drive integral "
                   f"{cfg.pd_integral:g} rad/s; friction spread across runs {cfg.friction_spread * 100:.0f} %")
     console.print(f"wrote {out}")

@@ -31,12 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.dynamics import Dynamics
+from payloadid.dynamics.params import from_vector
 from payloadid.errors import PayloadIDError
+from payloadid.identification.physical import nearest_physical
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.replay import trajectory_from, true_runs
-from payloadid.sim.twin import MOVING_SPEED, Twin, ar1
+from payloadid.sim.twin import MOVING_SPEED, Twin, ar1, arm_spec
 from payloadid.signal.align import resample
 from payloadid.signal.filters import butter_lowpass, central_difference
 
@@ -142,6 +144,16 @@ def _target(spec, rec):
     return gain, fc, fv, ok
 
 
+def _motion(rec: Recording):
+    """The run on a uniform clock with its filtered velocity and acceleration (10 Hz, or 0.4 x
+    the rate): (resampled run, rate, qd, qdd)."""
+    rate = 1.0 / np.median(np.diff(rec.t))
+    u = resample(rec, rate, signals=["q", "qd", "current"])
+    cut = min(10.0, 0.4 * rate)
+    qd = butter_lowpass(u.signals["qd"], rate, cut)
+    return u, rate, qd, butter_lowpass(central_difference(qd, 1 / rate), rate, cut)
+
+
 def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = None,
               orders=TwinConfig.ripple_orders) -> dict:
     """Every statistic of one unloaded run (see the module docstring); per-joint values are
@@ -156,11 +168,7 @@ def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = Non
     k = np.asarray(gains, float)
     t, s = rec.t, rec.signals
     clock = clock_stats(t)
-    rate = 1.0 / np.median(np.diff(t))
-    u = resample(rec, rate, signals=["q", "qd", "current"])
-    cut = min(10.0, 0.4 * rate)
-    qd_u = butter_lowpass(u.signals["qd"], rate, cut)
-    qdd_u = butter_lowpass(central_difference(qd_u, 1 / rate), rate, cut)
+    u, rate, qd_u, qdd_u = _motion(rec)
     tau_u = dyn.rnea(u.signals["q"], qd_u, qdd_u)
     # back to the logged samples, where the raw current and position carry the ripple
     tau = np.column_stack([np.interp(t, u.t, tau_u[:, j]) for j in range(n)])
@@ -226,6 +234,126 @@ def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = Non
     return out
 
 
+# prior std of the arm's own rigid body around the published one: mass 5 % (+ 0.05 kg), COM
+# 1 cm, inertia 100 % (+ m x (2 cm)^2), rotor inertia 100 % (+ 1e-3 kg m^2). The runs fix the
+# base parameters whatever these are; the prior holds the rest at the published values.
+LINK_PRIOR = {"mass": 0.05, "com_m": 0.01, "inertia": 1.0, "armature": 1.0}
+LINK_STEP = 2  # every 2nd sample of a run goes into the link fit
+LOAD_PRIOR = 0.2  # prior std of the torque-dependent friction share
+
+
+def _link_prior_std(dyn: Dynamics) -> np.ndarray:
+    p, out = dyn.link_parameters(), []
+    for j in range(dyn.nv):
+        m, mc, i_o = p[10 * j], p[10 * j + 1:10 * j + 4], p[10 * j + 4:10 * j + 10]
+        di = LINK_PRIOR["inertia"] * np.mean(i_o[[0, 2, 5]]) + m * 0.02**2
+        out += [LINK_PRIOR["mass"] * m + 0.05, *(LINK_PRIOR["mass"] * np.abs(mc) + LINK_PRIOR["com_m"] * m)] + [di] * 6
+    return np.array(out + list(LINK_PRIOR["armature"] * dyn.armature + 1e-3))
+
+
+def fit_links(spec: RobotSpec, recs: list[Recording], gains, dyn: Dynamics | None = None):
+    """The arm's own rigid body (link parameters and rotor inertias) from its unloaded runs.
+
+    Torque from the current (gains x current) = link regressor @ theta + armature x qdd
+    + per run and joint Coulomb sign(qd), viscous qd and an offset + a torque-dependent
+    friction share |tau_model| sign(qd) per joint (tau_model from the first pass, so no
+    measured signal sits in a column), on the samples where each joint moves; weighted per
+    joint by the first pass's residual; a Gaussian prior (LINK_PRIOR) around the published
+    parameters; each link then made physical (nearest in its posterior metric). Returns
+    (links for TwinConfig.links, armature, report): the report has, per joint, the RMS
+    torque residual on each run left out of the fit (friction refitted on it) with the
+    published and with the fitted rigid body.
+    """
+    dyn = dyn or Dynamics(spec)
+    n, k = spec.dof, np.asarray(gains, float)
+    p0 = np.concatenate([dyn.link_parameters(), dyn.armature])
+    npar = p0.size
+    prior = np.concatenate([1 / _link_prior_std(dyn) ** 2, np.full(n, 1 / LOAD_PRIOR**2)])
+    data = []
+    for rec in recs:
+        u, _, qd, qdd = _motion(rec)
+        sl = slice(None, None, LINK_STEP)
+        q, qd, qdd = u.signals["q"][sl], qd[sl], qdd[sl]
+        y = np.concatenate([dyn.regressor(q, qd, qdd), dyn.armature_regressor(qdd)], 2)  # (N, n, npar)
+        data.append((y, u.signals["current"][sl] * k - y @ p0, qd, np.abs(qd) > MOVING_SPEED))
+
+    def grams(delta, sigma):
+        """Per run and joint: Gram, right-hand side and sum of squares, the run's own friction
+        columns projected out; columns: link and rotor parameters, then the load shares."""
+        out = []
+        for y, r, qd, moving in data:
+            tau = y @ (p0 + delta)
+            per = []
+            for j in range(n):
+                m = moving[:, j]
+                if m.sum() < MIN_MOVING:
+                    per.append(None)
+                    continue
+                v = qd[m, j]
+                f = np.column_stack([np.sign(v), v, np.ones(v.size)])
+                a = np.zeros((v.size, npar + n))
+                a[:, :npar] = y[m, j]
+                a[:, npar + j] = np.abs(tau[m, j]) * np.sign(v)
+                q_f, _ = np.linalg.qr(f)
+                a_p = (a - q_f @ (q_f.T @ a)) / sigma[j]
+                r_p = (r[m, j] - q_f @ (q_f.T @ r[m, j])) / sigma[j]
+                per.append((a_p.T @ a_p, a_p.T @ r_p, float(r_p @ r_p), int(v.size)))
+            out.append(per)
+        return out
+
+    def solve(gs, skip=None):
+        g = np.diag(prior).astype(float)
+        b = np.zeros(npar + n)
+        for i, per in enumerate(gs):
+            for cell in per:
+                if cell is not None and i != skip:
+                    g += cell[0]
+                    b += cell[1]
+        return np.linalg.solve(g, b), g
+
+    sigma = np.ones(n)
+    gs = grams(np.zeros(npar), sigma)
+    x, _ = solve(gs)
+    # per-joint residual of the first pass sets the weights; its torque builds the load column
+    sse = np.zeros(n)
+    cnt = np.zeros(n)
+    for per in gs:
+        for j, cell in enumerate(per):
+            if cell is not None:
+                g, b, yy, nn = cell
+                sse[j] += yy - 2 * x @ b + x @ g @ x
+                cnt[j] += nn
+    sigma = np.sqrt(np.maximum(sse, 1e-12) / np.maximum(cnt, 1))
+    gs = grams(x[:npar], sigma)
+    x, g = solve(gs)
+    held = {"published": np.zeros(n), "fitted": np.zeros(n)}
+    if len(recs) > 1:  # each run left out in turn
+        tot = np.zeros((2, n))
+        for i, per in enumerate(gs):
+            xi, _ = solve(gs, skip=i)
+            for j, cell in enumerate(per):
+                if cell is not None:
+                    gj, bj, yy, nn = cell
+                    tot[0, j] += yy
+                    tot[1, j] += yy - 2 * xi @ bj + xi @ gj @ xi
+        for row, key in enumerate(("published", "fitted")):
+            held[key] = np.sqrt(np.maximum(tot[row], 0) / np.maximum(cnt, 1)) * sigma
+    cov = np.linalg.inv(g)[:npar, :npar]
+    p = p0 + x[:npar]
+    links, moved = [], []
+    for j in range(n):
+        sl = slice(10 * j, 10 * j + 10)
+        pj, dist = nearest_physical(p[sl], np.linalg.inv(cov[sl, sl]))
+        m, c, i_c = from_vector(pj, f"link {j + 1}")
+        links.append((m, *c, i_c[0, 0], i_c[1, 1], i_c[2, 2], i_c[0, 1], i_c[0, 2], i_c[1, 2]))
+        moved.append(dist)
+    armature = np.maximum(p[10 * n:], 0.0)
+    report = {"held_out_rms_nm": {key: v.tolist() for key, v in held.items()},
+              "load_share": x[npar:].tolist(), "physical_move": moved,
+              "mass_kg": [l[0] for l in links], "armature": armature.tolist()}
+    return tuple(tuple(float(v) for v in l) for l in links), tuple(float(a) for a in armature), report
+
+
 def _median(stats: list[dict], key: str) -> np.ndarray:
     a = np.array([s[key] for s in stats], float)
     with np.errstate(all="ignore"):
@@ -253,11 +381,13 @@ def _jitter_for(period: float, tick: float, long_share: float) -> float:
 
 
 def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, base: TwinConfig | None = None,
-             refine: bool = True) -> tuple[TwinConfig, dict]:
+             refine: bool = True, links: bool = True) -> tuple[TwinConfig, dict]:
     """A twin of this robot from its unloaded runs. gains: the torque per ampere (from a
     reference-mass calibration); without it, the controller's own ratio read from the target
     current and torque (or the nominal one where the log has neither). refine: one twin run of
-    the longest log to set the noise level while moving (the twin's controller adds its own)."""
+    the longest log to set the noise level while moving (the twin's controller adds its own).
+    links: the arm's own rigid body (fit_links); its friction and standstill statistics are
+    then taken against that body (False: the published links)."""
     if not recs:
         raise PayloadIDError("fit-twin needs at least one unloaded run.")
     names = names or [r.meta.get("source", f"run {i + 1}") for i, r in enumerate(recs)]
@@ -285,6 +415,14 @@ def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, bas
                                  "its friction.")
     fc, fv = np.maximum(_median(stats, "coulomb_nm"), 0), np.maximum(_median(stats, "viscous_nms"), 0)
     _check_held(spec, stats, names, k, fc)
+    body, link_report = {}, None
+    if links:
+        own, armature, link_report = fit_links(spec, recs, k, dyn)
+        link_report["beyond_published_share"] = _median(stats, "model_torque_scale").tolist()
+        body = {"links": own, "armature": armature}
+        dyn = Dynamics(arm_spec(spec, TwinConfig(**body)))
+        stats = [run_stats(spec, r, k, dyn) for r in recs]
+        fc, fv = np.maximum(_median(stats, "coulomb_nm"), 0), np.maximum(_median(stats, "viscous_nms"), 0)
     keep = lambda key, tkey: np.where((_median(stats, tkey) > SIGNIFICANT) & (_median(stats, key) > 0),  # noqa: E731
                                       _median(stats, key), 0.0)
     fs, lf = keep("stribeck_nm", "stribeck_t"), keep("load_share", "load_t")
@@ -321,11 +459,12 @@ def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, bas
         clock_period=period if tick < period * 0.6 else None, clock_tick=tick if tick < period * 0.6 else None,
         clock_jitter=_jitter_for(period, tick, long_share) if tick < period * 0.6 else 0.0,
         timing_jitter=0.0, drop_rate=float(np.median([s["drop_share"] for s in stats])),
-        log_decimals=None if None in dec else max(set(dec), key=lambda d: (dec.count(d), -d)), stick=True)
+        log_decimals=None if None in dec else max(set(dec), key=lambda d: (dec.count(d), -d)), stick=True, **body)
     report = {"runs": [dict(_jsonable(s), file=str(nm)) for s, nm in zip(stats, names)],
               "gain_source": gain_source, "torque_per_amp": k.tolist(),
               "range": {key: _range(stats, key) for key, _, _ in JOINT_STATS},
-              "range_clock": {key: _range(stats, key, scalar=True) for key, _, _ in CLOCK_STATS}}
+              "range_clock": {key: _range(stats, key, scalar=True) for key, _, _ in CLOCK_STATS},
+              "links": link_report}
     if refine:
         cfg = _refine(spec, cfg, recs, stats, k, dyn, hp, report, names)
     return cfg, report
@@ -413,9 +552,11 @@ def simulate_like(spec: RobotSpec, cfg: TwinConfig, rec: Recording, seed: int = 
 
 def compare(spec: RobotSpec, cfg: TwinConfig, rec: Recording, ranges: dict | None = None, seed: int = 0) -> list[dict]:
     """Real vs twin on one run: a row per statistic (and joint), with whether the twin is within
-    25 % of the real value or inside the run-to-run range of the runs the twin was fitted on."""
+    25 % of the real value or inside the run-to-run range of the runs the twin was fitted on.
+    Both are taken against the twin's own rigid body (the published one unless it has links),
+    as the fit took them."""
     k = spec.torque_per_amp() * (1.0 if cfg.gain_scales is None else np.asarray(cfg.gain_scales))
-    dyn = Dynamics(spec)
+    dyn = Dynamics(arm_spec(spec, cfg))
     real = run_stats(spec, rec, k, dyn)
     twin = run_stats(spec, simulate_like(spec, cfg, rec, seed), k, dyn)
     ranges = ranges or {}

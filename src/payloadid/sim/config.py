@@ -1,7 +1,8 @@
 """Twin settings. Every effect can be switched off; defaults and where they come from:
 
 - links: each link's mass, centre of mass and inertia perturbed by `perturbation` (3 %
-  relative; COM shifted by 3 % of 0.1 m), a typical spread between CAD and identified values.
+  relative; COM shifted by 3 % of 0.1 m), a typical spread between CAD and identified values;
+  `links` / `armature` (fit-twin) replace the published ones before the perturbation.
 - controller: nominal-model feedforward (the controller does not know the payload) plus PD
   with natural frequency 60 rad/s and damping 1, updated at 500 Hz (UR e-series servo rate;
   at 250 Hz this stiffness oscillates); MuJoCo integrates with RK4 at >= 500 Hz.
@@ -24,6 +25,7 @@ Figures not from a datasheet are engineering estimates for these classes of driv
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from payloadid.errors import PayloadIDError
@@ -88,6 +90,9 @@ class TwinConfig:
     clock_tick: float | None = None  # s, the controller period the time stamps fall on
     clock_jitter: float = 0.0  # s, std of the logger's wake-up time
     log_decimals: int | None = None  # every logged signal rounded to this many decimals (instead of the quanta)
+    # The arm's own rigid body (fit-twin fits it from unloaded logs); None: the robot's published one.
+    links: tuple | None = None  # per link: mass, COM x y z, inertia ixx iyy izz ixy ixz iyz about the COM
+    armature: tuple | None = None  # kg m^2 per joint: reflected rotor inertia, instead of the spec's
 
     def __post_init__(self):
         for f in fields(self):  # JSON gives lists: store tuples (hashable, frozen)
@@ -95,7 +100,7 @@ class TwinConfig:
             if isinstance(v, list):
                 object.__setattr__(self, f.name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
         for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
-                  "target_coulomb_nm", "target_viscous_nms"):
+                  "target_coulomb_nm", "target_viscous_nms", "armature"):
             v = getattr(self, k)
             if v is not None and any(not x >= 0 for x in v):
                 raise PayloadIDError(f"twin setting {k} must hold numbers that are not negative, got {list(v)}.")
@@ -103,6 +108,9 @@ class TwinConfig:
             v = getattr(self, k)
             if v is not None and any(not 0.2 < x < 5 for x in v):
                 raise PayloadIDError(f"twin setting {k} must hold ratios between 0.2 and 5, got {list(v)}.")
+        if self.links is not None and any(len(l) != 10 or not all(math.isfinite(x) for x in l) for l in self.links):
+            raise PayloadIDError("twin setting links needs 10 finite numbers per link (mass, COM x y z, inertia "
+                                 "ixx iyy izz ixy ixz iyz).")
         if self.noise_ar1_joints is not None and any(not 0 <= x < 1 for x in self.noise_ar1_joints):
             raise PayloadIDError("twin setting noise_ar1_joints must hold numbers in [0, 1).")
         if self.ripple_nm is not None and any(len(r) != 2 * len(self.ripple_orders) for r in self.ripple_nm):
@@ -151,7 +159,7 @@ class TwinConfig:
         """Check that every per-joint setting has one entry per joint."""
         for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
                   "noise_ar1_joints", "ripple_nm", "gain_scales", "controller_gain_scales", "target_coulomb_nm",
-                  "target_viscous_nms"):
+                  "target_viscous_nms", "links", "armature"):
             v = getattr(self, k)
             if v is not None and len(v) != dof:
                 raise PayloadIDError(f"twin setting {k} has {len(v)} entries; the robot has {dof} joints.")

@@ -1,11 +1,13 @@
 """The digital twin: MuJoCo forward dynamics of a 'true' robot carrying a known payload.
 
-The true robot is the nominal description with perturbed links; the controller knows only
-the nominal model. Nothing here calls payloadid.dynamics: torques come from MuJoCo, so the
+The true robot is the nominal description (or the arm's own links, TwinConfig.links) with
+perturbed links; the controller knows that description, not the perturbation. Nothing here calls payloadid.dynamics: torques come from MuJoCo, so the
 identifier (Pinocchio) is checked against an independent engine.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import mujoco
@@ -39,6 +41,16 @@ def perturbed_spec(spec: RobotSpec, rel: float, seed: int) -> RobotSpec:
         com = np.array(l.com) + rel * 0.1 * rng.standard_normal(3)
         links.append(Link(l.name, l.mass * s_m, tuple(com), tuple(np.array(l.inertia) * s_i)))
     return spec.with_links(links)
+
+
+def arm_spec(spec: RobotSpec, cfg: TwinConfig) -> RobotSpec:
+    """The robot with the arm's own links and rotor inertias where the twin gives them."""
+    if cfg.links is not None:
+        spec = spec.with_links(Link(l.name, float(v[0]), tuple(map(float, v[1:4])), tuple(map(float, v[4:10])))
+                               for l, v in zip(spec.links, cfg.links))
+    if cfg.armature is not None:
+        spec = replace(spec, joints=tuple(replace(j, armature=float(a)) for j, a in zip(spec.joints, cfg.armature)))
+    return spec
 
 
 def ar1(e: np.ndarray, rho) -> np.ndarray:
@@ -98,10 +110,13 @@ class Twin:
 
     def __init__(self, spec: RobotSpec, cfg: TwinConfig | None = None, seed: int = 0):
         self.spec, self.cfg, self.seed = spec, cfg or TwinConfig(), seed
-        self.true_spec = perturbed_spec(spec, self.cfg.perturbation, seed)
+        self.cfg.per_joint(spec.dof)
+        # the controller knows the arm's own rigid body where the twin gives it (a UR controller's
+        # logged model torque follows its currents); the perturbation is what it does not know
+        self.known_spec = known = arm_spec(spec, self.cfg)
+        self.true_spec = perturbed_spec(known, self.cfg.perturbation, seed)
         rng = np.random.default_rng([seed, 104729])
         n = spec.dof
-        self.cfg.per_joint(n)
         c = self.cfg
         self.k_nominal = spec.torque_per_amp()
         eff = np.array([j.efficiency for j in spec.joints])
@@ -131,7 +146,7 @@ class Twin:
         self.current_limit = self.cfg.current_limit_factor * self.rated / self.k_nominal
         self.dt = 1.0 / self.cfg.control_rate
         self.substeps = int(np.ceil(self.dt / 0.002 - 1e-9))  # RK4 at >= 500 Hz
-        self.nominal_m, self.nominal_d = _mj(spec, None, self.dt / self.substeps)
+        self.nominal_m, self.nominal_d = _mj(known, None, self.dt / self.substeps)
         # PD gains from the nominal mass matrix at the home pose
         d = self.nominal_d
         d.qpos[:] = spec.home
@@ -153,7 +168,7 @@ class Twin:
                 self.control_rate *= int(np.ceil(lam / STABLE_LIMIT))
                 self.dt = 1.0 / self.control_rate
                 self.substeps = int(np.ceil(self.dt / 0.002 - 1e-9))
-                self.nominal_m, self.nominal_d = _mj(spec, None, self.dt / self.substeps)
+                self.nominal_m, self.nominal_d = _mj(known, None, self.dt / self.substeps)
         if self.cfg.elasticity and not self.cfg.perfect_tracking:
             self._setup_elasticity()
 
@@ -165,7 +180,7 @@ class Twin:
         ne = min(c.elastic_joints, spec.dof)
         self.elastic = np.arange(ne)
         self.k_spring = self.rated[:ne] / c.elastic_deflection
-        self.rotor = np.array([j.armature for j in spec.joints[:ne]])
+        self.rotor = np.array([j.armature for j in self.known_spec.joints[:ne]])
         if np.any(self.rotor <= 0):
             raise PayloadIDError(f"robot {spec.name}: joint elasticity needs a rotor inertia (armature) on the "
                                  f"first {ne} joints.")
