@@ -342,3 +342,14 @@ def test_cli_trains_and_predicts_with_variable_k(tmp_path, runs):
     assert row["model"] == "fno_ffnn_vk" and row["k"] in (4, 6, 8, 12, 16, 20, 24)
     code, _, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "vk.onnx"))
     assert code == 2 and "single-K network" in err and len(err.strip().splitlines()) == 1
+
+
+def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
+    """Over many draws of four standard-normal errors, the scale is at least the true std
+    (1) in 90 % of them; the plain RMS is in about 41 %."""
+    from payloadid.neural.estimator import STD_CONFIDENCE, std_scale
+
+    z = np.random.default_rng(0).standard_normal((20000, 4))
+    scales = np.array([std_scale(row) for row in z])
+    assert np.mean(scales >= 1.0) == pytest.approx(STD_CONFIDENCE, abs=0.01)
+    assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.stats import chi2
 
 from payloadid import __version__
 from payloadid.errors import PayloadIDError
@@ -35,6 +36,19 @@ OUT_OF_RANGE = 4.0  # a window whose channel means are this many training std aw
 
 
 PHYSICS_MODELS = ("physics_fno", "pinn")  # models on the pair's physics channels (payloadid.neural.physics)
+
+
+STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidence bound
+
+
+def std_scale(z: np.ndarray) -> float:
+    """Scale of the stated std from the held-out recordings' errors in std units z: the
+    upper STD_CONFIDENCE bound on their RMS (chi-square with one degree per recording), not
+    the RMS itself. The RMS of four held-out recordings (the seed-2 protocol's default size)
+    falls short of the true one with probability 0.59, by 30 % or more with probability 0.26;
+    the bound is 1.94x that RMS for four."""
+    z = np.asarray(z, float).ravel()
+    return float(max(np.sqrt(np.sum(z**2) / chi2.ppf(1 - STD_CONFIDENCE, z.size)), 1e-3))
 
 
 class NeuralEstimator(PayloadEstimator):
@@ -152,7 +166,7 @@ class NeuralEstimator(PayloadEstimator):
             for k in va:
                 m, s = self._predict_windows(xs[k])
                 z.append((m - masses[k]) / s)
-            self.std_scale_ = float(max(np.sqrt(np.mean(np.square(z))), 1e-3))
+            self.std_scale_ = std_scale(np.asarray(z))
         self.summary_ = {
             "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
             "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
