@@ -275,29 +275,32 @@ def fit_links(spec: RobotSpec, recs: list[Recording], gains, dyn: Dynamics | Non
         sl = slice(None, None, LINK_STEP)
         q, qd, qdd = u.signals["q"][sl], qd[sl], qdd[sl]
         y = np.concatenate([dyn.regressor(q, qd, qdd), dyn.armature_regressor(qdd)], 2)  # (N, n, npar)
-        data.append((y, u.signals["current"][sl] * k - y @ p0, qd, np.abs(qd) > MOVING_SPEED))
+        joints = []  # per joint: its moving rows, the sign of qd there, and its friction columns' basis
+        for j in range(n):
+            m = np.abs(qd[:, j]) > MOVING_SPEED
+            v = qd[m, j]
+            joints.append(None if m.sum() < MIN_MOVING else
+                          (m, np.sign(v), np.linalg.qr(np.column_stack([np.sign(v), v, np.ones(v.size)]))[0]))
+        data.append((y, u.signals["current"][sl] * k - y @ p0, joints))
 
     def grams(delta, sigma):
         """Per run and joint: Gram, right-hand side and sum of squares, the run's own friction
         columns projected out; columns: link and rotor parameters, then the load shares."""
         out = []
-        for y, r, qd, moving in data:
+        for y, r, joints in data:
             tau = y @ (p0 + delta)
             per = []
-            for j in range(n):
-                m = moving[:, j]
-                if m.sum() < MIN_MOVING:
+            for j, cell in enumerate(joints):
+                if cell is None:
                     per.append(None)
                     continue
-                v = qd[m, j]
-                f = np.column_stack([np.sign(v), v, np.ones(v.size)])
-                a = np.zeros((v.size, npar + n))
+                m, sg, q_f = cell
+                a = np.zeros((sg.size, npar + n))
                 a[:, :npar] = y[m, j]
-                a[:, npar + j] = np.abs(tau[m, j]) * np.sign(v)
-                q_f, _ = np.linalg.qr(f)
+                a[:, npar + j] = np.abs(tau[m, j]) * sg
                 a_p = (a - q_f @ (q_f.T @ a)) / sigma[j]
                 r_p = (r[m, j] - q_f @ (q_f.T @ r[m, j])) / sigma[j]
-                per.append((a_p.T @ a_p, a_p.T @ r_p, float(r_p @ r_p), int(v.size)))
+                per.append((a_p.T @ a_p, a_p.T @ r_p, float(r_p @ r_p), int(sg.size)))
             out.append(per)
         return out
 
@@ -311,19 +314,21 @@ def fit_links(spec: RobotSpec, recs: list[Recording], gains, dyn: Dynamics | Non
                     b += cell[1]
         return np.linalg.solve(g, b), g
 
+    def sse(cell, x):  # sum of squares of a cell's residual at parameters x
+        g, b, yy, _ = cell
+        return yy - 2 * x @ b + x @ g @ x
+
     sigma = np.ones(n)
     gs = grams(np.zeros(npar), sigma)
     x, _ = solve(gs)
     # per-joint residual of the first pass sets the weights; its torque builds the load column
-    sse = np.zeros(n)
-    cnt = np.zeros(n)
+    ss, cnt = np.zeros(n), np.zeros(n)
     for per in gs:
         for j, cell in enumerate(per):
             if cell is not None:
-                g, b, yy, nn = cell
-                sse[j] += yy - 2 * x @ b + x @ g @ x
-                cnt[j] += nn
-    sigma = np.sqrt(np.maximum(sse, 1e-12) / np.maximum(cnt, 1))
+                ss[j] += sse(cell, x)
+                cnt[j] += cell[3]
+    sigma = np.sqrt(np.maximum(ss, 1e-12) / np.maximum(cnt, 1))
     gs = grams(x[:npar], sigma)
     x, g = solve(gs)
     held = {"published": np.zeros(n), "fitted": np.zeros(n)}
@@ -333,9 +338,8 @@ def fit_links(spec: RobotSpec, recs: list[Recording], gains, dyn: Dynamics | Non
             xi, _ = solve(gs, skip=i)
             for j, cell in enumerate(per):
                 if cell is not None:
-                    gj, bj, yy, nn = cell
-                    tot[0, j] += yy
-                    tot[1, j] += yy - 2 * xi @ bj + xi @ gj @ xi
+                    tot[0, j] += cell[2]
+                    tot[1, j] += sse(cell, xi)
         for row, key in enumerate(("published", "fitted")):
             held[key] = np.sqrt(np.maximum(tot[row], 0) / np.maximum(cnt, 1)) * sigma
     cov = np.linalg.inv(g)[:npar, :npar]
@@ -413,8 +417,7 @@ def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, bas
             raise PayloadIDError(f"joint {j + 1} ({spec.joints[j].name}) moves too little in every run (at least "
                                  f"{MIN_MOVING} samples faster than {MOVING_SPEED:g} rad/s in both directions) to fit "
                                  "its friction.")
-    fc, fv = np.maximum(_median(stats, "coulomb_nm"), 0), np.maximum(_median(stats, "viscous_nms"), 0)
-    _check_held(spec, stats, names, k, fc)
+    _check_held(spec, stats, names, k, np.maximum(_median(stats, "coulomb_nm"), 0))
     body, link_report = {}, None
     if links:
         own, armature, link_report = fit_links(spec, recs, k, dyn)
@@ -422,7 +425,7 @@ def fit_twin(spec: RobotSpec, recs: list[Recording], gains=None, names=None, bas
         body = {"links": own, "armature": armature}
         dyn = Dynamics(arm_spec(spec, TwinConfig(**body)))
         stats = [run_stats(spec, r, k, dyn) for r in recs]
-        fc, fv = np.maximum(_median(stats, "coulomb_nm"), 0), np.maximum(_median(stats, "viscous_nms"), 0)
+    fc, fv = np.maximum(_median(stats, "coulomb_nm"), 0), np.maximum(_median(stats, "viscous_nms"), 0)
     keep = lambda key, tkey: np.where((_median(stats, tkey) > SIGNIFICANT) & (_median(stats, key) > 0),  # noqa: E731
                                       _median(stats, key), 0.0)
     fs, lf = keep("stribeck_nm", "stribeck_t"), keep("load_share", "load_t")

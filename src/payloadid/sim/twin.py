@@ -1,8 +1,9 @@
 """The digital twin: MuJoCo forward dynamics of a 'true' robot carrying a known payload.
 
 The true robot is the nominal description (or the arm's own links, TwinConfig.links) with
-perturbed links; the controller knows that description, not the perturbation. Nothing here calls payloadid.dynamics: torques come from MuJoCo, so the
-identifier (Pinocchio) is checked against an independent engine.
+perturbed links; the controller knows that description, not the perturbation. Nothing here
+calls payloadid.dynamics: torques come from MuJoCo, so the identifier (Pinocchio) is checked
+against an independent engine.
 """
 
 from __future__ import annotations
