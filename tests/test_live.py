@@ -24,6 +24,7 @@ from payloadid.live import (
     Baseline, Faults, Monitor, MonitorConfig, OnlineEstimator, TcpReplayServer, TcpSource, parse_line,
 )
 from payloadid.live.dashboard import check_bind
+from payloadid.recording import Recording
 from payloadid.recording.sources import Block, RecordingSource
 from payloadid.robots import get_robot
 from payloadid.signal.causal import CausalLowpass, CausalStates
@@ -155,6 +156,26 @@ def test_a_burst_gets_an_estimate_per_hop(replays):
     assert steady.sum() > 10  # away from the changes the windows a few rows apart agree
     np.testing.assert_allclose(np.array([e.mass_kg for e in burst])[steady],
                                np.array([e.mass_kg for e in paced])[steady], atol=0.05)
+
+
+def test_a_gap_in_the_stream_costs_estimates_not_accuracy(replays):
+    """Samples lost mid-stream (a reconnection): the filters restart after the gap without
+    running across it, no hop gets two estimates, and no estimate comes from a window the
+    gap has mostly emptied. Blocks of 8 leave samples staged when the gap comes."""
+    rec = replays["rec"]
+    gone = (rec.t > 2.6) & (rec.t < 3.8)
+    cut = Recording(rec.t[~gone], {k: v[~gone] for k, v in rec.signals.items()}, dict(rec.meta), [])
+    records = []
+    stats = Monitor(RecordingSource(cut, block=8), replays["spec"], replays["baseline"], on_record=records.append,
+                    configured=(0.0, (0, 0, 0))).run()
+    _check_pick_and_drop(stats.events)
+    t = np.array([r["t"] for r in records if "excitation" in r])
+    m = np.array([r["mass_kg"] for r in records if "excitation" in r])
+    assert np.all(np.diff(t) > 0.3)  # one estimate per hop
+    assert not np.any((t > 3.8) & (t < 3.8 + 0.7 * 2.0))  # the window refills first
+    before = t < PICK
+    assert before.sum() >= 2 and np.abs(m[before]).max() < 0.15  # nothing carried: no garbage from the jump
+    assert stats.missing > 100
 
 
 def test_a_tool_change_while_polishing_on_the_kr20():

@@ -46,6 +46,7 @@ from payloadid.signal.prepare import SignalConfig, prepare
 BASELINE_SCHEMA = 1
 P = 4  # [m, m cx, m cy, m cz]
 SETTLE_PERIODS = 3.0  # after a (re)start the filters settle for this many cut-off periods
+MIN_FILL = 0.75  # share of a full window's rows an estimate needs (a gap and the filters' settling cost rows)
 RATE_TOLERANCE = 0.1  # a stream may run this share faster or slower than what it is compared with
 
 
@@ -199,7 +200,11 @@ class OnlineEstimator:
         self.prior = np.diag(1 / prior_std**2)
 
     def reset_filters(self) -> None:
-        """After a gap: the filters start again; the rows already in the window stay."""
+        """After a gap: the filters start again; the rows already in the window stay. The
+        samples staged before the gap go through the old filters first: the new ones must
+        not start on them and then run across the gap's jump."""
+        if getattr(self, "_staged", 0):
+            self._process()
         self.states = CausalStates(self.rate, self.nv, self.baseline.cutoff_hz, self.order)
         self._k = 0  # rows since the reset (for the decimation phase)
         self._settle_until = None  # rows before this time carry the filters' start-up and are not used
@@ -238,11 +243,14 @@ class OnlineEstimator:
         if block.t[-1] >= self._due:
             self._process()
             newest = self._t[(self._head - 1) % self.cap]
-            full = self._count and newest - self._first >= self.window_s - (self.step + 1.5) / self.rate
-            while self._count and newest >= self._due - (self.step + 1.5) / self.rate:  # rows come every step
-                if full:  # the first window must be full: no estimate from a few rows
+            slack = (self.step + 1.5) / self.rate  # rows come every step
+            if self._count and newest >= self._due - slack:
+                # the window must be full (nearly, after a short gap): no estimate from a few rows
+                held = np.count_nonzero(self._t > newest - self.window_s)
+                if newest - self._first >= self.window_s - slack and held >= MIN_FILL * self.window_s * self.rate / self.step:
                     out.append(self.estimate())
-                self._due += self.hop_s
+                while self._due <= newest + slack:  # hops that fell in a gap get no estimate of their own
+                    self._due += self.hop_s
         return out
 
     def _process(self) -> None:

@@ -208,13 +208,22 @@ class Monitor:
             if not ok.any():
                 return last_t
             b = Block(b.t[ok], b.q[ok], b.qd[ok], b.current[ok], b.payload, b.received, b.skipped)
-        gap = b.t[0] - last_t if np.isfinite(last_t) else 0.0
         steps = np.diff(np.concatenate([[last_t if np.isfinite(last_t) else b.t[0]], b.t])) * self._rate
         # a step of 2 periods is one missing sample; 1.5 (a controller clock's long tick) is none
         s.missing += int(np.maximum(np.floor(steps + 0.25) - 1, 0).sum())
         self.on_block(b)
-        if gap > 3.0 / self._rate:  # the filters restart across a gap
-            est.reset_filters()
+        starts = np.flatnonzero(steps > 3.0)  # the filters restart across a gap, inside a block too
+        edges = [0, *starts[starts > 0], len(b.t)]
+        for a, z in zip(edges[:-1], edges[1:]):
+            part = b if (a, z) == (0, len(b.t)) else Block(b.t[a:z], b.q[a:z], b.qd[a:z], b.current[a:z],
+                                                            b.payload, b.received)
+            if steps[a] > 3.0:
+                est.reset_filters()
+            self._push(part)
+        return float(b.t[-1])
+
+    def _push(self, b: Block) -> None:
+        est, s = self.estimator, self.stats
         if b.payload is not None and self.configured_override is None and b.payload != self._configured:
             self._configured = b.payload
             est.set_configured(b.payload)
@@ -237,4 +246,3 @@ class Monitor:
             self.on_record(rec)
             for extra in events[1:]:
                 self.on_record({"t": e.t, "event": extra})
-        return float(b.t[-1])
