@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.identification import METHODS, GlobalParameters, ParameterDifference, TorqueSolution, calibrate
-from payloadid.identification.crlb import crlb_difference, twin_current_std
+from payloadid.identification.crlb import crlb_difference, twin_noise
 from payloadid.recording import Dataset, read_recording
 from payloadid.robots import get_robot
 from payloadid.robots.spec import Link
@@ -69,7 +69,7 @@ def default_table(folder):
     ds = twin_dataset(cfg, 0, folder)
     u0, u1 = pick(ds, 0, 0), pick(ds, 0, 1)
     cal = calibrate(spec, u0, pick(ds, 1.0, 0), 1.0)
-    noise = twin_current_std(cfg.to_dict())
+    noise, rho = twin_noise(cfg.to_dict(), spec.dof)
     loads = sorted(ds.index["mass"].dropna().unique())
     print("### Default effects, seed2-ur5, seed 0: error +- standard error (g); CRLB of the mass (g)\n")
     print("Unloaded run 0 vs loaded run 1 of each load; calibration on the 1.0 kg run 0 pair. "
@@ -93,7 +93,7 @@ def default_table(folder):
                 consistent += int(est.physical_)
                 if name == "ts":
                     cols = est.identified_
-        bound = np.sqrt(crlb_difference(spec, lo, noise, spec.torque_per_amp(), cols=cols, unloaded=u0)[0, 0])
+        bound = np.sqrt(crlb_difference(spec, lo, noise, spec.torque_per_amp(), cols=cols, unloaded=u0, ar1=rho)[0, 0])
         print(f"| {m:.1f} | " + " | ".join(cells) + f" | {bound * 1e3:.2f} |")
     print("| RMSE | " + " | ".join(f"{np.sqrt(np.mean(sq[(n, l)])) * 1e3:.1f}" for n in ("ts", "pd", "gp")
                                    for l in ("nominal", "calibrated")) + " | |")

@@ -27,7 +27,7 @@ import torch
 from payloadid.errors import PayloadIDError
 from payloadid.evaluation.metrics import load_metrics
 from payloadid.identification import TorqueSolution, calibrate
-from payloadid.identification.crlb import crlb_difference, twin_current_std
+from payloadid.identification.crlb import crlb_difference, twin_noise
 from payloadid.neural import ESTIMATORS
 from payloadid.recording.dataset import Dataset
 from payloadid.robots import get_robot
@@ -158,8 +158,9 @@ def main(argv=None):
         rows.append({"method": "TS (calibrated)", "test": label, **load_metrics(np.array(est), np.array(std), truth),
                      "fit_s": float(np.median(times))})
     ts_time = rows[0]["fit_s"]
-    cr = [np.sqrt(crlb_difference(spec, r, twin_current_std(TwinConfig().to_dict()), spec.torque_per_amp(),
-                                  cols=[0, 1, 2, 3], unloaded=u)[0, 0]) for r in test[::10]]
+    noise, rho = twin_noise(TwinConfig().to_dict(), spec.dof)
+    cr = [np.sqrt(crlb_difference(spec, r, noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=u,
+                                  ar1=rho)[0, 0]) for r in test[::10]]
     print(f"Cramer-Rao bound on the mass (TS's protocol, mass and COM): median {np.median(cr) * 1e3:.2f} g")
     transfer = {}
     for name in a.models.split(","):

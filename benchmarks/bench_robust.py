@@ -21,6 +21,8 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification import GlobalParameters, ParameterDifference, TorqueSolution, calibrate
+from payloadid.identification.crlb import crlb_difference, twin_noise
+from payloadid.robots import get_robot
 from payloadid.sim import read_twin
 from payloadid.sim.suite import SUITE, members_around, run_member
 
@@ -47,6 +49,15 @@ def member_rows(name_and_index):
     t0 = time.perf_counter()
     runs = run_member(m)
     sim_s = time.perf_counter() - t0
+    spec = get_robot(m.robot)
+    # The Cramer-Rao bound on each unknown's mass, with the member's noise: mass and COM, and
+    # only the fewest nuisance terms TS fits (Coulomb and viscous differences), as if the
+    # torque-dependent friction were known: no estimator that must find it can do better.
+    bounds = []
+    for rec in runs.unknown:
+        noise, rho = twin_noise(rec.meta["twin"], spec.dof)
+        bounds.append(float(np.sqrt(crlb_difference(spec, rec, noise, spec.torque_per_amp(), cols=[0, 1, 2, 3],
+                                                    ar1=rho)[0, 0])))
     rows, cals = [], {}
     for label, (cls, kw, cal_kw) in settings.items():
         key = json.dumps(cal_kw, sort_keys=True)
@@ -57,13 +68,14 @@ def member_rows(name_and_index):
         except PayloadIDError as e:
             rows.append({"member": m.name, "setting": label, "error": f"calibration: {e}"})
             continue
-        for rec, mass, com in zip(runs.unknown, runs.masses, runs.coms):
+        for rec, mass, com, bound in zip(runs.unknown, runs.masses, runs.coms, bounds):
             try:
                 est = cls(m.robot, calibration=cal, **kw).fit(rec, runs.unloaded)
             except PayloadIDError as e:
                 rows.append({"member": m.name, "setting": label, "mass": mass, "error": str(e)})
                 continue
             row = {"member": m.name, "setting": label, "mass": mass, "estimate": est.mass_, "std": est.mass_std_,
+                   "crlb": bound,
                    "com_error_mm": float(np.linalg.norm(est.com_ - np.array(com)) * 1e3),
                    "fit_ms": est.fit_time_s_ * 1e3, "sim_s": sim_s}
             if isinstance(est, TorqueSolution):
@@ -85,8 +97,11 @@ def summary(rows, setting):
     std = np.array([r["std"] for r in ok])
     rel = err / mass
     tol = np.maximum(0.005 * mass, 0.005)
+    bound = 2 * np.array([r["crlb"] for r in ok])  # what an unbiased estimator holds to 95 % at best
     return {"n": len(ok), "failed": failed, "worst_pct": float(np.max(np.abs(rel)) * 100),
             "rms_pct": float(np.sqrt(np.mean(rel**2)) * 100), "within_tol": float(np.mean(np.abs(err) <= tol)),
+            "tol_below_bound": float(np.mean(tol < bound)),
+            "within_reach": float(np.mean(np.abs(err) <= np.maximum(tol, bound))),
             "coverage_2std": float(np.mean(np.abs(err) <= 2 * std)), "median_std_pct": float(np.median(std / mass) * 100),
             "com_rms_mm": float(np.sqrt(np.mean([r["com_error_mm"] ** 2 for r in ok]))),
             "median_fit_ms": float(np.median([r["fit_ms"] for r in ok]))}
@@ -117,17 +132,18 @@ def main(argv=None):
             rows += part
     print(f"model-mismatch suite: {len(jobs)} members x 4 unknown payloads, calibrated on 40 % of the rated payload "
           f"({time.perf_counter() - t0:.0f} s)")
-    print(f"{'setting':28s} {'n':>3s} {'fail':>4s} {'worst %':>8s} {'RMS %':>7s} {'in tol':>7s} {'cover':>6s} "
-          f"{'med std %':>9s} {'COM mm':>7s} {'fit ms':>7s}")
+    print(f"{'setting':28s} {'n':>3s} {'fail':>4s} {'worst %':>8s} {'RMS %':>7s} {'in tol':>7s} {'reach':>6s} "
+          f"{'cover':>6s} {'med std %':>9s} {'COM mm':>7s} {'fit ms':>7s}")
     for s in settings:
         r = summary(rows, s)
         if r is None:
             print(f"{s:28s} all failed")
             continue
         print(f"{s:28s} {r['n']:3d} {r['failed']:4d} {r['worst_pct']:8.3f} {r['rms_pct']:7.3f} {r['within_tol']:7.0%} "
-              f"{r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} {r['median_fit_ms']:7.1f}")
+              f"{r['within_reach']:6.0%} {r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} {r['median_fit_ms']:7.1f}")
     default = next(iter(settings))
-    print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen)")
+    print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen; "
+          f"2x the Cramer-Rao bound on the mass, g)")
     for m in members:
         mine = [r for r in rows if r["member"] == m.name and r["setting"] == default]
         cells = []
@@ -139,11 +155,18 @@ def main(argv=None):
             cells.append(f"{e / r['mass'] * 100:+.2f}{'*' if abs(e) > 2 * r['std'] else ' '}")
         chosen = sorted({r.get("nuisance", "") for r in mine if "estimate" in r})
         unexpl = max((r.get("unexplained", 0) for r in mine if "estimate" in r), default=float("nan"))
-        print(f"  {m.name:24s} {' '.join(f'{c:>8s}' for c in cells)}  {'/'.join(chosen):18s} unexplained {unexpl:.2%}")
+        b2 = 2e3 * np.median([r["crlb"] for r in mine if "estimate" in r] or [np.nan])
+        print(f"  {m.name:24s} {' '.join(f'{c:>8s}' for c in cells)}  {'/'.join(chosen):18s} unexplained {unexpl:.2%}"
+              f"  2 CRLB {b2:5.1f} g")
     u = [r["unexplained"] for r in rows if r["setting"] == default and "unexplained" in r]
     if u:
         print(f"share of the torque difference the default's model leaves unexplained on these matching pairs: "
               f"median {np.median(u):.2%}, largest {max(u):.2%}")
+    r = summary(rows, default)
+    if r is not None:
+        print(f"\"reach\": share within max(tolerance, 2x the bound). The tolerance max(0.5 %, 5 g) is below 2x the "
+              f"Cramer-Rao bound for {r['tol_below_bound']:.0%} of the unknowns: there no unbiased estimator holds it "
+              "to 95 % from one pair.")
     errors = [r for r in rows if "error" in r]
     for r in errors[:10]:
         print(f"failed: {r['member']} {r['setting']}: {r['error']}")

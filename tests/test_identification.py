@@ -122,6 +122,21 @@ def test_standard_error_matches_the_scatter_and_approaches_the_cramer_rao_bound(
     assert np.all(np.abs(errs) < 4 * np.array(stds))
 
 
+def test_the_bound_for_correlated_noise_is_the_white_one_widened(ur5):
+    """AR(1) current noise of lag-1 autocorrelation rho holds (1 + rho) / (1 - rho) times the
+    white noise's power at the low frequencies a payload's torque lives at: the bound on
+    the std widens by about the square root of that, and TS's stated std follows it."""
+    spec, traj = ur5
+    rho = 0.6
+    twin = Twin(spec, TwinConfig.ideal().with_(current_noise=0.02, noise_ar1=rho), seed=3)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    white = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp(), unloaded=u)[0, 0])
+    ar = np.sqrt(crlb_difference(spec, lo, 0.02, spec.torque_per_amp(), unloaded=u, ar1=rho)[0, 0])
+    assert ar / white == pytest.approx(np.sqrt((1 + rho) / (1 - rho)), rel=0.1)
+    est = TorqueSolution(spec, gains=spec.torque_per_amp(), friction_change=0.0).fit(lo, u)
+    assert 0.8 * ar <= est.mass_std_ <= 2.0 * ar
+
+
 def test_wls_beats_ols_when_joints_have_different_noise():
     """The KR20's torque per ampere spans 10x, so its joint torques have very different noise."""
     spec = get_robot("kuka_kr20")

@@ -21,7 +21,7 @@ from payloadid.evaluation.methods import (CLASSICAL, LABELS, NOT_BUILT, Split, c
 from payloadid.evaluation.metrics import SMALL_LOAD, load_metrics
 from payloadid.executors import LocalExecutor
 from payloadid.identification import METHODS, calibrate
-from payloadid.identification.crlb import crlb_difference, twin_current_std
+from payloadid.identification.crlb import crlb_difference, twin_noise
 from payloadid.neural import DEFAULT_MODEL
 from payloadid.neural.data import read_labels
 from payloadid.recording import Recording, read_recording
@@ -587,10 +587,10 @@ def _mass_bounds(split: Split, every: int) -> dict[float, float]:
     """The Cramer-Rao bound on the mass (kg) of every `every`-th loaded run of the split, by
     load: mass and COM from the difference with its unloaded run, the default twin's noise."""
     spec = get_robot(split.robot)
-    noise = twin_current_std(TwinConfig().to_dict())
+    noise, rho = twin_noise(TwinConfig().to_dict(), spec.dof)
     ks = [k for k in range(len(split.runs)) if split.masses[k] > 0][::every]
     return {float(split.masses[k]): float(np.sqrt(crlb_difference(
-        spec, split.runs[k], noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=split.unloaded)[0, 0]))
+        spec, split.runs[k], noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=split.unloaded, ar1=rho)[0, 0]))
         for k in ks}
 
 
@@ -603,7 +603,7 @@ def limit(ctx: Context) -> SuiteResult:
         train2, test2 = _seed2_splits(ctx)
         runs, m = ctx.dataset(replace(PROTOCOLS["seed1-qh165"], loads=_steps(4.0, s.seed1_step), repetitions=2))
         train1, test1 = _reps(runs, m, "seed1-qh165", "efort_qh165")
-    noise = twin_current_std(TwinConfig().to_dict())
+    noise = float(np.max(twin_noise(TwinConfig().to_dict(), 1)[0]))
     rows, series, raw = [], {}, {}
     for label, train, test in (("seed2-ur5-unseen", train2, test2), ("seed1-qh165", train1, test1)):
         with part(res, f"bound {label}"):

@@ -133,7 +133,6 @@ def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int
     return tuple(out)
 
 
-@lru_cache(maxsize=16)
 @lru_cache(maxsize=16)  # deterministic, and the slow part of a member's runs
 def excitation(robot: str, duration: float, maxiter: int):
     return design_excitation(Dynamics(get_robot(robot)), ExcitationConfig(duration=duration, maxiter=maxiter)).trajectory
