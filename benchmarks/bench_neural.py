@@ -138,8 +138,9 @@ def main(argv=None):
     # TS, calibrated on the training set's unloaded run and its 2 kg run (what a user has)
     u = train[int(np.argmin(m_train))]
     ref_k = int(np.argmin(np.abs(m_train - 2.0)))
+    cals = {}
     for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis)):
-        cal = calibrate(spec, u if label == "default twin" else runs[int(np.argmin(truth))],
+        cal = cals[label] = calibrate(spec, u if label == "default twin" else runs[int(np.argmin(truth))],
                         train[ref_k] if label == "default twin" else runs[int(np.argmin(np.abs(truth - 2.0)))],
                         2.0)
         unl = u if label == "default twin" else runs[int(np.argmin(truth))]
@@ -170,15 +171,20 @@ def main(argv=None):
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
         lat = latency(net, test[0])
-        for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis)):
+        # the mismatched twin once as recorded and once read through the calibration TS has
+        # there (predict --calibration: its currents on the training runs' drive scale)
+        for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis),
+                                   ("mismatched, cal.", mis, m_mis)):
             # physics_fno takes the torque difference: against that twin's own unloaded run
             own = None if label == "default twin" else runs[int(np.argmin(truth))]
+            net.use_calibration(cals["mismatched twin"] if label == "mismatched, cal." else None)
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
             rows.append({"method": name, "test": label, **load_metrics(est, std, truth), "train_s": train_s,
                          "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
+        net.use_calibration(None)
     print(f"{'method':16s} {'test':16s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'r':>6s} {'cover':>6s} "
           f"{'train s':>7s} {'run ms':>7s} {'onnx ms':>8s} {'TS/onnx':>8s} {'onnx/s':>8s}")
     for r in rows:

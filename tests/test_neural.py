@@ -353,3 +353,59 @@ def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
     scales = np.array([std_scale(row) for row in z])
     assert np.mean(scales >= 1.0) == pytest.approx(STD_CONFIDENCE, abs=0.01)
     assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)
+
+
+@pytest.fixture(scope="module")
+def twin_runs():
+    """Twin runs (MuJoCo, default effects: drive gains 2 % off the catalog) of one excitation."""
+    from payloadid.dynamics import Dynamics
+    from payloadid.excitation import ExcitationConfig, design_excitation
+    from payloadid.robots import get_robot
+    from payloadid.sim import Twin, TwinConfig, payload_link
+
+    spec = get_robot("ur5")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, duration=8.0)).trajectory
+    twin = Twin(spec, TwinConfig(), seed=5)
+    masses = [0.0, 1.0, 2.0, 0.0, 1.0, 2.0]
+    recs = [twin.run(traj, payload_link(m, (0.0, 0.0, 0.05)) if m else None, run=k) for k, m in enumerate(masses)]
+    return recs, masses
+
+
+def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_path):
+    """Training finds its runs' own torque-per-ampere scales; a calibration of a drive whose
+    currents are those runs' divided by k (k x the torque per ampere) then gives the same
+    prediction as the runs themselves, and without it the prediction moves."""
+    from payloadid.identification.calibration import Calibration
+    from payloadid.robots import get_robot
+
+    recs, masses = twin_runs
+    net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)
+    found = np.array(net.summary_["drive_scales"])
+    true = np.array(recs[0].meta["true_torque_per_amp"]) / get_robot("ur5").torque_per_amp()
+    # the main axes carry the payload's torque; one 8 s pair with 2 kg fixes them to a few %
+    assert np.abs(found[:3] / true[:3] - 1).max() < 0.05
+    k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
+    currents = ("current", "control_current", "current_target")  # the drive's currents, measured and commanded
+    other = [Recording(r.t, {s: v / k if s in currents else v for s, v in r.signals.items()}, dict(r.meta), [])
+             for r in recs[3:]]
+    plain = [o["mass_kg"] for o in net.predict(recs[3:])]
+    raw = [o["mass_kg"] for o in net.predict(other)]
+    n = len(k)
+    cal = Calibration(robot="ur5", scales=list(found * k), scale_std=[0.01] * n, per_joint=[True] * n,
+                      common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
+                      nominal_torque_per_amp=list(get_robot("ur5").torque_per_amp()))
+    got = [o["mass_kg"] for o in net.use_calibration(cal).predict(other)]
+    np.testing.assert_allclose(got, plain, atol=1e-5)
+    assert np.max(np.abs(np.array(raw) - plain)) > 1e-3
+    assert [o["mass_kg"] for o in net.use_calibration(None).predict(other)] == pytest.approx(raw, abs=1e-9)
+    # the command line: a checkpoint keeps the scales, predict --calibration takes a file
+    ck, cf, run = tmp_path / "m.pt", tmp_path / "cal.json", tmp_path / "run.parquet"
+    net.save(ck)
+    cal.write(cf)
+    other[1].write_parquet(run)
+    code, out, err = call("predict", "--model", str(ck), "--calibration", str(cf), str(run), "--json")
+    assert code == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["mass_kg"] == pytest.approx(plain[1], abs=1e-5)
+    cal.robot = "ur10e"
+    with pytest.raises(PayloadIDError, match="made for robot 'ur10e'"):
+        net.use_calibration(cal)

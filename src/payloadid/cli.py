@@ -923,6 +923,9 @@ def predict(
     robot: Optional[str] = typer.Option(None, help="check the checkpoint is for this robot"),
     reference: Optional[Path] = typer.Option(None, "--reference", help="physics_fno: an unloaded run of the same "
                                                                      "trajectory (default: the one in the checkpoint)"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration of the robot the runs come from (payloadid "
+                                                          "calibrate): its currents are read on the training data's "
+                                                          "drive scale"),
     as_json: bool = typer.Option(False, "--json", help="one JSON object a line per file"),
     format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
     map: Optional[str] = MAP_OPTION,
@@ -941,6 +944,8 @@ def predict(
     ref = None
     if reference is not None:
         ref = _read_run(spec, reference, format, mapping) if spec is not None else read_recording(reference, format=format)
+    if calibration is not None:
+        est.use_calibration(calibration)
     results = est.predict(recs, names=runs, unloaded=ref)
     if as_json:
         for r in results:

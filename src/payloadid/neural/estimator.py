@@ -23,6 +23,8 @@ from scipy.stats import chi2
 from payloadid import __version__
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import NotFittedError, PayloadEstimator, register
+from payloadid.identification.classical import load_calibration
+from payloadid.identification.reference import calibrate
 from payloadid.neural.config import TrainConfig
 from payloadid.neural.data import (
     Normaliser, Reference, WindowConfig, channel_names, make_reference, signal_set, split_by_recording, windows,
@@ -39,6 +41,28 @@ PHYSICS_MODELS = ("physics_fno", "pinn")  # models on the pair's physics channel
 
 
 STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidence bound
+CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a drive's torque per ampere scales
+
+
+def training_drive_scales(recordings, masses, robot) -> list[float] | None:
+    """The training runs' torque per ampere against the robot's catalog, from their own
+    labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory). None
+    without a robot, a 0 kg run and a loaded one, or where the pair does not calibrate."""
+    masses = np.asarray(masses, float)
+    if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
+        return None
+    u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
+    try:
+        return [float(x) for x in calibrate(robot, recordings[u], recordings[lo], float(masses[lo]),
+                                            leave_one_out=False).scales]
+    except PayloadIDError:
+        return None
+
+
+def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
+    """The recording with its currents multiplied by scale (per joint)."""
+    sig = {k: (v * scale if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
+    return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
 
 
 def std_scale(z: np.ndarray) -> float:
@@ -97,7 +121,7 @@ class NeuralEstimator(PayloadEstimator):
         """recordings: runs of one trajectory with known payload masses (kg)."""
         self._check()
         t0 = time.perf_counter()
-        masses = np.asarray(masses, float)
+        masses = all_masses = np.asarray(masses, float)
         if len(recordings) != masses.shape[0] or len(recordings) < 2:
             raise PayloadIDError("training needs at least two recordings, each with its mass.")
         robots = {r.meta.get("robot") for r in recordings} - {None}
@@ -175,7 +199,9 @@ class NeuralEstimator(PayloadEstimator):
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_val_mse": float(best), "std_scale": self.std_scale_,
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
+            "drive_scales": training_drive_scales(recordings, all_masses, robot),
         }
+        self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
@@ -234,11 +260,40 @@ class NeuralEstimator(PayloadEstimator):
         return float(mean.mean()), float(s)
 
     # ---- prediction ---------------------------------------------------------------------
+    def use_calibration(self, calibration) -> "NeuralEstimator":
+        """Read another drive's currents on the training data's scale: a calibration of the
+        robot the recordings come from (payloadid calibrate, a reference mass on it) against
+        the training runs' own (summary_["drive_scales"], found when training). Every
+        current predict is given (the runs, and an unloaded run passed to it) is multiplied
+        by the ratio of their torque-per-ampere scales, joint by joint; the training set's
+        own unloaded run is not. None: currents as recorded."""
+        self._check_fitted()
+        cal = load_calibration(calibration)
+        if cal is None:
+            self.current_scale_ = None
+            return self
+        robot = getattr(self, "_feature_robot", None) or self.robot_
+        if robot:
+            cal.check_robot(robot)
+        train = self.summary_.get("drive_scales")
+        if train is None:
+            raise PayloadIDError("this model has no drive scales of its training runs (it was trained without a "
+                                 "named robot, a 0 kg run and a loaded one, or before they were kept); retrain it "
+                                 "to use a calibration.")
+        if len(cal.scales) != len(train):
+            raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on {len(train)}.")
+        self.current_scale_ = np.asarray(cal.scales, float) / np.asarray(train, float)
+        return self
+
     def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None) -> list[dict]:
         """unloaded: for a model that takes the torque difference, the unloaded run of the
         recordings' trajectory (default: the one kept from training)."""
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
+        scale = getattr(self, "current_scale_", None)
+        if scale is not None:
+            recordings = [with_current_scale(r, scale) for r in recordings]
+            unloaded = None if unloaded is None else with_current_scale(unloaded, scale)
         out = []
         for k, r in enumerate(recordings):
             self._check_robot(r)
