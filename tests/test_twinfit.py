@@ -257,6 +257,13 @@ def test_cli_twin_errors(tmp_path):
     bad.write_text(json.dumps({"friction": True, "no_such_setting": 1}))
     code, _, err = call("simulate", "replay", "--trajectory-from", str(run), "--config", str(bad))
     assert code == 2 and "no_such_setting" in err
+    # a fitted twin's links are checked against its robot when the file is read, and named
+    link = [5.0, 0.0, 0.0, 0.1, 0.01, 0.01, 0.01, 0.0, 0.0, 0.0]
+    for links, why in (([link] * 4, "links has 4 entries"), ([[-1.0] + link[1:]] + [link] * 5, "mass must be")):
+        odd = tmp_path / "odd.json"
+        odd.write_text(json.dumps({"kind": "payloadid twin", "robot": "ur10e", "config": {"links": links}}))
+        code, _, err = call("simulate", "replay", "--trajectory-from", str(run), "--config", str(odd))
+        assert code == 2 and str(odd) in err and why in err and "Traceback" not in err, err
     held = synthetic_log(held=(5,), duration=8.0)
     held.meta["robot"] = "ur10e"
     held.write_parquet(tmp_path / "held.parquet")

@@ -13,8 +13,10 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.executors import LocalExecutor
+from payloadid.robots import get_robot
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.scenarios import Scenario
+from payloadid.sim.twin import arm_spec
 
 BATCH = 8  # runs stepped in lockstep per process (fixed, so results do not depend on the core count)
 
@@ -69,7 +71,6 @@ PROTOCOLS: dict[str, Protocol] = {
 
 
 def protocol_runs(proto: Protocol, full: bool = False) -> list[dict]:
-    from payloadid.robots import get_robot
 
     reps = proto.full_repetitions if full else proto.repetitions
     runs = []
@@ -99,7 +100,6 @@ def _job_settings(proto: Protocol, job: dict, seed: int) -> dict:
 def _worker(args):
     from payloadid.excitation.fourier import FourierTrajectory
     from payloadid.recording.dataset import index_row
-    from payloadid.robots import get_robot
     from payloadid.sim.scenarios import contact_force
     from payloadid.sim.twin import Twin, payload_link
 
@@ -153,7 +153,6 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     from payloadid.dynamics.model import Dynamics
     from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.recording.dataset import write_index
-    from payloadid.robots import get_robot
     from payloadid.sim.scenarios import scale_to_peak_acceleration
 
     out = Path(out)
@@ -209,9 +208,16 @@ def read_twin(path) -> tuple[str | None, TwinConfig, dict]:
     if bad:
         raise PayloadIDError(f"{p}: unknown twin settings {', '.join(sorted(bad))}.")
     try:
-        return robot, TwinConfig(**d), report
+        cfg = TwinConfig(**d)
+        if robot is not None:  # a fitted twin names its robot: its per-joint settings and links must fit it
+            spec = get_robot(robot)
+            cfg.per_joint(spec.dof)
+            arm_spec(spec, cfg)
     except TypeError as e:
         raise PayloadIDError(f"{p}: {e}.") from None
+    except PayloadIDError as e:
+        raise PayloadIDError(f"{p}: {e}") from None
+    return robot, cfg, report
 
 
 def load_config(path) -> TwinConfig:
@@ -220,7 +226,6 @@ def load_config(path) -> TwinConfig:
 
 def _replay_worker(args):
     from payloadid.recording.dataset import index_row
-    from payloadid.robots import get_robot
     from payloadid.sim.replay import SplineTrajectory
     from payloadid.sim.twin import Twin, payload_link
 
