@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from payloadid.errors import PayloadIDError
+from payloadid.identification.calibration import Calibration
 from payloadid.live import Monitor, MonitorConfig
 from payloadid.live.network import NetworkEstimator
 from payloadid.neural import ESTIMATORS
@@ -119,11 +120,16 @@ def test_monitor_with_a_model_bad_input(model, tmp_path):
         six.append(r)
     ESTIMATORS["fno_ffnn"](**{**FAST, "epochs": 1}, signals="6").fit(six, [0.0, 1.0, 2.0, 0.5]).save(tmp_path / "6.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    cal = tmp_path / "cal.json"
+    Calibration(robot="ur5", scales=[1.0] * 6, scale_std=[0.01] * 6, per_joint=[True] * 6, common_scale=1.0,
+                common_scale_std=0.01, reference_mass=2.0, nominal_torque_per_amp=list(SPEC.torque_per_amp())).write(cal)
     cases = [
         (["--robot", "ur10e", "--model", m], "trained on robot 'ur5', not 'ur10e'"),
         (["--robot", "ur5", "--model", str(tmp_path / "6.pt")], "train it with --signals 3"),
         (["--robot", "ur5", "--model", m, "--unloaded", str(d / "run.parquet")], "takes no --unloaded"),
         (["--robot", "ur5", "--model", m, "--baseline", str(tmp_path / "b.json")], "--baseline belongs to"),
+        # currents built by hand follow no drive: training found no scales a calibration could be read against
+        (["--robot", "ur5", "--model", m, "--calibration", str(cal)], "no drive scales of its training runs"),
         (["--robot", "ur5", "--model", str(tmp_path / "junk.pt")], "not a payloadid model checkpoint"),
         (["--robot", "ur5", "--model", str(tmp_path / "none.pt")], "does not exist"),
     ]
@@ -178,3 +184,26 @@ def test_the_dashboard_takes_a_model(model):
     code, _, err = call("dashboard", "--recording", str(model["dir"] / "run.parquet"), "--robot", "ur10e",
                         "--model", str(model["dir"] / "m.pt"))
     assert code == 2 and "trained on robot 'ur5', not 'ur10e'" in err and "Traceback" not in err
+
+
+def test_a_calibrated_model_reads_the_stream_on_its_training_scale(twin_runs):
+    """A stream from a drive with k x the training runs' torque per ampere (every current
+    divided by k), read through a calibration that says so, gives what the training
+    runs' own stream gives, estimate by estimate."""
+    recs, masses = twin_runs
+    net = ESTIMATORS["ffnn"](**FAST, signals="3").fit(recs, masses)
+    k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
+    run = recs[4]
+    other = Recording(run.t, {s: v / k if s in ("current", "control_current", "current_target") else v
+                              for s, v in run.signals.items()}, dict(run.meta), [])
+    n = len(k)
+    cal = Calibration(robot="ur5", scales=list(np.array(net.summary_["drive_scales"]) * k), scale_std=[0.01] * n,
+                      per_joint=[True] * n, common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
+                      nominal_torque_per_amp=list(SPEC.torque_per_amp()))
+    plain = _records({"est": net}, run)[2]
+    net.use_calibration(cal)
+    got = _records({"est": net}, other)[2]
+    a = [r["mass_kg"] for r in plain if "excitation" in r]
+    b = [r["mass_kg"] for r in got if "excitation" in r]
+    assert len(a) == len(b) > 3
+    np.testing.assert_allclose(b, a, atol=1e-5)

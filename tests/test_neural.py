@@ -355,22 +355,6 @@ def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
     assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)
 
 
-@pytest.fixture(scope="module")
-def twin_runs():
-    """Twin runs (MuJoCo, default effects: drive gains 2 % off the catalog) of one excitation."""
-    from payloadid.dynamics import Dynamics
-    from payloadid.excitation import ExcitationConfig, design_excitation
-    from payloadid.robots import get_robot
-    from payloadid.sim import Twin, TwinConfig, payload_link
-
-    spec = get_robot("ur5")
-    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, duration=8.0)).trajectory
-    twin = Twin(spec, TwinConfig(), seed=5)
-    masses = [0.0, 1.0, 2.0, 0.0, 1.0, 2.0]
-    recs = [twin.run(traj, payload_link(m, (0.0, 0.0, 0.05)) if m else None, run=k) for k, m in enumerate(masses)]
-    return recs, masses
-
-
 def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_path):
     """Training finds its runs' own torque-per-ampere scales; a calibration of a drive whose
     currents are those runs' divided by k (k x the torque per ampere) then gives the same

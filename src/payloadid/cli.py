@@ -1111,11 +1111,13 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
         from payloadid.live.network import check_model
         from payloadid.neural.estimator import NeuralEstimator
 
-        for opt, v in (("--baseline", baseline), ("--save-baseline", save_baseline), ("--calibration", calibration)):
+        for opt, v in (("--baseline", baseline), ("--save-baseline", save_baseline)):
             if v is not None:
                 raise PayloadIDError(f"{opt} belongs to the window's least squares; a --model carries what it needs.")
         net = NeuralEstimator.load(model)
         check_model(net, spec, str(model))
+        if calibration is not None:  # the stream's currents on the training drive's scale
+            net.use_calibration(calibration)
         if unloaded is not None and not net.needs_unloaded:
             raise PayloadIDError(f"{model} ({net.model_name}) reads the stream alone; it takes no --unloaded.")
         net_unloaded = _read_run(spec, unloaded, None, None) if unloaded is not None else None

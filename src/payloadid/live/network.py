@@ -9,7 +9,9 @@ that is not on it. A model that takes the torque difference (physics_fno) gets t
 its unloaded run that matches the samples.
 
 The estimate is the model's mass and calibrated std; a network reports no centre of mass
-and no excitation, so those are None.
+and no excitation, so those are None. A model given a calibration (use_calibration,
+`monitor --model M --calibration C`) reads the stream's currents on its training drive's
+scale.
 """
 
 from __future__ import annotations
@@ -49,11 +51,12 @@ class NetworkEstimator(CycleEstimator):
         super().__init__(robot, hop_s, rate, max(float(window_s), need))
         self.model = model
         self.unloaded = None
+        self._own = unloaded is None  # the model's own unloaded run: a calibration does not rescale it
         if model.needs_unloaded:
             self.unloaded = UnloadedCycle(unloaded if unloaded is not None else model.unloaded_recording())
 
     def identify(self, part: Recording) -> Estimate:
         unloaded = self.unloaded.part(part) if self.unloaded is not None else None
-        p = self.model.predict([part], unloaded=unloaded)[0]
+        p = self.model.predict([part], unloaded=unloaded, unloaded_is_training=self._own)[0]
         return Estimate(float(part.t[-1]), float(p["mass_kg"]), float(p["mass_std_kg"]), float(p["mass_std_kg"]),
                         None, None, None, part.n_samples, None)

@@ -47,16 +47,18 @@ CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a dri
 def training_drive_scales(recordings, masses, robot) -> list[float] | None:
     """The training runs' torque per ampere against the robot's catalog, from their own
     labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory). None
-    without a robot, a 0 kg run and a loaded one, or where the pair does not calibrate."""
+    without a robot, a 0 kg run and a loaded one, or where the pair does not calibrate to a
+    drive within a factor of two of the catalog's (currents the robot's model does not explain)."""
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
         return None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
-        return [float(x) for x in calibrate(robot, recordings[u], recordings[lo], float(masses[lo]),
-                                            leave_one_out=False).scales]
+        scales = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False).scales
     except PayloadIDError:
         return None
+    # a drive within a factor of two of its catalog; beyond, the currents do not follow the model
+    return [float(x) for x in scales] if all(0.5 < x < 2.0 for x in scales) else None
 
 
 def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
@@ -285,15 +287,18 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_ = np.asarray(cal.scales, float) / np.asarray(train, float)
         return self
 
-    def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None) -> list[dict]:
+    def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,
+                unloaded_is_training: bool = False) -> list[dict]:
         """unloaded: for a model that takes the torque difference, the unloaded run of the
-        recordings' trajectory (default: the one kept from training)."""
+        recordings' trajectory (default: the one kept from training). unloaded_is_training:
+        it is (a part of) the training set's own, which a calibration does not rescale."""
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
         scale = getattr(self, "current_scale_", None)
         if scale is not None:
             recordings = [with_current_scale(r, scale) for r in recordings]
-            unloaded = None if unloaded is None else with_current_scale(unloaded, scale)
+            if unloaded is not None and not unloaded_is_training:
+                unloaded = with_current_scale(unloaded, scale)
         out = []
         for k, r in enumerate(recordings):
             self._check_robot(r)
