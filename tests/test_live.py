@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.test_cli_errors import call
 
@@ -176,6 +178,26 @@ def test_a_gap_in_the_stream_costs_estimates_not_accuracy(replays):
     before = t < PICK
     assert before.sum() >= 2 and np.abs(m[before]).max() < 0.15  # nothing carried: no garbage from the jump
     assert stats.missing > 100
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.integers(1, 60), st.integers(0, 200)), min_size=5, max_size=40))
+def test_blocks_and_gaps_of_any_size_give_one_finite_estimate_per_hop(replays, parts):
+    """The stream cut into blocks of random sizes, each followed by a random number of lost
+    samples: the monitor never fails, and its estimates are finite, in time order, at most
+    one per hop."""
+    rec = replays["rec"]
+    keep = np.zeros(rec.n_samples, bool)
+    i = 0
+    for size, lost in parts:
+        keep[i:i + size] = True
+        i += size + lost
+    cut = Recording(rec.t[keep], {k: v[keep] for k, v in rec.signals.items()}, dict(rec.meta), [])
+    records = []
+    Monitor(RecordingSource(cut, block=7), replays["spec"], replays["baseline"], on_record=records.append).run()
+    est = [r for r in records if "excitation" in r]
+    t = np.array([r["t"] for r in est])
+    assert np.all(np.diff(t) > 0.3) and all(np.isfinite(r["mass_kg"]) and r["mass_std_kg"] > 0 for r in est)
 
 
 def test_a_tool_change_while_polishing_on_the_kr20():
