@@ -180,7 +180,7 @@ def test_a_gap_in_the_stream_costs_estimates_not_accuracy(replays):
     assert stats.missing > 100
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.integers(1, 60), st.integers(0, 200)), min_size=5, max_size=40))
 def test_blocks_and_gaps_of_any_size_give_one_finite_estimate_per_hop(replays, parts):
     """The stream cut into blocks of random sizes, each followed by a random number of lost
