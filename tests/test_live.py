@@ -173,14 +173,14 @@ def test_a_gap_in_the_stream_costs_estimates_not_accuracy(replays):
     _check_pick_and_drop(stats.events)
     t = np.array([r["t"] for r in records if "excitation" in r])
     m = np.array([r["mass_kg"] for r in records if "excitation" in r])
-    assert np.all(np.diff(t) > 0.3)  # one estimate per hop
+    assert np.all(np.diff(t) >= 0.25)  # at most one estimate per hop
     assert not np.any((t > 3.8) & (t < 3.8 + 0.7 * 2.0))  # the window refills first
     before = t < PICK
     assert before.sum() >= 2 and np.abs(m[before]).max() < 0.15  # nothing carried: no garbage from the jump
     assert stats.missing > 100
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.integers(1, 60), st.integers(0, 200)), min_size=5, max_size=40))
 def test_blocks_and_gaps_of_any_size_give_one_finite_estimate_per_hop(replays, parts):
     """The stream cut into blocks of random sizes, each followed by a random number of lost
@@ -197,7 +197,7 @@ def test_blocks_and_gaps_of_any_size_give_one_finite_estimate_per_hop(replays, p
     Monitor(RecordingSource(cut, block=7), replays["spec"], replays["baseline"], on_record=records.append).run()
     est = [r for r in records if "excitation" in r]
     t = np.array([r["t"] for r in est])
-    assert np.all(np.diff(t) > 0.3) and all(np.isfinite(r["mass_kg"]) and r["mass_std_kg"] > 0 for r in est)
+    assert np.all(np.diff(t) >= 0.25) and all(np.isfinite(r["mass_kg"]) and r["mass_std_kg"] > 0 for r in est)
 
 
 def test_a_tool_change_while_polishing_on_the_kr20():

@@ -189,6 +189,7 @@ class OnlineEstimator:
         self._staged = 0
         self._process_every = max(self.step, int(hop_s * self.rate / 4))
         self._due = None  # source time of the next estimate
+        self._last_estimate = -np.inf  # newest row time of the last estimate
 
     def set_configured(self, configured) -> None:
         rated = self.spec.rated_payload
@@ -247,8 +248,12 @@ class OnlineEstimator:
             if self._count and newest >= self._due - slack:
                 # the window must be full (nearly, after a short gap): no estimate from a few rows
                 held = np.count_nonzero(self._t > newest - self.window_s)
-                if newest - self._first >= self.window_s - slack and held >= MIN_FILL * self.window_s * self.rate / self.step:
+                full = newest - self._first >= self.window_s - slack and held >= MIN_FILL * self.window_s * self.rate / self.step
+                # after a gap the next hop on the grid may fall just after the resume: not half a hop
+                # after the last estimate
+                if full and newest - self._last_estimate >= 0.5 * self.hop_s:
                     out.append(self.estimate())
+                    self._last_estimate = newest
                 while self._due <= newest + slack:  # hops that fell in a gap get no estimate of their own
                     self._due += self.hop_s
         return out
