@@ -140,7 +140,8 @@ def main(argv=None):
             print(f"{s:28s} all failed")
             continue
         print(f"{s:28s} {r['n']:3d} {r['failed']:4d} {r['worst_pct']:8.3f} {r['rms_pct']:7.3f} {r['within_tol']:7.0%} "
-              f"{r['within_reach']:6.0%} {r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} {r['median_fit_ms']:7.1f}")
+              f"{r['within_reach']:6.0%} {r['coverage_2std']:6.0%} {r['median_std_pct']:9.3f} {r['com_rms_mm']:7.2f} "
+              f"{r['median_fit_ms']:7.1f}")
     default = next(iter(settings))
     print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen; "
           f"2x the Cramer-Rao bound on the mass, g)")

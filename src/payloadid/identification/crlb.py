@@ -48,7 +48,8 @@ def twin_noise(twin_config: dict, dof: int) -> tuple[np.ndarray, np.ndarray]:
     """Current noise of a twin recording while the joints move, per joint: (std A, lag-1
     autocorrelation at the log rate). The std holds the uniform quantisation's share."""
     c = twin_config
-    rest = np.full(dof, float(c.get("current_noise", 0.0))) if c.get("noise_rest") is None else np.asarray(c["noise_rest"])
+    rest = (np.full(dof, float(c.get("current_noise", 0.0))) if c.get("noise_rest") is None
+            else np.asarray(c["noise_rest"], float))
     moving = rest if c.get("noise_moving") is None else np.asarray(c["noise_moving"], float)
     qz = float(c.get("current_quantum", 0.0) or 0.0)
     rho = (np.full(dof, float(c.get("noise_ar1", 0.0))) if c.get("noise_ar1_joints") is None

@@ -248,7 +248,8 @@ class OnlineEstimator:
             if self._count and newest >= self._due - slack:
                 # the window must be full (nearly, after a short gap): no estimate from a few rows
                 held = np.count_nonzero(self._t > newest - self.window_s)
-                full = newest - self._first >= self.window_s - slack and held >= MIN_FILL * self.window_s * self.rate / self.step
+                full = (newest - self._first >= self.window_s - slack
+                        and held >= MIN_FILL * self.window_s * self.rate / self.step)
                 # after a gap the next hop on the grid may fall just after the resume: not half a hop
                 # after the last estimate
                 if full and newest - self._last_estimate >= 0.5 * self.hop_s:

@@ -283,7 +283,8 @@ class NeuralEstimator(PayloadEstimator):
                                  "named robot, a 0 kg run and a loaded one, or before they were kept); retrain it "
                                  "to use a calibration.")
         if len(cal.scales) != len(train):
-            raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on {len(train)}.")
+            raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on "
+                                 f"{len(train)}.")
         self.current_scale_ = np.asarray(cal.scales, float) / np.asarray(train, float)
         return self
 
