@@ -288,7 +288,7 @@ def test_monitor_over_rtde_with_the_real_ur_rtde_client(replays, tmp_path):
     if not _free(30004):
         pytest.skip("port 30004 is taken on this machine")
     d = replays["dir"]
-    srv = subprocess.Popen([str(EXE), "serve-rtde", "--replay", str(d / "pickdrop.parquet"), "--speed", "1.5"],
+    srv = subprocess.Popen([str(EXE), "serve-rtde", "--replay", str(d / "pickdrop.parquet"), "--speed", "1.0"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "serving" in srv.stdout.readline()
