@@ -184,9 +184,9 @@ class OnlineEstimator:
         self._head = 0
         self._count = 0
         self.set_configured(configured)
-        self.reset_filters()
         self._stage = np.empty((max(8, int(4 * hop_s * self.rate)), 1 + 3 * nv))  # samples not yet filtered
         self._staged = 0
+        self.reset_filters()
         self._process_every = max(self.step, int(hop_s * self.rate / 4))
         self._due = None  # source time of the next estimate
         self._last_estimate = -np.inf  # newest row time of the last estimate
@@ -204,8 +204,7 @@ class OnlineEstimator:
         """After a gap: the filters start again; the rows already in the window stay. The
         samples staged before the gap go through the old filters first: the new ones must
         not start on them and then run across the gap's jump."""
-        if getattr(self, "_staged", 0):
-            self._process()
+        self._process()  # nothing staged yet at the start
         self.states = CausalStates(self.rate, self.nv, self.baseline.cutoff_hz, self.order)
         self._k = 0  # rows since the reset (for the decimation phase)
         self._settle_until = None  # rows before this time carry the filters' start-up and are not used

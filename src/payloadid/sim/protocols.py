@@ -71,7 +71,6 @@ PROTOCOLS: dict[str, Protocol] = {
 
 
 def protocol_runs(proto: Protocol, full: bool = False) -> list[dict]:
-
     reps = proto.full_repetitions if full else proto.repetitions
     runs = []
     for robot in proto.robots:
