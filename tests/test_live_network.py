@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.calibration import Calibration
 from payloadid.live import Monitor, MonitorConfig
 from payloadid.live.network import NetworkEstimator
 from payloadid.neural import ESTIMATORS
@@ -21,7 +20,7 @@ from payloadid.recording.sources import Block, RecordingSource
 from payloadid.robots import get_robot
 
 from tests.test_cli_errors import call
-from tests.test_neural import FAST, labelled_run
+from tests.test_neural import FAST, labelled_run, stronger_drive, ur5_calibration
 
 SPEC = get_robot("ur5")
 
@@ -121,8 +120,7 @@ def test_monitor_with_a_model_bad_input(model, tmp_path):
     ESTIMATORS["fno_ffnn"](**{**FAST, "epochs": 1}, signals="6").fit(six, [0.0, 1.0, 2.0, 0.5]).save(tmp_path / "6.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     cal = tmp_path / "cal.json"
-    Calibration(robot="ur5", scales=[1.0] * 6, scale_std=[0.01] * 6, per_joint=[True] * 6, common_scale=1.0,
-                common_scale_std=0.01, reference_mass=2.0, nominal_torque_per_amp=list(SPEC.torque_per_amp())).write(cal)
+    ur5_calibration([1.0] * 6).write(cal)
     cases = [
         (["--robot", "ur10e", "--model", m], "trained on robot 'ur5', not 'ur10e'"),
         (["--robot", "ur5", "--model", str(tmp_path / "6.pt")], "train it with --signals 3"),
@@ -194,12 +192,8 @@ def test_a_calibrated_model_reads_the_stream_on_its_training_scale(twin_runs):
     net = ESTIMATORS["ffnn"](**FAST, signals="3").fit(recs, masses)
     k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
     run = recs[4]
-    other = Recording(run.t, {s: v / k if s in ("current", "control_current", "current_target") else v
-                              for s, v in run.signals.items()}, dict(run.meta), [])
-    n = len(k)
-    cal = Calibration(robot="ur5", scales=list(np.array(net.summary_["drive_scales"]) * k), scale_std=[0.01] * n,
-                      per_joint=[True] * n, common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
-                      nominal_torque_per_amp=list(SPEC.torque_per_amp()))
+    other = stronger_drive(run, k)
+    cal = ur5_calibration(np.array(net.summary_["drive_scales"]) * k)
     plain = _records({"est": net}, run)[2]
     net.use_calibration(cal)
     got = _records({"est": net}, other)[2]

@@ -355,11 +355,28 @@ def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
     assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)
 
 
+def stronger_drive(rec, k):
+    """The run as a drive with k x its torque per ampere logs it: every current, measured
+    and commanded, divided by k (built here, not by the code under test)."""
+    currents = ("current", "control_current", "current_target")
+    return Recording(rec.t, {s: v / k if s in currents else v for s, v in rec.signals.items()}, dict(rec.meta), [])
+
+
+def ur5_calibration(scales):
+    """A calibration of the UR5 with these gain scales, the rest of its fields plain."""
+    from payloadid.identification.calibration import Calibration
+    from payloadid.robots import get_robot
+
+    n = len(scales)
+    return Calibration(robot="ur5", scales=list(scales), scale_std=[0.01] * n, per_joint=[True] * n,
+                       common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
+                       nominal_torque_per_amp=list(get_robot("ur5").torque_per_amp()))
+
+
 def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_path):
     """Training finds its runs' own torque-per-ampere scales; a calibration of a drive whose
     currents are those runs' divided by k (k x the torque per ampere) then gives the same
     prediction as the runs themselves, and without it the prediction moves."""
-    from payloadid.identification.calibration import Calibration
     from payloadid.robots import get_robot
 
     recs, masses = twin_runs
@@ -369,15 +386,10 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
     # the main axes carry the payload's torque; one 8 s pair with 2 kg fixes them to a few %
     assert np.abs(found[:3] / true[:3] - 1).max() < 0.05
     k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
-    currents = ("current", "control_current", "current_target")  # the drive's currents, measured and commanded
-    other = [Recording(r.t, {s: v / k if s in currents else v for s, v in r.signals.items()}, dict(r.meta), [])
-             for r in recs[3:]]
+    other = [stronger_drive(r, k) for r in recs[3:]]
     plain = [o["mass_kg"] for o in net.predict(recs[3:])]
     raw = [o["mass_kg"] for o in net.predict(other)]
-    n = len(k)
-    cal = Calibration(robot="ur5", scales=list(found * k), scale_std=[0.01] * n, per_joint=[True] * n,
-                      common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
-                      nominal_torque_per_amp=list(get_robot("ur5").torque_per_amp()))
+    cal = ur5_calibration(found * k)
     got = [o["mass_kg"] for o in net.use_calibration(cal).predict(other)]
     np.testing.assert_allclose(got, plain, atol=1e-5)
     assert np.max(np.abs(np.array(raw) - plain)) > 1e-3
