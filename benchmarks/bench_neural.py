@@ -1,12 +1,14 @@
 """The networks against calibrated TS and the Cramer-Rao bound on the seed-2 protocol:
 trained on `seed2-ur5` (9 loads 0-4 kg), tested on `seed2-ur5-unseen` (81 loads at 0.05 kg),
 both from the default twin; then the same trained models on the unseen loads from another
-twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's); and physics_fno,
+twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's), and (`--own`) each
+model trained on that twin's own `seed2-ur5` runs and tested on its unseen loads; and physics_fno,
 trained on the UR5, on other robots without retraining (`--transfer`: their own
 excitation, loads 0.25-4 kg, their own unloaded run given).
 
     .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
-        [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--json rows.json]
+        [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
+        [--cache DIR] [--json rows.json]
 
 Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
 correlation r (seed 1 Table 3), coverage of the stated 2 std, training time, and latency of
@@ -16,6 +18,7 @@ one identification (batch 1, one thread; PyTorch and ONNX Runtime) with its rati
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import tempfile
 import time
@@ -40,7 +43,8 @@ def dataset(name, folder, cfg=None, seed=0, reps=None):
         from dataclasses import replace
 
         proto = replace(proto, repetitions=reps)
-    simulate(proto, folder, seed=seed, cfg=cfg, workers=2)
+    if not (Path(folder) / "index.parquet").is_file():  # a --cache folder may hold it from an earlier run
+        simulate(proto, folder, seed=seed, cfg=cfg, workers=2)
     ds = Dataset(folder)
     recs = [ds.load(f) for f in ds.index["file"]]
     return recs, np.nan_to_num(ds.index["mass"].to_numpy(float))
@@ -123,16 +127,24 @@ def main(argv=None):
     ap.add_argument("--epochs", type=int, default=150)
     ap.add_argument("--reps", type=int, default=None, help="repetitions of each training load (default: the protocol's)")
     ap.add_argument("--mismatch", default='{"noise_ar1": 0.9, "gain_error": 0.1, "gain_distribution": "uniform"}')
+    ap.add_argument("--own", action="store_true", help="also train on the mismatched twin and test on it")
+    ap.add_argument("--validation", default="loads", help="what training holds out: loads | recordings")
+    ap.add_argument("--cache", default=None, help="folder that keeps the simulated datasets between runs")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     spec = get_robot("ur5")
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as tmp:
+        d = a.cache or tmp
+        cache_key = f"{a.reps}-{json.dumps(json.loads(a.mismatch), sort_keys=True)}"
+        if a.cache:  # the mismatched twin's folders are named by its settings
+            d = str(Path(a.cache) / hashlib.sha1(cache_key.encode()).hexdigest()[:10])
         train, m_train = dataset("seed2-ur5", Path(d) / "train", reps=a.reps)
         test, m_test = dataset("seed2-ur5-unseen", Path(d) / "test")
         mis_cfg = TwinConfig(**json.loads(a.mismatch))
         mis, m_mis = dataset("seed2-ur5-unseen", Path(d) / "mis", cfg=mis_cfg, seed=0)
-    print(f"data: {len(train)} training runs, {len(test)} unseen-load runs, {len(mis)} unseen-load runs of the "
+        own_train, m_own = dataset("seed2-ur5", Path(d) / "own", cfg=mis_cfg, reps=a.reps) if a.own else (None, None)
+    print(f"validation: {a.validation}; data: {len(train)} training runs, {len(test)} unseen-load runs, {len(mis)} unseen-load runs of the "
           f"mismatched twin {a.mismatch} ({time.perf_counter() - t0:.0f} s)")
     rows = []
     # TS, calibrated on the training set's unloaded run and its 2 kg run (what a user has)
@@ -166,7 +178,7 @@ def main(argv=None):
     transfer = {}
     for name in a.models.split(","):
         t1 = time.perf_counter()
-        net = ESTIMATORS[name](epochs=a.epochs, seed=0).fit(train, m_train)
+        net = ESTIMATORS[name](epochs=a.epochs, seed=0, validation=a.validation).fit(train, m_train)
         if name == "physics_fno":
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
@@ -185,6 +197,17 @@ def main(argv=None):
                          "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
         net.use_calibration(None)
+        if a.own:  # trained and tested on the same member: what the model can do on that twin
+            t1 = time.perf_counter()
+            own = ESTIMATORS[name](epochs=a.epochs, seed=0, validation=a.validation).fit(own_train, m_own)
+            own_s = time.perf_counter() - t1
+            out = own.predict(mis, unloaded=mis[int(np.argmin(m_mis))])
+            est = np.array([o["mass_kg"] for o in out])
+            std = np.array([o["mass_std_kg"] for o in out])
+            rows.append({"method": name, "test": "mismatched, own", **load_metrics(est, std, m_mis),
+                         "train_s": own_s, "epochs": len(own.history_), **lat,
+                         "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
+                         "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
     print(f"{'method':16s} {'test':16s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'r':>6s} {'cover':>6s} "
           f"{'train s':>7s} {'run ms':>7s} {'onnx ms':>8s} {'TS/onnx':>8s} {'onnx/s':>8s}")
     for r in rows:

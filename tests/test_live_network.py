@@ -20,7 +20,7 @@ from payloadid.recording.sources import Block, RecordingSource
 from payloadid.robots import get_robot
 
 from tests.test_cli_errors import call
-from tests.test_neural import FAST, labelled_run, stronger_drive, ur5_calibration
+from tests.test_neural import FAST, labelled_run, stronger_drive, training_scales, ur5_calibration
 
 SPEC = get_robot("ur5")
 
@@ -190,10 +190,11 @@ def test_a_calibrated_model_reads_the_stream_on_its_training_scale(twin_runs):
     runs' own stream gives, estimate by estimate."""
     recs, masses = twin_runs
     net = ESTIMATORS["ffnn"](**FAST, signals="3").fit(recs, masses)
-    k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
+    found = training_scales(net)
+    k = np.where(np.isfinite(found), [1.1, 0.9, 1.05, 0.95, 1.2, 0.85], 1.0)
     run = recs[4]
     other = stronger_drive(run, k)
-    cal = ur5_calibration(np.array(net.summary_["drive_scales"]) * k)
+    cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     plain = _records({"est": net}, run)[2]
     net.use_calibration(cal)
     got = _records({"est": net}, other)[2]

@@ -140,11 +140,29 @@ def test_training_lowers_the_loss_and_predicts(trained, runs):
     out = trained.predict([labelled_run(1.25, seed=99)])
     assert out[0]["mass_std_kg"] > 0 and np.isfinite(out[0]["mass_kg"])
     assert trained.summary_["validation_recordings"] == 2 and trained.summary_["load_range_kg"] == [0.0, 2.0]
+    held = trained.summary_["validation_masses_kg"]  # one inner load, both of its runs
+    assert trained.summary_["validation"] == "loads" and len(held) == 1 and 0.0 < held[0] < 2.0
 
 
 def test_split_is_by_recording():
     tr, va = split_by_recording(10, 0.2, 3)
     assert len(va) == 2 and not set(tr) & set(va) and sorted([*tr, *va]) == list(range(10))
+
+
+@pytest.mark.parametrize("reps", [1, 2, 3])
+def test_split_by_load_holds_out_every_run_of_inner_loads(reps):
+    """The held-out runs are unseen loads, as the ones a user identifies: no held-out mass is
+    trained on, training keeps the lightest and the heaviest load, and the held-out loads
+    are spread over the range (at a quarter and three quarters of it for two)."""
+    masses = np.repeat(np.arange(0.0, 4.01, 0.5), reps)  # seed2-ur5: 9 loads x reps runs
+    tr, va = split_by_recording(masses.size, 0.2, 0, masses)
+    assert sorted([*tr, *va]) == list(range(masses.size)) and len(va) >= round(0.2 * masses.size)
+    assert not set(masses[va]) & set(masses[tr])
+    assert masses[tr].min() == 0.0 and masses[tr].max() == 4.0
+    assert sorted(set(masses[va])) == [1.0, 3.0]
+    two = np.array([0.0, 2.0] * 3)  # two loads: nothing between them to hold out, runs at random
+    tr2, va2 = split_by_recording(two.size, 0.2, 0, two)
+    assert len(va2) == 1 and len(tr2) == 5
 
 
 def test_windows_are_cut_at_the_same_phase_after_a_rest():
@@ -257,7 +275,10 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
             args += [f"--{k}", str(v)]
     code, out, err = call(*args)
     assert code == 0, err
+    assert "held out: 1 kg" in " ".join(out.split())  # both runs of the inner load, named
     assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
+    code, _, err = call(*args, "--validation", "half")
+    assert code == 2 and "validation must be loads or recordings" in err and len(err.strip().splitlines()) == 1
     test = tmp_path / "test.parquet"
     labelled_run(1.2, seed=77).write_parquet(test)
     code, out, err = call("predict", "--model", str(ck), str(test), "--json")
@@ -295,15 +316,13 @@ def test_train_config_is_what_the_estimator_and_cli_default_to():
 def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tmp_path):
     """Seed 2's variable K: one network per K, the load range cut at the training masses'
     quantiles, per part the K with the smallest held-out error, routed by a coarse estimate."""
-    from payloadid.neural.data import split_by_recording
-    from payloadid.neural.estimator import VALIDATION_SHARE
-
     recs, masses = runs
     masses = np.asarray(masses)
     est = ESTIMATORS["fno_ffnn_vk"](**{**FAST, "modes": 6}, ks=(2, 4), ranges=2).fit(recs, masses)
     assert sorted(est.members_) == [2, 4, 6] and [m.modes for m in est.members_.values()] == [2, 4, 6]
     assert est.edges_.tolist() == [float(np.quantile(masses, 0.5))]
-    _, va = split_by_recording(len(recs), VALIDATION_SHARE, FAST.get("seed", 0))
+    _, va = est._split(masses)
+    assert set(masses[va]).isdisjoint(np.delete(masses, va))  # whole loads held out
     for row, k in zip(est.sweep_, est.best_k_):  # the sweep's choice, recomputed from the members
         here = [i for i in va if np.searchsorted(est.edges_, masses[i], side="right") == row["part"]]
         if here:
@@ -355,6 +374,21 @@ def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
     assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)
 
 
+def test_std_scale_counts_a_load_once_when_its_runs_share_the_error():
+    """Two held-out loads of two runs each, every run of a load with the same error (as a
+    network's error follows the load): counted by load the bound holds in 90 % of draws;
+    counted by recording it would hold in only about 77 %."""
+    from payloadid.neural.estimator import STD_CONFIDENCE, std_scale
+
+    e = np.random.default_rng(1).standard_normal((20000, 2))
+    z = np.repeat(e, 2, axis=1)  # (draws, 4): loads a, a, b, b
+    groups = [1.0, 1.0, 3.0, 3.0]
+    by_load = np.array([std_scale(row, groups) for row in z])
+    by_run = np.array([std_scale(row) for row in z])
+    assert np.mean(by_load >= 1.0) == pytest.approx(STD_CONFIDENCE, abs=0.01)
+    assert np.mean(by_run >= 1.0) == pytest.approx(0.77, abs=0.02)
+
+
 def stronger_drive(rec, k):
     """The run as a drive with k x its torque per ampere logs it: every current, measured
     and commanded, divided by k (built here, not by the code under test)."""
@@ -362,15 +396,31 @@ def stronger_drive(rec, k):
     return Recording(rec.t, {s: v / k if s in currents else v for s, v in rec.signals.items()}, dict(rec.meta), [])
 
 
-def ur5_calibration(scales):
+def ur5_calibration(scales, per_joint=None):
     """A calibration of the UR5 with these gain scales, the rest of its fields plain."""
     from payloadid.identification.calibration import Calibration
     from payloadid.robots import get_robot
 
     n = len(scales)
-    return Calibration(robot="ur5", scales=list(scales), scale_std=[0.01] * n, per_joint=[True] * n,
+    per_joint = [True] * n if per_joint is None else [bool(x) for x in per_joint]
+    return Calibration(robot="ur5", scales=[float(x) for x in scales], scale_std=[0.01] * n, per_joint=per_joint,
                        common_scale=1.0, common_scale_std=0.01, reference_mass=2.0,
                        nominal_torque_per_amp=list(get_robot("ur5").torque_per_amp()))
+
+
+def training_scales(net) -> np.ndarray:
+    """A trained model's drive scales, NaN where training left a joint's undetermined."""
+    return np.array([np.nan if x is None else x for x in net.summary_["drive_scales"]], float)
+
+
+def test_a_joint_either_calibration_leaves_undetermined_keeps_its_currents(twin_runs):
+    recs, masses = twin_runs
+    net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)
+    net.summary_["drive_scales"] = [1.0, 2.0, 1.0, 1.0, 1.0, None]  # as if training did not fix joint 6
+    cal = ur5_calibration([1.1, 1.2, 1.3, 1.4, 1.5, 1.6], per_joint=[True, True, False, True, True, True])
+    net.use_calibration(cal)
+    np.testing.assert_allclose(net.current_scale_, [1.1, 0.6, 1.0, 1.4, 1.5, 1.0])
+    net.use_calibration(None)
 
 
 def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_path):
@@ -381,15 +431,16 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
 
     recs, masses = twin_runs
     net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)
-    found = np.array(net.summary_["drive_scales"])
+    found = training_scales(net)
     true = np.array(recs[0].meta["true_torque_per_amp"]) / get_robot("ur5").torque_per_amp()
     # the main axes carry the payload's torque; one 8 s pair with 2 kg fixes them to a few %
     assert np.abs(found[:3] / true[:3] - 1).max() < 0.05
-    k = np.array([1.1, 0.9, 1.05, 0.95, 1.2, 0.85])
+    # another drive, k x the torque per ampere where training determined its own scale
+    k = np.where(np.isfinite(found), [1.1, 0.9, 1.05, 0.95, 1.2, 0.85], 1.0)
     other = [stronger_drive(r, k) for r in recs[3:]]
     plain = [o["mass_kg"] for o in net.predict(recs[3:])]
     raw = [o["mass_kg"] for o in net.predict(other)]
-    cal = ur5_calibration(found * k)
+    cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     got = [o["mass_kg"] for o in net.use_calibration(cal).predict(other)]
     np.testing.assert_allclose(got, plain, atol=1e-5)
     assert np.max(np.abs(np.array(raw) - plain)) > 1e-3

@@ -855,6 +855,13 @@ def _labelled_runs(spec, data: Path, format, mapping):
     return [_read_run(spec, f, format, mapping) for f in files], masses, files
 
 
+def _held(summary: dict) -> str:
+    """The loads held out, when whole loads are."""
+    if summary.get("validation") != "loads" or not summary.get("validation_masses_kg"):
+        return ""
+    return ": " + ", ".join(f"{m:g}" for m in summary["validation_masses_kg"]) + " kg"
+
+
 MODEL_HELP = ("physics_fno | fno | fno_ffnn | fno_ffnn_vk (variable K: one fno_ffnn per K of 4-24, chosen per load "
               "range; --modes gives the coarse one) | fada_fno | fada_fno_cnn | ffnn | fcn | pinn")
 
@@ -877,11 +884,15 @@ def train(
     lr: float = typer.Option(_T.lr, help="Adam learning rate"),
     batch: int = typer.Option(_T.batch),
     patience: int = typer.Option(_T.patience, help="epochs without a better validation loss before stopping"),
+    validation: str = typer.Option(_T.validation, help="held out for early stopping and the std's scale: loads "
+                                                       "(every run of some loads inside the range) | recordings "
+                                                       "(runs at random)"),
     format: Optional[str] = typer.Option(None, help="reader format for the files (default: detected)"),
     map: Optional[str] = MAP_OPTION,
 ):
     """Train a network on runs of one trajectory with known payloads; every run is aligned to
-    the first, and a fifth of the recordings (never samples of one) is held out."""
+    the first, and about a fifth of the recordings (never samples of one; by default every run
+    of some loads inside the range) is held out."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from payloadid.neural import ESTIMATORS, TrainConfig
@@ -891,11 +902,12 @@ def train(
         raise PayloadIDError(f"unknown --model {model!r}; choose one of {', '.join(ESTIMATORS)}.")
     writable(out, "--out")
     TrainConfig(model=model, signals=signals, width=width, modes=modes, layers=layers, window=window, hop=hop,
-                epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed)
+                epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed, validation=validation)
     spec = _robot(robot)
     recs, masses, _ = _labelled_runs(spec, data, format, parse_map(map))
     est = ESTIMATORS[model](robot=spec.name, signals=signals, width=width, modes=modes, layers=layers, window=window,
-                            hop=hop, epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed)
+                            hop=hop, epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed,
+                            validation=validation)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
                   TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task(f"train {model}", total=epochs, loss="")
@@ -906,7 +918,7 @@ def train(
     plot_losses(est.history_, curve, f"{model} on {len(recs)} runs of {spec.name}")
     s = est.summary_
     console.print(f"{model}: {s['recordings']} runs ({s['train_recordings']} training, {s['validation_recordings']} "
-                  f"held out), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
+                  f"held out{_held(s)}), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
                   f"{s['best_val_mse']:.3g} (normalised), std scale {s['std_scale']:.2f}")
     if "best_k" in s:  # variable K: the sweep's choice

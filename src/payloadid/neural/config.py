@@ -23,6 +23,10 @@ class TrainConfig:
     batch: int = 64
     patience: int = 25  # epochs without a better validation loss before stopping
     seed: int = 0
+    # what is held out for early stopping and the std's scale: every run of some loads
+    # between the lightest and the heaviest (the unseen-load case a user meets), or runs
+    # drawn at random (their loads are then also in training: an optimistic scale)
+    validation: str = "loads"
 
     def __post_init__(self):
         if str(self.signals) not in ("auto", "3", "6", "9"):
@@ -32,6 +36,8 @@ class TrainConfig:
                 raise PayloadIDError(f"{k} must be at least 1, got {getattr(self, k)}.")
         if self.window < 16:
             raise PayloadIDError(f"window must be at least 16 samples, got {self.window}.")
+        if self.validation not in ("loads", "recordings"):
+            raise PayloadIDError(f"validation must be loads or recordings, not {self.validation!r}.")
         if not self.lr > 0 or (self.rate is not None and not self.rate > 0):
             raise PayloadIDError("lr and rate must be positive.")
 

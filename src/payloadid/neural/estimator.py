@@ -44,21 +44,25 @@ STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidenc
 CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a drive's torque per ampere scales
 
 
-def training_drive_scales(recordings, masses, robot) -> list[float] | None:
+def training_drive_scales(recordings, masses, robot) -> list[float | None] | None:
     """The training runs' torque per ampere against the robot's catalog, from their own
-    labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory). None
-    without a robot, a 0 kg run and a loaded one, or where the pair does not calibrate to a
-    drive within a factor of two of the catalog's (currents the robot's model does not explain)."""
+    labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory), per
+    joint, None on a joint whose scale that pair does not determine (a wrist the payload
+    hardly loads). None without a robot, a 0 kg run and a loaded one, where the pair
+    determines no joint's scale, or where a determined scale is not within a factor of two of
+    the catalog (currents the robot's model does not explain)."""
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
         return None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
-        scales = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False).scales
+        cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False)
     except PayloadIDError:
         return None
+    scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
     # a drive within a factor of two of its catalog; beyond, the currents do not follow the model
-    return [float(x) for x in scales] if all(0.5 < x < 2.0 for x in scales) else None
+    known = [x for x in scales if x is not None]
+    return scales if known and all(0.5 < x < 2.0 for x in known) else None
 
 
 def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
@@ -67,14 +71,22 @@ def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
     return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
 
 
-def std_scale(z: np.ndarray) -> float:
+def std_scale(z: np.ndarray, groups=None) -> float:
     """Scale of the stated std from the held-out recordings' errors in std units z: the
-    upper STD_CONFIDENCE bound on their RMS (chi-square with one degree per recording), not
-    the RMS itself. The RMS of four held-out recordings (the seed-2 protocol's default size)
-    falls short of the true one with probability 0.59, by 30 % or more with probability 0.26;
-    the bound is 1.94x that RMS for four."""
+    upper STD_CONFIDENCE bound on their RMS (chi-square), not the RMS itself. The RMS of four
+    held-out recordings (the seed-2 protocol's default size) falls short of the true one with
+    probability 0.59, by 30 % or more with probability 0.26; the bound is 1.94x that RMS for
+    four. groups (the held-out loads): runs of one load share most of their error (a network's
+    error follows the load), so each load counts as one degree of freedom, its runs' mean
+    square as its value."""
     z = np.asarray(z, float).ravel()
-    return float(max(np.sqrt(np.sum(z**2) / chi2.ppf(1 - STD_CONFIDENCE, z.size)), 1e-3))
+    if groups is None:
+        sq, dof = np.sum(z**2), z.size
+    else:
+        g = np.asarray(groups).ravel()
+        keys = np.unique(g)
+        sq, dof = sum(float(np.mean(z[g == k] ** 2)) for k in keys), keys.size
+    return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
 
 
 class NeuralEstimator(PayloadEstimator):
@@ -90,8 +102,9 @@ class NeuralEstimator(PayloadEstimator):
                  modes: int = _d.modes, layers: int = _d.layers, window: int = _d.window, hop: int = _d.hop,
                  predict_hop: int = _d.predict_hop, rate: float | None = _d.rate, epochs: int = _d.epochs,
                  lr: float = _d.lr, batch: int = _d.batch, patience: int = _d.patience, seed: int = _d.seed,
-                 threads: int | None = None):
+                 threads: int | None = None, validation: str = _d.validation):
         self.model, self.robot, self.signals = model, robot, signals
+        self.validation = validation
         self.width, self.modes, self.layers = width, modes, layers
         self.window, self.hop, self.predict_hop, self.rate = window, hop, predict_hop, rate
         self.epochs, self.lr, self.batch, self.patience, self.seed, self.threads = epochs, lr, batch, patience, seed, threads
@@ -134,7 +147,7 @@ class NeuralEstimator(PayloadEstimator):
             torch.set_num_threads(int(self.threads))
         win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
         sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot)
-        tr, va = split_by_recording(len(xs), VALIDATION_SHARE, self.seed)
+        tr, va = self._split(masses)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
         xnorm = Normaliser.fit(x_tr, axis=(0, 2))
@@ -192,12 +205,14 @@ class NeuralEstimator(PayloadEstimator):
             for k in va:
                 m, s = self._predict_windows(xs[k])
                 z.append((m - masses[k]) / s)
-            self.std_scale_ = std_scale(np.asarray(z))
+            loads = self._split_kind(masses) == "loads"
+            self.std_scale_ = std_scale(np.asarray(z), np.round(masses[va], 9) if loads else None)
         self.summary_ = {
             "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
             "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
             "masses_kg": sorted({float(m) for m in masses}), "recordings": len(xs),
-            "train_recordings": int(len(tr)), "validation_recordings": int(len(va)),
+            "train_recordings": int(len(tr)), "validation_recordings": int(len(va)), "validation": self._split_kind(masses),
+            "validation_masses_kg": sorted({float(masses[k]) for k in va}),
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_val_mse": float(best), "std_scale": self.std_scale_,
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
@@ -206,6 +221,15 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
+
+    def _split(self, masses) -> tuple[np.ndarray, np.ndarray]:
+        """Training and held-out indices of the examples with these masses."""
+        return split_by_recording(len(masses), VALIDATION_SHARE, self.seed,
+                                  masses if self.validation == "loads" else None)
+
+    def _split_kind(self, masses) -> str:
+        """What _split holds out for these masses: loads, or recordings at random."""
+        return "loads" if self.validation == "loads" and np.unique(np.round(masses, 9)).size >= 3 else "recordings"
 
     def _training_windows(self, recordings, masses, win, robot):
         """(signals, reference, windows of each run, their masses): runs aligned to the first."""
@@ -268,7 +292,8 @@ class NeuralEstimator(PayloadEstimator):
         the training runs' own (summary_["drive_scales"], found when training). Every
         current predict is given (the runs, and an unloaded run passed to it) is multiplied
         by the ratio of their torque-per-ampere scales, joint by joint; the training set's
-        own unloaded run is not. None: currents as recorded."""
+        own unloaded run is not. A joint whose scale either calibration leaves undetermined
+        keeps its currents (ratio 1). None: currents as recorded."""
         self._check_fitted()
         cal = load_calibration(calibration)
         if cal is None:
@@ -285,7 +310,10 @@ class NeuralEstimator(PayloadEstimator):
         if len(cal.scales) != len(train):
             raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on "
                                  f"{len(train)}.")
-        self.current_scale_ = np.asarray(cal.scales, float) / np.asarray(train, float)
+        own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
+        ratio = np.ones(len(train))
+        ratio[own] = np.asarray(cal.scales, float)[own] / np.array([x for x, k in zip(train, own) if k], float)
+        self.current_scale_ = ratio
         return self
 
     def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,

@@ -20,8 +20,7 @@ from payloadid import __version__
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import NotFittedError, register
 from payloadid.neural.config import TrainConfig
-from payloadid.neural.data import split_by_recording
-from payloadid.neural.estimator import CHECKPOINT_SCHEMA, ESTIMATORS, VALIDATION_SHARE, NeuralEstimator
+from payloadid.neural.estimator import CHECKPOINT_SCHEMA, ESTIMATORS, NeuralEstimator
 from payloadid.recording.record import Recording
 
 KS = (4, 8, 12, 16, 20, 24)  # seed 2's sweep of K
@@ -43,9 +42,9 @@ class VariableKEstimator(NeuralEstimator):
                  modes: int = _d.modes, layers: int = _d.layers, window: int = _d.window, hop: int = _d.hop,
                  predict_hop: int = _d.predict_hop, rate: float | None = _d.rate, epochs: int = _d.epochs,
                  lr: float = _d.lr, batch: int = _d.batch, patience: int = _d.patience, seed: int = _d.seed,
-                 threads: int | None = None, ks: tuple = KS, ranges: int = 3):
+                 threads: int | None = None, validation: str = _d.validation, ks: tuple = KS, ranges: int = 3):
         super().__init__(model, robot, signals, width, modes, layers, window, hop, predict_hop, rate, epochs, lr,
-                         batch, patience, seed, threads)
+                         batch, patience, seed, threads, validation)
         self.ks, self.ranges = ks, ranges
 
     def _member_settings(self, k: int) -> dict:
@@ -64,7 +63,7 @@ class VariableKEstimator(NeuralEstimator):
         members = {}
         for k in ks:
             members[k] = ESTIMATORS[self.model_name](**self._member_settings(k)).fit(recordings, masses, progress)
-        _, va = split_by_recording(len(recordings), VALIDATION_SHARE, self.seed)  # the networks' own split
+        _, va = self._split(masses)  # the networks' own split
         edges = np.unique(np.quantile(masses, np.arange(1, int(self.ranges)) / int(self.ranges)))
         part = np.searchsorted(edges, masses[va], side="right")
         err = {k: np.array([abs(members[k].predict([recordings[i]])[0]["mass_kg"] - masses[i]) for i in va])
