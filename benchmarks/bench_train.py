@@ -1,7 +1,8 @@
 """The user's workflow of the neural issue, through the command line: `payloadid train` with
 its defaults on a 27-run folder (9 loads 0-4 kg x 3 runs of the seed-2 trajectory, 19.2 s at
 125 Hz, default UR5 twin), then `payloadid predict --json` on the 81 unseen loads of
-`seed2-ur5-unseen`; TS calibrated on the folder's unloaded and 2 kg runs on the same runs.
+`seed2-ur5-unseen` (the same twin and seed, as in bench_neural.py: a protocol's seed
+also draws its trajectory); TS calibrated on the folder's unloaded and 2 kg runs on the same runs.
 
     .venv/bin/python benchmarks/bench_train.py [--reps 3] [--model physics_fno] [--keep DIR]
 
@@ -42,7 +43,7 @@ def main(argv=None):
     train_dir, test_dir, model = root / "train", root / "test", root / "model.pt"
     t0 = time.perf_counter()
     for proto, folder, seed in ((replace(PROTOCOLS["seed2-ur5"], repetitions=a.reps), train_dir, 0),
-                                (PROTOCOLS["seed2-ur5-unseen"], test_dir, 1)):  # other noise than training's
+                                (PROTOCOLS["seed2-ur5-unseen"], test_dir, 0)):  # a seed is a trajectory
         if not (folder / "index.parquet").is_file():  # kept (--keep) from an earlier run
             simulate(proto, folder, seed=seed, workers=2)
     print(f"data: {a.reps * 9} training runs, 81 unseen-load runs ({time.perf_counter() - t0:.0f} s)")
@@ -54,7 +55,8 @@ def main(argv=None):
     train_s = time.perf_counter() - t1
     if done.returncode:
         raise SystemExit(f"train failed: {done.stderr.strip() or done.stdout.strip()}")
-    print(done.stdout.strip().splitlines()[-2] if len(done.stdout.strip().splitlines()) > 1 else done.stdout.strip())
+    print(" ".join(done.stdout.split()[-60:]))  # train's summary lines
+    print(f"train: {train_s:.0f} s wall ({train_s / 60:.1f} min; target <= 10 min)", flush=True)
     test = Dataset(test_dir)
     files = [test_dir / f for f in test.index["file"]]
     truth = np.nan_to_num(test.index["mass"].to_numpy(float))
@@ -82,8 +84,7 @@ def main(argv=None):
             ts_est.append(0.0)
             ts_std.append(0.0)
     ts = load_metrics(np.array(ts_est), np.array(ts_std), truth)
-    print(f"train: {train_s:.0f} s wall ({train_s / 60:.1f} min; target <= 10 min); predict of 81 runs: "
-          f"{predict_s:.0f} s wall (one process, start-up included)")
+    print(f"predict of 81 runs: {predict_s:.0f} s wall (one process, start-up included)")
     print(f"{'method':28s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'cover':>6s}")
     for label, m in ((f"{rows[0]['model']} (train defaults)", net), ("TS (calibrated)", ts)):
         print(f"{label:28s} {m['rmse_g']:7.1f} {m['mae_g']:7.1f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%}")
