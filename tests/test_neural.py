@@ -134,6 +134,28 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
     torch.testing.assert_close(m, torch.full((2,), 1.7), atol=1e-3, rtol=0)
 
 
+def test_training_inputs_prepared_once_give_what_forward_gives():
+    """Training computes physics_fno's weightless parts once (prepared, in chunks); the
+    network on them is the network on the windows, and a model without them gets its x."""
+    from payloadid.neural.estimator import prepared, run
+
+    torch.manual_seed(0)
+    net = build_model("physics_fno", channels=72, length=64)
+    with torch.no_grad():
+        net.head.net[-1].weight.normal_()  # a correction that is not zero, so the trunk's input counts
+    x = torch.randn(7, 72, 64)
+    parts = prepared(net, x, chunk=3)
+    assert [p.shape[0] for p in parts] == [7, 7]
+    with torch.no_grad():
+        torch.testing.assert_close(run(net, parts), net(x))
+        torch.testing.assert_close(run(net, tuple(p[2:5] for p in parts)), net(x[2:5]))
+    plain = build_model("fno", channels=18, length=64)
+    x18 = torch.randn(4, 18, 64)
+    assert prepared(plain, x18, chunk=2)[0] is x18
+    with torch.no_grad():
+        torch.testing.assert_close(run(plain, (x18,)), plain(x18))
+
+
 def test_training_lowers_the_loss_and_predicts(trained, runs):
     h = trained.history_
     assert h[-1]["train_mse"] < 0.5 * h[0]["train_mse"]

@@ -89,6 +89,21 @@ def std_scale(z: np.ndarray, groups=None) -> float:
     return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
 
 
+def prepared(net, x: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
+    """A network's inputs for every row of x: its prepare(x) (what forward computes without
+    weights, once instead of every epoch) where it has one, else (x,)."""
+    if not hasattr(net, "prepare"):
+        return (x,)
+    with torch.no_grad():
+        parts = [net.prepare(x[b:b + chunk]) for b in range(0, x.shape[0], chunk)]
+    return tuple(torch.cat(p) for p in zip(*parts))
+
+
+def run(net, inputs: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """The network on inputs from prepared(): forward(x) itself, or forward_prepared."""
+    return net.forward_prepared(*inputs) if hasattr(net, "prepare") else net(*inputs)
+
+
 class NeuralEstimator(PayloadEstimator):
     """model: a name in payloadid.neural.models.MODELS (None: the class's own)."""
 
@@ -160,6 +175,7 @@ class NeuralEstimator(PayloadEstimator):
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
         xv = [torch.from_numpy(norm_x(xs[k]).astype(np.float32)) for k in va]
+        pt, pv = prepared(net, xt, self.batch), [prepared(net, x, self.batch) for x in xv]
         opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
         history, best, best_state, stale = [], np.inf, None, 0
@@ -169,7 +185,7 @@ class NeuralEstimator(PayloadEstimator):
             total = 0.0
             for b in range(0, xt.shape[0], self.batch):
                 idx = perm[b:b + self.batch]
-                out = net(xt[idx])  # (batch, 2)
+                out = run(net, tuple(p[idx] for p in pt))  # (batch, 2)
                 mean, logvar = out[:, 0], out[:, 1].clamp(-12, 8)
                 mse = torch.mean((mean - yt[idx]) ** 2)
                 # the variance head learns the size of the (detached) error: the mean's training stays MSE
@@ -180,7 +196,7 @@ class NeuralEstimator(PayloadEstimator):
                 opt.step()
                 total += float(mse.detach()) * idx.shape[0]
             train_mse = total / xt.shape[0]
-            val = self._val_mse(net, xv, [masses[k] for k in va], ynorm) if len(va) else train_mse
+            val = self._val_mse(net, pv, [masses[k] for k in va], ynorm) if len(va) else train_mse
             history.append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
             if progress:
                 progress(epoch + 1, train_mse, val)
@@ -268,10 +284,11 @@ class NeuralEstimator(PayloadEstimator):
     def _load_extra(self, ck: dict) -> None:
         pass
 
-    def _val_mse(self, net, xv, ys, ynorm) -> float:
+    def _val_mse(self, net, pv, ys, ynorm) -> float:
+        """pv: each held-out run's inputs as prepared()."""
         net.eval()
         with torch.no_grad():
-            errs = [float(torch.mean((net(x)[:, 0] - (y - ynorm.mean) / ynorm.std) ** 2)) for x, y in zip(xv, ys)]
+            errs = [float(torch.mean((run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std) ** 2)) for p, y in zip(pv, ys)]
         return float(np.mean(errs))
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:

@@ -97,9 +97,16 @@ class PhysicsFNO(nn.Module):
         theta = conjugate_gradient(a, r, self.iterations)
         return theta[:, 0].float()
 
+    def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The parts of forward without weights: the least-squares mass (batch,) and the
+        channels each by its own spread in the window (batch, channels, time). Training
+        computes them once, not every epoch (a third of a training step)."""
+        return self.least_squares_mass(x), x / (x.std(dim=-1, keepdim=True) + 1e-6)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
-        m_ls = self.least_squares_mass(x)
-        xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)  # each channel by its own spread in the window
+        return self.forward_prepared(*self.prepare(x))
+
+    def forward_prepared(self, m_ls: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:  # -> (batch, 2)
         out = self.head(self.trunk(xs))  # (batch, 2) in normalised mass units
         base = (self.ls_scale * m_ls - self.y[0]) / self.y[1]
         # the network corrects the least squares, it does not replace them: its part is bounded
