@@ -155,6 +155,49 @@ def timing(u, lo, spec):
           f"TS here takes {res['TS'] * 1e3:.1f} ms, {res['TS'] / 2e-3:.0f}x that 2 ms.\n")
 
 
+def _burn(stop):
+    """Another job on the machine: BLAS matrix products until stop is set."""
+    import numpy as np
+
+    a = np.random.default_rng(0).standard_normal((400, 400))
+    while not stop.is_set():
+        a = np.tanh(a @ a)
+
+
+def blas_threads(u, lo, spec):
+    """Each classical fit with BLAS on one thread (what fit does) against the threads as the
+    process has them (the fit undecorated), alternating, on a quiet machine and beside two
+    processes of BLAS products (a busy one)."""
+    import multiprocessing as mp
+
+    print("### BLAS on one thread inside a fit, against the threads as set (median ms, 25 fits each)\n")
+    print("| machine | method | threads as set | one thread | ratio |\n| --- | --- | --- | --- | --- |")
+    for label in ("quiet", "busy (2 processes of BLAS products beside)"):
+        stop, jobs = mp.Event(), []
+        if label != "quiet":
+            jobs = [mp.Process(target=_burn, args=(stop,), daemon=True) for _ in range(2)]
+            for j in jobs:
+                j.start()
+            time.sleep(1.0)
+        for name, cls in METHODS.items():
+            est = cls(spec)
+            est.fit(lo, u)
+            a, b = [], []
+            for _ in range(25):
+                t0 = time.perf_counter()
+                type(est).fit.__wrapped__(est, lo, u)
+                a.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                est.fit(lo, u)
+                b.append(time.perf_counter() - t0)
+            ma, mb = statistics.median(a), statistics.median(b)
+            print(f"| {label} | {name.upper()} | {ma * 1e3:.1f} | {mb * 1e3:.1f} | {ma / mb:.2f} |")
+        stop.set()
+        for j in jobs:
+            j.join()
+    print()
+
+
 def real(folder: Path):
     u = read_recording(folder / "ur-20_02_19_14harm50sec.csv")
     lo = read_recording(folder / "ur-20_02_19_14harm50secLoad.csv")
@@ -228,6 +271,7 @@ def main():
         ideal_table(Path(tmp) / "ideal")
         u, lo, spec = default_table(Path(tmp) / "default")
         timing(u, lo, spec)
+        blas_threads(u, lo, spec)
         dynamic_table(Path(tmp) / "dynamic")
     if args.real.is_dir():
         real(args.real)

@@ -271,3 +271,20 @@ def test_real_ur10e_cross_validation(ur10e_data):
         other = read_recording(ur10e_data / "ur-20_02_12-50sec_12harm.csv")
         est = ParameterDifference("ur10e", calibration=cal).fit(halves[b][1], other)
         assert abs(est.mass_ / 2.805 - 1) < 0.03, (a, est.mass_)
+
+
+def test_an_identification_runs_blas_on_one_thread_and_gives_back_the_setting(ideal_seed2):
+    """Inside a fit BLAS runs on one thread (small matrices: more threads only wait);
+    the caller's setting is back afterwards, and the estimate is the one of the threads as set."""
+    from threadpoolctl import threadpool_info
+
+    from payloadid.identification.solve import one_blas_thread
+
+    blas = lambda: [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]  # noqa: E731
+    before = blas()
+    inside = one_blas_thread(blas)()
+    assert inside and set(inside) == {1} and blas() == before
+    u, lo = pick(ideal_seed2, 0, 0), pick(ideal_seed2, 2.0, 0)
+    est = TorqueSolution(get_robot("ur5"))
+    plain = TorqueSolution.fit.__wrapped__(est, lo, u).mass_
+    assert est.fit(lo, u).mass_ == pytest.approx(plain, rel=1e-9)

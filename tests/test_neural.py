@@ -182,6 +182,10 @@ def test_split_by_load_holds_out_every_run_of_inner_loads(reps):
     assert not set(masses[va]) & set(masses[tr])
     assert masses[tr].min() == 0.0 and masses[tr].max() == 4.0
     assert sorted(set(masses[va])) == [1.0, 3.0]
+    # variable K's three load ranges (cut at a third and two thirds): one held-out load in each
+    _, va3 = split_by_recording(masses.size, 0.2, 0, masses, min_loads=3)
+    assert sorted(set(masses[va3])) == [1.0, 2.0, 3.0]
+    assert np.searchsorted(np.quantile(masses, [1 / 3, 2 / 3]), [1.0, 2.0, 3.0], side="right").tolist() == [0, 1, 2]
     two = np.array([0.0, 2.0] * 3)  # two loads: nothing between them to hold out, runs at random
     tr2, va2 = split_by_recording(two.size, 0.2, 0, two)
     assert len(va2) == 1 and len(tr2) == 5
@@ -345,6 +349,8 @@ def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tm
     assert est.edges_.tolist() == [float(np.quantile(masses, 0.5))]
     _, va = est._split(masses)
     assert set(masses[va]).isdisjoint(np.delete(masses, va))  # whole loads held out
+    assert all(row["validation_recordings"] > 0 for row in est.sweep_)  # each range scored on its own loads
+    assert all(np.array_equal(m._split(masses)[1], va) for m in est.members_.values())  # the split it scores on
     for row, k in zip(est.sweep_, est.best_k_):  # the sweep's choice, recomputed from the members
         here = [i for i in va if np.searchsorted(est.edges_, masses[i], side="right") == row["part"]]
         if here:

@@ -13,6 +13,7 @@ from payloadid.identification.basefit import BaseFit, identify_base, payload_fro
 from payloadid.identification.design import base_for, reference_vector
 from payloadid.identification.base import register
 from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.solve import one_blas_thread
 from payloadid.identification.ts import goodness
 from payloadid.recording.record import Recording
 from payloadid.robots.spec import RobotSpec
@@ -32,6 +33,7 @@ class GlobalParameters(ClassicalEstimator):
         self.physical, self.signal, self.gains, self.calibration = physical, signal, gains, calibration
         self.cond_limit, self.load_friction = cond_limit, load_friction
 
+    @one_blas_thread
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
         """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
         t0 = time.perf_counter()

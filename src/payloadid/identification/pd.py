@@ -9,6 +9,7 @@ import time
 from payloadid.identification.basefit import identify_base, payload_from_delta
 from payloadid.identification.base import register
 from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.solve import one_blas_thread
 from payloadid.identification.ts import goodness
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare
@@ -24,6 +25,7 @@ class ParameterDifference(ClassicalEstimator):
         self.load_friction = load_friction
         self.signal, self.gains, self.calibration, self.cond_limit = signal, gains, calibration, cond_limit
 
+    @one_blas_thread
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
         """The two runs need not follow the same trajectory: each is identified on its own."""
         t0 = time.perf_counter()

@@ -9,7 +9,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.calibration import RATIO_PRIOR, Calibration, drive_prior, fit_scales
 from payloadid.identification.choice import CANDIDATES, FRICTION_CHANGE, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
-from payloadid.identification.solve import FULL, MASS_COM
+from payloadid.identification.solve import FULL, MASS_COM, one_blas_thread
 from payloadid.identification.ts import TorqueSolution
 from payloadid.recording.record import Recording  # noqa: F401 (the runs' type)
 from payloadid.signal.prepare import SignalConfig, prepare_pair
@@ -20,6 +20,7 @@ def _as_list(x):
     return list(x) if isinstance(x, (list, tuple)) else [x]
 
 
+@one_blas_thread
 def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None, inertia: str = "mass_com",
               per_joint_tol: float = 0.02, tracking_correction: bool = True, sources: dict | None = None,
               nuisance: str = "auto", ratio_prior: float | None = None, leave_one_out: bool = True,

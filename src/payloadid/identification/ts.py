@@ -12,7 +12,7 @@ from payloadid.identification.base import register
 from payloadid.identification.classical import ClassicalEstimator
 from payloadid.identification.design import difference_design, dynamics_for
 from payloadid.identification.choice import FRICTION_CHANGE, NUISANCE, fit_difference
-from payloadid.identification.solve import equilibrated_cond
+from payloadid.identification.solve import equilibrated_cond, one_blas_thread
 from payloadid.recording.record import Recording
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
@@ -38,6 +38,7 @@ class TorqueSolution(ClassicalEstimator):
         self.tracking_correction, self.signal = tracking_correction, signal
         self.gains, self.calibration, self.cond_limit, self.min_excitation = gains, calibration, cond_limit, min_excitation
 
+    @one_blas_thread
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "TorqueSolution":
         t0 = time.perf_counter()
         if self.nuisance not in NUISANCE:

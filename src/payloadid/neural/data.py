@@ -171,12 +171,13 @@ class Normaliser:
         return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
 
 
-def split_by_recording(n: int, share: float, seed: int, masses=None) -> tuple[np.ndarray, np.ndarray]:
+def split_by_recording(n: int, share: float, seed: int, masses=None, min_loads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Indices of training and validation recordings (at least one of each when n >= 2).
     With masses, every run of whole loads is held out: loads strictly between the lightest
     and the heaviest (so training keeps the range), spread evenly over them (errors differ
     across the range: a network drawn towards the mean errs most near the ends), as many as
-    the share needs; with fewer than three loads, runs are drawn at random."""
+    the share needs and at least min_loads (variable K: one in each load range it scores);
+    with fewer than three loads, runs are drawn at random."""
     k = int(round(share * n)) if n >= 2 else 0
     k = min(max(k, 1 if n >= 2 else 0), n - 1) if n >= 2 else 0
     if masses is not None and n >= 2:
@@ -185,7 +186,7 @@ def split_by_recording(n: int, share: float, seed: int, masses=None) -> tuple[np
         inner = loads[1:-1]
         if inner.size:
             per_load = n / loads.size
-            h = int(min(max(round(k / per_load), 1), inner.size))
+            h = int(min(max(round(k / per_load), 1, int(min_loads)), inner.size))
             pick = inner[np.unique(np.round((np.arange(h) + 0.5) * inner.size / h - 0.5).astype(int))]
             held = np.flatnonzero(np.isin(masses, pick))
             return np.setdiff1d(np.arange(n), held), held

@@ -241,7 +241,11 @@ class NeuralEstimator(PayloadEstimator):
     def _split(self, masses) -> tuple[np.ndarray, np.ndarray]:
         """Training and held-out indices of the examples with these masses."""
         return split_by_recording(len(masses), VALIDATION_SHARE, self.seed,
-                                  masses if self.validation == "loads" else None)
+                                  masses if self.validation == "loads" else None, self._min_held_loads())
+
+    def _min_held_loads(self) -> int:
+        """Loads held out at least (variable K sets its ranges on the networks it trains)."""
+        return int(getattr(self, "_held_for_ranges", 1))
 
     def _split_kind(self, masses) -> str:
         """What _split holds out for these masses: loads, or recordings at random."""

@@ -6,8 +6,9 @@ FNO_FFNN by letting a coarse estimate pick the model whose K suits the load. Her
 ranges and their K come from a sweep, not by hand: every K in `ks` is trained on the same
 recordings with the same split (the network's own, by seed); the load range of the
 training masses is cut at its quantiles into `ranges` parts; on the held-out recordings,
-each part gets the K with the smallest mean absolute error there (a part without a
-held-out recording gets the K that is best over all of them). predict() takes the coarse
+each part gets the K with the smallest mean absolute error there. The networks hold out
+at least one whole load a part (the loads spread over the range; with fewer inner loads
+than parts, a part without a held-out recording gets the K that is best over all of them). predict() takes the coarse
 estimate from the network with K = `modes`, finds its part, and returns that part's
 network's prediction, with the K and the coarse mass beside it.
 """
@@ -51,6 +52,9 @@ class VariableKEstimator(NeuralEstimator):
         own = {p: getattr(self, p) for p in NeuralEstimator._param_names()}
         return {**own, "model": self.model_name, "modes": int(k)}
 
+    def _min_held_loads(self) -> int:
+        return int(self.ranges)
+
     def _ks(self) -> list[int]:
         ks = sorted({int(k) for k in self.ks} | {int(self.modes)})
         if not ks or ks[0] < 1 or int(self.ranges) < 1:
@@ -62,7 +66,9 @@ class VariableKEstimator(NeuralEstimator):
         masses = np.asarray(masses, float)
         members = {}
         for k in ks:
-            members[k] = ESTIMATORS[self.model_name](**self._member_settings(k)).fit(recordings, masses, progress)
+            member = ESTIMATORS[self.model_name](**self._member_settings(k))
+            member._held_for_ranges = self._min_held_loads()  # one held-out load in each range, where there are enough
+            members[k] = member.fit(recordings, masses, progress)
         _, va = self._split(masses)  # the networks' own split
         edges = np.unique(np.quantile(masses, np.arange(1, int(self.ranges)) / int(self.ranges)))
         part = np.searchsorted(edges, masses[va], side="right")
