@@ -484,3 +484,18 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
     cal.robot = "ur10e"
     with pytest.raises(PayloadIDError, match="made for robot 'ur10e'"):
         net.use_calibration(cal)
+
+
+def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held_out_loads(twin_runs):
+    """Early stopping counts the start as a candidate: physics_fno starts as its least
+    squares, and training that only makes it worse on the held-out loads (here a learning
+    rate far too large) leaves the least squares as the model."""
+    recs, masses = twin_runs
+    est = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "lr": 10.0}).fit(recs, masses)
+    assert est.summary_["best_epoch"] == 0 and est.summary_["epochs_run"] == 3
+    assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
+    run = recs[4]  # a 1 kg run
+    with torch.no_grad():
+        ls = float(est.net_.least_squares_mass(torch.from_numpy(est._run_windows(run))).mean())
+    assert est.predict([run])[0]["mass_kg"] == pytest.approx(ls, abs=1e-5)
+    assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass

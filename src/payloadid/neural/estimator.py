@@ -178,7 +178,10 @@ class NeuralEstimator(PayloadEstimator):
         pt, pv = prepared(net, xt, self.batch), [prepared(net, x, self.batch) for x in xv]
         opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
-        history, best, best_state, stale = [], np.inf, None, 0
+        history, best, best_state, stale, best_epoch = [], np.inf, None, 0, 0
+        if len(va) and self.start_is_an_estimate:  # physics_fno starts as its least squares: a candidate too
+            best = self._val_mse(net, pv, [masses[k] for k in va], ynorm)
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for epoch in range(int(self.epochs)):
             net.train()
             perm = torch.randperm(xt.shape[0], generator=gen)
@@ -201,7 +204,7 @@ class NeuralEstimator(PayloadEstimator):
             if progress:
                 progress(epoch + 1, train_mse, val)
             if val < best - 1e-9:
-                best, stale = val, 0
+                best, stale, best_epoch = val, 0, epoch + 1
                 best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             else:
                 stale += 1
@@ -230,7 +233,7 @@ class NeuralEstimator(PayloadEstimator):
             "train_recordings": int(len(tr)), "validation_recordings": int(len(va)), "validation": self._split_kind(masses),
             "validation_masses_kg": sorted({float(masses[k]) for k in va}),
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
-            "epochs_run": len(history), "best_val_mse": float(best), "std_scale": self.std_scale_,
+            "epochs_run": len(history), "best_epoch": best_epoch, "best_val_mse": float(best), "std_scale": self.std_scale_,
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
             "drive_scales": training_drive_scales(recordings, all_masses, robot),
         }
@@ -258,6 +261,10 @@ class NeuralEstimator(PayloadEstimator):
         return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses
 
     needs_unloaded = False  # physics_fno: True
+    # physics_fno: True. Its untrained network is its least squares, so early stopping keeps
+    # it where no epoch beats it on the held-out loads. A network from random weights
+    # predicts about the training mean, which a held-out load in the middle favours.
+    start_is_an_estimate = False
 
     @property
     def input_signals(self) -> tuple[str, ...]:

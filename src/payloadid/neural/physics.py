@@ -164,6 +164,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return SIGNALS, ref, xs, masses[keep]
 
     needs_unloaded = True  # predict takes the torque difference against an unloaded run
+    start_is_an_estimate = True  # the correction starts at zero: the least squares
 
     @property
     def input_signals(self) -> tuple[str, ...]:
@@ -220,6 +221,7 @@ class PINNEstimator(PhysicsFNOEstimator):
 
     default_model = "pinn"
     physics_weight = 0.1
+    start_is_an_estimate = False  # a feed-forward net from random weights
 
     def _extra_loss(self, net, x):
         return self.physics_weight * net.physics_residual(x).mean()
