@@ -302,6 +302,8 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     code, out, err = call(*args)
     assert code == 0, err
     assert "held out: 1 kg" in " ".join(out.split())  # both runs of the inner load, named
+    best = NeuralEstimator.load(ck).summary_["best_epoch"]
+    assert best >= 1 and f"(normalised) at epoch {best}," in " ".join(out.split())  # a random start is no candidate
     assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
     code, _, err = call(*args, "--validation", "half")
     assert code == 2 and "validation must be loads or recordings" in err and len(err.strip().splitlines()) == 1
@@ -493,6 +495,9 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     recs, masses = twin_runs
     est = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "lr": 10.0}).fit(recs, masses)
     assert est.summary_["best_epoch"] == 0 and est.summary_["epochs_run"] == 3
+    from payloadid.cli import _best_epoch
+
+    assert _best_epoch(est.summary_) == " before any epoch (the untrained least squares)"  # what train prints
     assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
     run = recs[4]  # a 1 kg run
     with torch.no_grad():

@@ -855,6 +855,14 @@ def _labelled_runs(spec, data: Path, format, mapping):
     return [_read_run(spec, f, format, mapping) for f in files], masses, files
 
 
+def _best_epoch(s: dict) -> str:
+    """Where training's best validation loss was: a physics model whose start won is its least squares."""
+    k = s.get("best_epoch")
+    if k is None:
+        return ""
+    return " before any epoch (the untrained least squares)" if k == 0 else f" at epoch {k}"
+
+
 def _held(summary: dict) -> str:
     """The loads held out, when whole loads are."""
     if summary.get("validation") != "loads" or not summary.get("validation_masses_kg"):
@@ -920,7 +928,7 @@ def train(
     console.print(f"{model}: {s['recordings']} runs ({s['train_recordings']} training, {s['validation_recordings']} "
                   f"held out{_held(s)}), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
-                  f"{s['best_val_mse']:.3g} (normalised), std scale {s['std_scale']:.2f}")
+                  f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.2f}")
     if "best_k" in s:  # variable K: the sweep's choice
         parts = [f"{lo}-{hi} kg: K {k}" for lo, hi, k in zip(["min", *s["edges_kg"]], [*s["edges_kg"], "max"],
                                                                s["best_k"])]
