@@ -6,6 +6,7 @@ Prints Markdown; docs/BENCHMARKS.md quotes its output.
 """
 
 import argparse
+import multiprocessing as mp
 import statistics
 import tempfile
 import time
@@ -157,8 +158,6 @@ def timing(u, lo, spec):
 
 def _burn(stop):
     """Another job on the machine: BLAS matrix products until stop is set."""
-    import numpy as np
-
     a = np.random.default_rng(0).standard_normal((400, 400))
     while not stop.is_set():
         a = np.tanh(a @ a)
@@ -168,8 +167,6 @@ def blas_threads(u, lo, spec):
     """Each classical fit with BLAS on one thread (what fit does) against the threads as the
     process has them (the fit undecorated), alternating, on a quiet machine and beside two
     processes of BLAS products (a busy one)."""
-    import multiprocessing as mp
-
     print("### BLAS on one thread inside a fit, against the threads as set (median ms, 25 fits each)\n")
     print("| machine | method | threads as set | one thread | ratio |\n| --- | --- | --- | --- | --- |")
     for label in ("quiet", "busy (2 processes of BLAS products beside)"):

@@ -20,19 +20,21 @@ from payloadid.identification.physical import nearest_physical
 MASS_COM = [0, 1, 2, 3]
 FULL = list(range(10))
 
-_POOLS: list = []  # the BLAS libraries, found at the first fit (numpy's and scipy's are loaded by then)
+@functools.cache
+def _blas_pools() -> ThreadpoolController:
+    """The BLAS libraries, found at the first fit (numpy's and scipy's are loaded by then)."""
+    return ThreadpoolController()
 
 
 def one_blas_thread(fit):
     """Run fit with BLAS on one thread. An identification's matrices are small (a few
     thousand rows, tens of columns): more threads only wait on each other, and on a busy
-    machine much longer (a TS fit 49 -> 27 ms with another job on both cores)."""
+    machine much longer (benchmarks/bench_identify.py: no change quiet, 1.6-5.4x faster
+    beside a BLAS job)."""
 
     @functools.wraps(fit)
     def wrapped(*args, **kwargs):
-        if not _POOLS:
-            _POOLS.append(ThreadpoolController())
-        with _POOLS[0].limit(limits=1, user_api="blas"):
+        with _blas_pools().limit(limits=1, user_api="blas"):
             return fit(*args, **kwargs)
 
     return wrapped

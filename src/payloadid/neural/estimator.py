@@ -179,7 +179,7 @@ class NeuralEstimator(PayloadEstimator):
         opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
         history, best, best_state, stale, best_epoch = [], np.inf, None, 0, 0
-        if len(va) and self.start_is_an_estimate:  # physics_fno starts as its least squares: a candidate too
+        if len(va) and getattr(net, "start_is_an_estimate", False):  # physics_fno: its least squares
             best = self._val_mse(net, pv, [masses[k] for k in va], ynorm)
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for epoch in range(int(self.epochs)):
@@ -261,10 +261,6 @@ class NeuralEstimator(PayloadEstimator):
         return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses
 
     needs_unloaded = False  # physics_fno: True
-    # physics_fno: True. Its untrained network is its least squares, so early stopping keeps
-    # it where no epoch beats it on the held-out loads. A network from random weights
-    # predicts about the training mean, which a held-out load in the middle favours.
-    start_is_an_estimate = False
 
     @property
     def input_signals(self) -> tuple[str, ...]:

@@ -62,6 +62,12 @@ class PhysicsFNO(nn.Module):
     the drive's gain, friction change, lag. Output: the LS mass x a learned scale + a bounded
     correction."""
 
+    # Untrained, the correction is zero and the operator is its least squares: early stopping
+    # keeps that start where no epoch beats it on the held-out loads. A network from random
+    # weights is no such candidate: it predicts about the training mean, which a held-out
+    # load in the middle of the range favours.
+    start_is_an_estimate = True
+
     def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4,
                  iterations: int = 24, y_mean: float = 0.0, y_std: float = 1.0):
         super().__init__()
@@ -164,7 +170,6 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return SIGNALS, ref, xs, masses[keep]
 
     needs_unloaded = True  # predict takes the torque difference against an unloaded run
-    start_is_an_estimate = True  # the correction starts at zero: the least squares
 
     @property
     def input_signals(self) -> tuple[str, ...]:
@@ -221,7 +226,6 @@ class PINNEstimator(PhysicsFNOEstimator):
 
     default_model = "pinn"
     physics_weight = 0.1
-    start_is_an_estimate = False  # a feed-forward net from random weights
 
     def _extra_loss(self, net, x):
         return self.physics_weight * net.physics_residual(x).mean()
