@@ -1,11 +1,13 @@
 """Classical identification benchmarks: accuracy on the twin (seed2-ur5 protocol) per
 method and load against the Cramer-Rao bound, speed, and the real UR10e pair.
 
-Run: .venv/bin/python benchmarks/bench_identify.py [--real PATH_TO_ur10e_FOLDER]
+Run: .venv/bin/python benchmarks/bench_identify.py [--real PATH_TO_ur10e_FOLDER] [--timing-only N]
 Prints Markdown; docs/BENCHMARKS.md quotes its output.
 """
 
 import argparse
+import contextlib
+import io
 import multiprocessing as mp
 import statistics
 import tempfile
@@ -142,16 +144,23 @@ def timing(u, lo, spec):
         print(f"| {label} | {res[label] * 1e3:.1f} | {min(times) * 1e3:.1f} |")
     dyn = dynamics_for(spec)
     q, qd, qdd = lo["q"], lo["qd"], lo["q"] * 0
-    times = []
-    for _ in range(20):
+    ts, fixed_est = TorqueSolution(spec), variants[-1][1]
+    t_ts, t_fixed, t_floor = [], [], []
+    for _ in range(20):  # interleaved, so that the ratios see the same machine
+        for est, out in ((ts, t_ts), (fixed_est, t_fixed)):
+            t0 = time.perf_counter()
+            est.fit(lo, u)
+            out.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         dyn.payload_regressor(q, qd, qdd)
-        times.append(time.perf_counter() - t0)
-    floor = statistics.median(times)
-    fixed = res["TS, nuisance fixed (no model choice), least-squares std only"]
+        t_floor.append(time.perf_counter() - t0)
+    floor = statistics.median(t_floor)
+    r_floor = statistics.median(a / b for a, b in zip(t_ts, t_floor))
+    r_fixed = statistics.median(a / b for a, b in zip(t_ts, t_fixed))
     print(f"\nOne Pinocchio payload-regressor pass over the {len(q)} samples of one run (the floor): "
-          f"{floor * 1e3:.1f} ms. TS with the model choice on is {res['TS'] / floor:.0f}x that, "
-          f"{res['TS'] / fixed:.1f}x TS with the nuisance terms fixed.\n")
+          f"{floor * 1e3:.1f} ms. Measured in turn with it (20 rounds, median of the ratios): TS with the model "
+          f"choice on is {r_floor:.2f}x the floor ({statistics.median(t_ts) * 1e3:.1f} ms) and {r_fixed:.2f}x TS "
+          f"with the nuisance terms fixed ({statistics.median(t_fixed) * 1e3:.1f} ms).\n")
     print(f"Seed 2 reports < 2 ms per network identification and calls it 3000x faster than dynamics; "
           f"TS here takes {res['TS'] * 1e3:.1f} ms, {res['TS'] / 2e-3:.0f}x that 2 ms.\n")
 
@@ -261,9 +270,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--real", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10e")
     ap.add_argument("--real-only", action="store_true", help="only the real UR10e section")
+    ap.add_argument("--timing-only", type=int, metavar="N", help="only the timing table, N times one after the other")
     args = ap.parse_args()
     if args.real_only:
         return real(args.real)
+    if args.timing_only:
+        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
+            u, lo, spec = default_table(Path(tmp) / "default")
+        for _ in range(args.timing_only):
+            timing(u, lo, spec)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         ideal_table(Path(tmp) / "ideal")
         u, lo, spec = default_table(Path(tmp) / "default")

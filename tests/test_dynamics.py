@@ -46,6 +46,16 @@ def test_payload_regressor_is_the_change_in_rnea(name):
         assert np.allclose(d1.qfrc_inverse - d0.qfrc_inverse, delta[k], atol=1e-8)
 
 
+@pytest.mark.parametrize("name", CATALOG)
+def test_torque_and_payload_regressor_from_one_pass(name):
+    """TS takes the loaded run's torque from the regressor it forms anyway."""
+    dyn = Dynamics(get_robot(name))
+    q, qd, qdd = random_states(dyn, 30, seed=5)
+    tau, y = dyn.rnea_and_payload_regressor(q, qd, qdd)
+    assert np.abs(tau - dyn.rnea(q, qd, qdd)).max() < 1e-9
+    assert np.array_equal(y, dyn.payload_regressor(q, qd, qdd))
+
+
 def test_payload_regressor_agrees_with_frame_body_regressor():
     dyn = Dynamics(get_robot("ur5"))
     q, qd, qdd = random_states(dyn, 5, seed=11)

@@ -238,3 +238,40 @@ def test_a_recording_the_named_robot_cannot_make_is_warned(ur5_traj):
     fast = Recording(rec.t, dict(rec.signals, qd=rec["qd"] * 10), dict(rec.meta))
     w = recording_warnings(spec, fast)
     assert len(w) == 1 and "x its velocity limit" in w[0] and "(--robot)" in w[0]
+
+
+def test_held_out_scores_from_the_block_sums_equal_the_row_sums(rng):
+    """The weighted fits score each held-out block from its Gram sums; the same score
+    computed row by row, as the OLS path does."""
+    from payloadid.identification.choice import block_fit
+    from payloadid.identification.solve import time_blocks
+
+    n, nv, p = 300, 6, 9
+    a = rng.standard_normal((n * nv, p))
+    b = a @ rng.standard_normal(p) + 0.3 * rng.standard_normal(n * nv)
+    w = rng.uniform(0.5, 2.0, n * nv)
+    blk, joint = time_blocks(n, nv), np.tile(np.arange(nv), n)
+    fast = block_fit(a, b, w, w, blk, joint, nv, list(range(4)), "wls")
+    rows = block_fit(a, b, w, w.copy(), blk, joint, nv, list(range(4)), "wls")  # not the same array: row sums
+    assert np.allclose(fast.cv, rows.cv, rtol=1e-9)
+    for k in range(int(blk.max()) + 1):  # and from first principles: fit without block k, predict it
+        m = blk == k
+        x = np.linalg.lstsq(a[~m] * np.sqrt(w[~m])[:, None], b[~m] * np.sqrt(w[~m]), rcond=None)[0]
+        assert fast.cv[k] == pytest.approx(np.sum(w[m] * (b[m] - a[m] @ x) ** 2), rel=1e-8)
+
+
+def test_the_stated_summary_std_uses_the_exact_derivative(rng):
+    """Mass, COM and inertia about the COM from the 10-vector: the analytic Jacobian behind
+    the stated std against central differences."""
+    from payloadid.dynamics import to_vector
+    from payloadid.identification.classical import _summary, _summary_jacobian
+
+    for _ in range(5):
+        p = to_vector(rng.uniform(0.3, 8.0), rng.normal(0, 0.1, 3), np.diag(rng.uniform(0.005, 0.05, 3)))
+        p[5] += 0.002  # a product of inertia
+        num = np.zeros((10, 10))
+        for k in range(10):
+            e = np.zeros(10)
+            e[k] = 1e-6 * max(abs(p[k]), 1e-3)
+            num[:, k] = (_summary(p + e) - _summary(p - e)) / (2 * e[k])
+        assert np.allclose(_summary_jacobian(p), num, atol=1e-7)

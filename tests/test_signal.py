@@ -21,14 +21,21 @@ def test_butterworth_is_zero_phase_and_removes_high_frequencies():
 
 
 def test_butterworth_equals_scipy_sosfiltfilt(rng):
-    """The filter keeps its initial conditions between calls; the output is scipy's."""
+    """The filter keeps its initial conditions between calls; the output is scipy's: to
+    1e-11 where it runs in transfer-function form (cut-off at least 2 % of the rate), exactly
+    where it runs in second-order sections (below)."""
     import scipy.signal
 
-    sos = scipy.signal.butter(4, 10.0, fs=RATE, output="sos")
-    for shape in ((2400, 18), (60, 3), (20,)):
-        x = rng.standard_normal(shape).cumsum(axis=0)
-        ref = scipy.signal.sosfiltfilt(sos, x, axis=0, padlen=min(45, shape[0] - 1))
-        assert np.array_equal(butter_lowpass(x, RATE, 10.0), ref)
+    for rate, exact in ((RATE, False), (100.0, False), (1000.0, True)):
+        sos = scipy.signal.butter(4, 10.0, fs=rate, output="sos")
+        for shape in ((2400, 18), (60, 3), (20,)):
+            x = rng.standard_normal(shape).cumsum(axis=0)
+            ref = scipy.signal.sosfiltfilt(sos, x, axis=0, padlen=min(45, shape[0] - 1))
+            out = butter_lowpass(x, rate, 10.0)
+            if exact:
+                assert np.array_equal(out, ref)
+            else:
+                assert np.max(np.abs(out - ref)) <= 1e-11 * np.max(np.abs(ref))
 
 
 def test_moving_average_keeps_lines_and_averages_noise(rng):

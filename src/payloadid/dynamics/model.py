@@ -56,6 +56,7 @@ class Dynamics:
         # Payload parameters in the flange frame -> parameters of the last body (its joint frame).
         f = self.model.frames[self.flange_id].placement
         self._flange_map = transform_matrix(f.rotation, f.translation)
+        self._link_parameters = self.link_parameters()
 
     # ---- parameters ---------------------------------------------------------------
     def link_parameters(self) -> np.ndarray:
@@ -88,12 +89,30 @@ class Dynamics:
 
     def payload_regressor(self, q, qd, qdd) -> np.ndarray:
         """Regressor (N, nv, 10) of a rigid payload whose parameters are given in the flange frame."""
+        return self._payload_pass(q, qd, qdd, False)[1]
+
+    def rnea_and_payload_regressor(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
+        """(rnea (N, nv), payload_regressor (N, nv, 10)) from one regressor pass: the torque is
+        the full regressor times the link parameters, plus the armature's part."""
+        return self._payload_pass(q, qd, qdd, True)
+
+    def _payload_pass(self, q, qd, qdd, with_torque: bool):
         q, qd, qdd = (_as2d(x, self.nv, n) for x, n in ((q, "q"), (qd, "qd"), (qdd, "qdd")))
-        last = np.empty((q.shape[0], self.nv, 10))
+        n, nv = q.shape
         m, d = self.model, self.data
-        for k in range(q.shape[0]):
-            last[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])[:, -10:]
-        return last @ self._flange_map
+        tau = None
+        if with_torque:
+            full = np.empty((n, nv, 10 * nv))
+            for k in range(n):
+                full[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])
+            last = full[:, :, -10:]
+            tau = full.reshape(n * nv, -1) @ self._link_parameters
+            tau = tau.reshape(n, nv) + self.armature * qdd
+        else:
+            last = np.empty((n, nv, 10))
+            for k in range(n):
+                last[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])[:, -10:]
+        return tau, last @ self._flange_map
 
     def armature_regressor(self, qdd) -> np.ndarray:
         """(N, nv, nv): column j is qdd_j on joint j (rotor inertia reflected through the gear)."""

@@ -101,7 +101,7 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
     gk, rk, sl = block_grams(a, b, w, blk) if grams is None else grams
     idx = np.arange(a.shape[1]) if idx is None else np.asarray(idx)
     if len(idx) != a.shape[1]:
-        gk, rk = gk[:, idx][:, :, idx], rk[:, idx]
+        gk, rk = gk[:, idx[:, None], idx[None, :]], rk[:, idx]
     k = len(sl)
     g, r = gk.sum(0), rk.sum(0)
     x, inv = solve_normal(g, r)
@@ -109,7 +109,7 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
     full[idx] = x
     res = b - a @ full
     dof = max(len(b) - len(idx), 1)
-    var_j = np.maximum(np.mean(res.reshape(-1, nv) ** 2, axis=0) * len(b) / dof, 1e-30)  # rows sample-major
+    var_j = joint_variance(res, nv, dof)
     if weighting == "wls":
         cov = inv * float(np.sum(res**2 * w) / dof)
     else:  # sandwich: the rows are weighted alike, their noise is not alike
@@ -118,10 +118,22 @@ def block_fit(a, b, w, w_cv, blk, joint, nv, cols, weighting, folds: bool = True
     cv, jack = np.zeros(k), np.zeros((k, len(idx)))
     if folds:
         jack = _solve_folds(g[None] - gk, r[None] - rk, np.sqrt(np.clip(np.diag(g), 0, None)))
-        for i, m in enumerate(sl):
-            full[idx] = jack[i]
-            cv[i] = float(np.sum(w_cv[m] * (b[m] - a[m] @ full) ** 2))
+        if w is w_cv:  # from the blocks' own sums: sum_k w (b - A x)^2 = b'Wb - 2 x'A'Wb + x'A'WA x
+            bb = np.bincount(blk, weights=w * b * b, minlength=k)
+            cv = bb - 2 * np.einsum("kp,kp->k", jack, rk) + np.einsum("kp,kpq,kq->k", jack, gk, jack)
+        else:
+            every = np.zeros((k, a.shape[1]))
+            every[:, idx] = jack
+            pred = np.take_along_axis(a @ every.T, blk[:, None], axis=1)[:, 0]  # each row by the fit without its block
+            cv = np.bincount(blk, weights=w_cv * (b - pred) ** 2, minlength=k)
     return BlockFit(list(cols), x, cov, inv, res, var_j, cv, jack, a, idx, w)
+
+
+def joint_variance(res, nv: int, dof: int) -> np.ndarray:
+    """(nv,) residual variance of each joint, rows sample-major, on dof degrees of freedom."""
+    r = res.reshape(-1, nv)
+    # the residual's dof spread over the joints alike; einsum, as a column mean is slow on (N, 6)
+    return np.maximum(np.einsum("ij,ij->j", r, r) * nv / dof, 1e-30)
 
 
 def _solve_folds(gs, rs, d):
@@ -194,8 +206,8 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     # that every candidate is scored on the same scale.
     base_a = np.concatenate([design.y_pay, design.friction], axis=-1).reshape(n * nv, -1)
     ones = np.ones(n * nv)
-    base = block_fit(base_a, rhs, ones, ones, blk, joint, nv, FULL, "ols", folds=False)
-    w_cv = 1.0 / base.var_j[joint]
+    x_base = solve_normal(base_a.T @ base_a, base_a.T @ rhs)[0]
+    w_cv = 1.0 / joint_variance(rhs - base_a @ x_base, nv, max(len(rhs) - base_a.shape[1], 1))[joint]
     w = w_cv if weighting == "wls" else ones
 
     # One pool of columns [payload | friction | offset | torque-dependent, per seed], their
@@ -217,7 +229,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
                 pool = np.concatenate([pool, new], axis=1)
             nz = nz + load_cols[offset]
         every = FULL + nz
-        cond_full = gram_cond(grams[0][:, every][:, :, every].sum(0))  # weighted: each joint counts by its noise
+        cond_full = gram_cond(grams[0].sum(0)[np.ix_(every, every)])  # weighted: each joint counts by its noise
         wl: list[str] = []
         cols = choose_columns(cond_full, inertia, cond_limit, wl)
         f = block_fit(pool, rhs, w, w_cv, blk, joint, nv, cols, weighting, grams=grams, idx=list(cols) + nz)

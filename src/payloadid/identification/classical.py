@@ -20,15 +20,32 @@ def _summary(p: np.ndarray) -> np.ndarray:
     return np.array([m, *c, i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
 
 
-def _summary_cov(p: np.ndarray, cov: np.ndarray, identified: list[int]) -> np.ndarray:
-    """Covariance of _summary by the delta method (central differences), NaN where unknown."""
-    q = np.where(np.isnan(p), 0.0, p)
+def _summary_jacobian(p: np.ndarray) -> np.ndarray:
+    """(10, 10) derivative of _summary at p: c = h / m and, about the COM,
+    I_c = I_o + (h h^T - |h|^2 1) / m, with h the first moment (m c)."""
+    m, h = p[0], p[1:4]
     jac = np.zeros((10, 10))
-    for k in identified:
-        h = 1e-6 * max(abs(q[k]), 1e-3)
-        e = np.zeros(10)
-        e[k] = h
-        jac[:, k] = (_summary(q + e) - _summary(q - e)) / (2 * h)
+    jac[0, 0] = 1.0
+    jac[1:4, 0] = -h / m**2
+    jac[1:4, 1:4] = np.eye(3) / m
+    pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]  # the summary's inertia order
+    vec = {(0, 0): 4, (0, 1): 5, (1, 1): 6, (0, 2): 7, (1, 2): 8, (2, 2): 9}  # the 10-vector's
+    hh = np.outer(h, h) - (h @ h) * np.eye(3)
+    for row, (a, b) in enumerate(pairs, start=4):
+        jac[row, vec[(a, b)]] = 1.0
+        jac[row, 0] = -hh[a, b] / m**2
+        for k in range(3):  # d(h_a h_b - |h|^2 delta_ab) / d h_k, over m
+            jac[row, 1 + k] = ((a == k) * h[b] + (b == k) * h[a] - 2 * (a == b) * h[k]) / m
+    return jac
+
+
+def _summary_cov(p: np.ndarray, cov: np.ndarray, identified: list[int]) -> np.ndarray:
+    """Covariance of _summary by the delta method, NaN where unknown."""
+    q = np.where(np.isnan(p), 0.0, p)
+    jac = _summary_jacobian(q)
+    known = np.zeros(10, bool)
+    known[identified] = True
+    jac[:, ~known] = 0.0
     c = np.where(np.isnan(cov), 0.0, cov)
     out = jac @ c @ jac.T
     if len(identified) < 10:
@@ -72,8 +89,9 @@ def recording_warnings(spec, *recs: Recording) -> list[str]:
         src = r.meta.get("source", "a recording")
         q, qd = r.signals.get("q"), r.signals.get("qd")
         if q is not None and q.shape[1] == spec.dof:
-            over = np.maximum(lim["lower"] - q.min(0), q.max(0) - lim["upper"])
-            fast = np.abs(qd).max(0) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
+            qt = np.ascontiguousarray(q.T)  # reductions along contiguous rows: several times faster
+            over = np.maximum(lim["lower"] - qt.min(1), qt.max(1) - lim["upper"])
+            fast = np.abs(qd.T).max(1) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
             bad = [j for j in range(spec.dof) if over[j] > 0.05 or fast[j] > 1.2]
             if bad:
                 j = bad[0]

@@ -98,14 +98,15 @@ class DifferenceDesign:
 
 
 def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True) -> DifferenceDesign:
-    tau_u, tau_l = dyn.rnea(u.q, u.qd, u.qdd), dyn.rnea(lo.q, lo.qd, lo.qdd)
+    tau_u = dyn.rnea(u.q, u.qd, u.qdd)
+    tau_l, y_pay = dyn.rnea_and_payload_regressor(lo.q, lo.qd, lo.qdd)
     meas_u, meas_l = u.torque(gains), lo.torque(gains)
     db = meas_l - meas_u
     b = db - (tau_l - tau_u) if tracking_correction else db
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
-    return DifferenceDesign(b, dyn.payload_regressor(lo.q, lo.qd, lo.qdd), fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
+    return DifferenceDesign(b, y_pay, fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
                             tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l)
 
 

@@ -22,7 +22,8 @@ def resample(rec: Recording, rate: float | None = None, t0: float | None = None,
     idx = np.clip(np.searchsorted(rec.t, t, side="right") - 1, 0, rec.n_samples - 2)
     w = np.clip((t - rec.t[idx]) / (rec.t[idx + 1] - rec.t[idx]), 0.0, 1.0)[:, None]
     names = rec.signals if signals is None else signals
-    sig = {k: rec.signals[k][idx] * (1 - w) + rec.signals[k][idx + 1] * w for k in names}
+    # take, not fancy indexing: several times faster on (N, nv) arrays
+    sig = {k: (x := rec.signals[k]).take(idx, 0) * (1 - w) + x.take(idx + 1, 0) * w for k in names}
     meta = dict(rec.meta, sample_rate=rate)
     return Recording(t, sig, meta, list(rec.problems))
 
@@ -54,7 +55,7 @@ def _xcorr(a: np.ndarray, b: np.ndarray):
     n = a.shape[0] + b.shape[0] - 1
     nfft = 1 << (n - 1).bit_length()
     fa, fb = np.fft.rfft(a, nfft, axis=0), np.fft.rfft(b, nfft, axis=0)
-    xc = np.fft.irfft(np.conj(fa) * fb, nfft, axis=0).sum(axis=1)
+    xc = np.fft.irfft((np.conj(fa) * fb).sum(axis=1), nfft)  # summed over columns before the inverse: one transform
     lags = np.arange(nfft)
     lags[lags >= nfft // 2] -= nfft
     overlap = np.minimum(a.shape[0], b.shape[0] - lags) - np.maximum(0, -lags)

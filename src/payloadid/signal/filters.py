@@ -34,19 +34,31 @@ def butter_lowpass(x, rate: float, cutoff: float = 10.0, order: int = 4) -> np.n
     if not 0 < cutoff < rate / 2:
         raise PayloadIDError(f"low-pass cut-off {cutoff:g} Hz must lie between 0 and half the sample rate "
                              f"({rate / 2:g} Hz).")
-    sos, zi = _butter(order, float(cutoff), float(rate))
-    padlen = min(3 * (2 * len(sos) + 1) * 3, x.shape[0] - 1)
-    # scipy's sosfiltfilt with its steady-state initial conditions computed once per filter
+    coef, zi = _butter(order, float(cutoff), float(rate))
+    sections = len(coef) if isinstance(coef, np.ndarray) else len(coef[1]) // 2
+    padlen = min(3 * (2 * sections + 1) * 3, x.shape[0] - 1)
+    # scipy's sosfiltfilt (filtfilt in transfer-function form) with its initial conditions computed once per filter
     ext = np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]]) if padlen else x
     state = zi.reshape(zi.shape + (1,) * (x.ndim - 1))
-    y, _ = scipy.signal.sosfilt(sos, ext, axis=0, zi=state * ext[:1])
-    y, _ = scipy.signal.sosfilt(sos, y[::-1], axis=0, zi=state * y[-1:])
+    run = (lambda z, y0: scipy.signal.sosfilt(coef, z, axis=0, zi=state * y0)) if isinstance(coef, np.ndarray) \
+        else (lambda z, y0: scipy.signal.lfilter(*coef, z, axis=0, zi=state * y0))
+    y, _ = run(ext, ext[:1])
+    y, _ = run(y[::-1], y[-1:])
     y = y[::-1]
     return y[padlen:len(y) - padlen]
 
 
+# Below this cut-off / rate the transfer-function form loses digits (5e-12 relative at 0.02,
+# 5e-8 at 0.002); above it, it is the same filter and a third faster than second-order sections.
+BA_MIN_RATIO = 0.02
+
+
 @lru_cache(maxsize=32)
-def _butter(order: int, cutoff: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
+def _butter(order: int, cutoff: float, rate: float):
+    """(sos, zi) or ((b, a), zi): the filter's coefficients and its steady-state initial state."""
+    if order <= 4 and cutoff / rate >= BA_MIN_RATIO:
+        b, a = scipy.signal.butter(order, cutoff, fs=rate)
+        return (b, a), scipy.signal.lfilter_zi(b, a)
     sos = scipy.signal.butter(order, cutoff, fs=rate, output="sos")
     return sos, scipy.signal.sosfilt_zi(sos)
 

@@ -71,7 +71,9 @@ class Motion:
         return self.current * np.asarray(gains, float)
 
     def select(self, idx) -> "Motion":
-        return Motion(self.t[idx], self.q[idx], self.qd[idx], self.qdd[idx], self.current[idx], self.rate, self.noise)
+        """The samples idx (integer indices)."""
+        return Motion(*(x.take(idx, 0) for x in (self.t, self.q, self.qd, self.qdd, self.current)), self.rate,
+                      self.noise)
 
 
 def _needed(cfg: SignalConfig) -> list[str]:
@@ -97,7 +99,7 @@ def usable(t: np.ndarray, qd: np.ndarray, cfg: SignalConfig, gap_list=()) -> np.
     not within `guard` of a rest's start or end (a velocity step there rings through the
     filter and the differentiation), not within `guard` of a gap in the log."""
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    still = np.max(np.abs(qd), axis=1) < cfg.rest_speed
+    still = np.all(np.abs(qd) < cfg.rest_speed, axis=1)
     ok = np.ones(len(t), bool)
     edges = [g for gap in gap_list for g in gap]
     # runs of `still` at least rest_min long
@@ -118,7 +120,7 @@ def _noise(raw, smoothed, keep, rate, cfg) -> np.ndarray:
     """Noise of the smoothed current: the raw minus smoothed spread, scaled to the filter's
     bandwidth (white noise through a low-pass of cut-off fc keeps 2 fc / rate of its variance)."""
     rows = keep if keep.sum() > 10 else slice(None)
-    hf = np.std((raw - smoothed)[rows], axis=0)
+    hf = np.std(np.ascontiguousarray((raw - smoothed)[rows].T), axis=1)  # along contiguous rows: several times faster
     band = min(1.0, 2 * cfg.cutoff / rate) if cfg.filter == "butterworth" else 1.0
     return hf * np.sqrt(band)
 
