@@ -185,10 +185,14 @@ def main(argv=None):
         lat = latency(net, test[0])
         # the mismatched twin once as recorded and once read through the calibration TS has
         # there (predict --calibration: its currents on the training runs' drive scale)
-        for label, runs, truth in (("default twin", test, m_test), ("mismatched twin", mis, m_mis),
-                                   ("mismatched, cal.", mis, m_mis)):
+        tests = [("default twin", test, m_test), ("mismatched twin", mis, m_mis), ("mismatched, cal.", mis, m_mis)]
+        zeros = np.flatnonzero(np.asarray(m_train) == 0)
+        if net.needs_unloaded and len(zeros) > 1:  # the training drive, another of its unloaded runs than the model's
+            tests.insert(1, ("default, other 0 kg", test, m_test))
+        for label, runs, truth in tests:
             # physics_fno takes the torque difference: against that twin's own unloaded run
-            own = None if label == "default twin" else runs[int(np.argmin(truth))]
+            own = {"default twin": None, "default, other 0 kg": train[zeros[-1]] if len(zeros) > 1 else None}.get(
+                label, runs[int(np.argmin(truth))])
             net.use_calibration(cals["mismatched twin"] if label == "mismatched, cal." else None)
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
@@ -209,13 +213,13 @@ def main(argv=None):
                          "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
     print(f"{'method':16s} {'test':16s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'r':>6s} {'cover':>6s} "
-          f"{'train s':>7s} {'run ms':>7s} {'onnx ms':>8s} {'TS/onnx':>8s} {'onnx/s':>8s}")
+          f"{'std g':>6s} {'train s':>7s} {'run ms':>7s} {'onnx ms':>8s} {'TS/onnx':>8s} {'onnx/s':>8s}")
     for r in rows:
         extra = (f"{r['train_s']:7.0f} {r['predict_run_s'] * 1e3:7.2f} {r['onnx_window_s'] * 1e3:8.3f} "
                  f"{r['ratio_to_ts_onnx']:8.0f} {r['onnx_windows_per_s_2cores']:8.0f}" if "train_s" in r
                  else f"{'':7s} {r['fit_s'] * 1e3:7.1f}")
         print(f"{r['method']:16s} {r['test']:16s} {r['rmse_g']:7.1f} {r['mae_g']:7.1f} {r['max_rel_pct']:9.2f} "
-              f"{r['r_error_load']:6.2f} {r['coverage_2std']:6.0%} {extra}")
+              f"{r['r_error_load']:6.2f} {r['coverage_2std']:6.0%} {r['median_std_g']:6.1f} {extra}")
     for robot, r in transfer.items():
         print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
               f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "

@@ -31,6 +31,7 @@ def test_load_metrics_by_hand():
     assert m["max_rel_pct"] == pytest.approx(10.0)  # the 0 kg load has no relative error
     assert m["mean_rel_pct"] == pytest.approx(5.0)
     assert m["coverage_2std"] == pytest.approx(2 / 3)  # 0.02 > 2 x 0.001
+    assert m["median_std_g"] == pytest.approx(10.0)  # the middle of 1, 10 and 60 g
     assert m["n"] == 3 and m["failed"] == 0
 
 

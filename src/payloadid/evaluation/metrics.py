@@ -10,7 +10,8 @@ SMALL_LOAD = 0.5  # kg: relative errors are reported from here up (seed 2 quotes
 
 def load_metrics(estimate, std, truth) -> dict:
     """RMSE, MAE (g), largest and mean relative error (loads >= 0.5 kg, %), the error-load
-    correlation r (seed 1 Table 3) and the coverage of the stated 2 std."""
+    correlation r (seed 1 Table 3), the coverage of the stated 2 std and the median stated std
+    (a coverage is only worth the width that buys it)."""
     est, std, truth = (np.asarray(x, float) for x in (estimate, std, truth))
     ok = np.isfinite(est)
     err = est[ok] - truth[ok]
@@ -21,4 +22,5 @@ def load_metrics(estimate, std, truth) -> dict:
             "mae_g": float(np.mean(np.abs(err)) * 1e3) if err.size else float("nan"),
             "max_rel_pct": float(np.max(rel) * 100), "mean_rel_pct": float(np.mean(rel) * 100),
             "r_error_load": float(np.corrcoef(err, truth[ok])[0, 1]) if err.size > 2 and np.std(err) > 0 else 0.0,
-            "coverage_2std": float(np.mean(np.abs(err) <= 2 * std[ok])) if err.size else float("nan")}
+            "coverage_2std": float(np.mean(np.abs(err) <= 2 * std[ok])) if err.size else float("nan"),
+            "median_std_g": float(np.median(std[ok]) * 1e3) if err.size else float("nan")}

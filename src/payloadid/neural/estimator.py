@@ -366,12 +366,25 @@ class NeuralEstimator(PayloadEstimator):
             if z.max() > OUT_OF_RANGE:
                 c = self._channel_names()[int(np.argmax(z))]
                 warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
-            out.append({"file": None if names is None else str(names[k]), "mass_kg": m,
-                        "mass_std_kg": s * self.std_scale_, "model": self.model_name, "robot": self.robot_,
-                        "windows": int(x.shape[0]), "warnings": warn})
+            std = s * self.std_scale_
+            row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
+                   "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
+            if unloaded is not None and not unloaded_is_training:
+                drive = self._drive_part(r, unloaded, m)
+                if drive is not None:
+                    row["mass_std_kg"] = float(np.hypot(std, drive["mass_std_kg"]))
+                    row["mass_std_parts_kg"] = {"network": std, "drive": drive["mass_std_kg"]}
+                    row["drive"] = drive
+                    warn += drive.pop("warnings")
+            out.append(row)
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
+
+    def _drive_part(self, rec: Recording, unloaded: Recording, mass: float) -> dict | None:
+        """What an unloaded run other than the training set's says about the drive (models on
+        the pair's physics; None: nothing)."""
+        return None
 
     def result(self) -> dict:
         self._check_fitted()
