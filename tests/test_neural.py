@@ -488,15 +488,17 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
         net.use_calibration(cal)
 
 
-def test_an_unloaded_run_of_another_drive_widens_physics_fno_std(twin_runs):
-    """physics_fno against an unloaded run that is not the training set's: along the training
+@pytest.mark.parametrize("name", ["physics_fno", "ffnn"])
+def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_path):
+    """A network given an unloaded run that is not the training set's: along the training
     trajectory, the unloaded currents' ratio to the training run's says how far the drive may
     be from the training one, and the std carries it through the network. The same drive
     (another run of the twin) adds little on the main axes; a drive with 1.1 and 0.93 x the
     torque per ampere on joints 2 and 3 is found to about 1 % and widens the std, with a
-    warning; its calibration takes the currents back and the ratio with them."""
+    warning; its calibration takes the currents back and the ratio with them. A checkpoint
+    keeps the training run it compares with."""
     recs, masses = twin_runs
-    net = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3}).fit(recs, masses)
+    net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 3}).fit(recs, masses)
     run = recs[4]  # 1 kg
     assert "drive" not in net.predict([run])[0]  # the training set's own unloaded run: its drive
     same = net.predict([run], unloaded=recs[3])[0]
@@ -508,14 +510,21 @@ def test_an_unloaded_run_of_another_drive_widens_physics_fno_std(twin_runs):
     assert abs(err[1] - 0.1) < 0.01 and abs(err[2] + 0.07) < 0.01
     parts = other["mass_std_parts_kg"]
     assert other["mass_std_kg"] == pytest.approx(np.hypot(parts["network"], parts["drive"]))
-    assert parts["drive"] > 2 * same["mass_std_parts_kg"]["drive"]
-    assert any("joint 2" in w and "another drive" in w for w in other["warnings"])
+    # physics_fno's least squares is proportional to the currents; a raw network three epochs
+    # in hardly reads them, and is warned about only where the drive moves its mass by 1 %
+    assert parts["drive"] > (2 if name == "physics_fno" else 1) * same["mass_std_parts_kg"]["drive"]
+    warned = any("joint 2" in w and "another drive" in w for w in other["warnings"])
+    assert warned == (parts["drive"] > 0.01 * other["mass_kg"])
+    assert warned or name != "physics_fno"
     found = training_scales(net)
     assert np.all(np.isfinite(found[1:3]))
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     back = net.use_calibration(cal).predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
     net.use_calibration(None)
     np.testing.assert_allclose(back["drive"]["scale_error"][1:3], same["drive"]["scale_error"][1:3], atol=1e-6)
+    net.save(tmp_path / "m.pt")
+    again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
+    np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)
 
 
 def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held_out_loads(twin_runs):

@@ -23,6 +23,7 @@ from scipy.stats import chi2
 from payloadid import __version__
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import NotFittedError, PayloadEstimator, register
+from payloadid.identification.calibration import drive_prior
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
 from payloadid.neural.config import TrainConfig
@@ -31,6 +32,8 @@ from payloadid.neural.data import (
 )
 from payloadid.neural.models import MODELS, build_model
 from payloadid.recording.record import Recording
+from payloadid.robots.catalog import get_robot
+from payloadid.signal.prepare import SignalConfig, prepare_pair
 
 CHECKPOINT_SCHEMA = 1
 VALIDATION_SHARE = 0.2
@@ -42,6 +45,8 @@ PHYSICS_MODELS = ("physics_fno", "pinn")  # models on the pair's physics channel
 
 STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidence bound
 CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a drive's torque per ampere scales
+DRIVE_WARN = 0.02  # an unloaded run's current this far (relative) from the training one's is warned about
+DRIVE_SIGNAL = SignalConfig(decimate_to=None)  # the unloaded runs compared sample by sample
 
 
 def training_drive_scales(recordings, masses, robot) -> list[float | None] | None:
@@ -237,6 +242,7 @@ class NeuralEstimator(PayloadEstimator):
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
             "drive_scales": training_drive_scales(recordings, all_masses, robot),
         }
+        self.drive_reference_ = self._drive_reference(recordings, all_masses)
         self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
@@ -382,9 +388,74 @@ class NeuralEstimator(PayloadEstimator):
         return out
 
     def _drive_part(self, rec: Recording, unloaded: Recording, mass: float) -> dict | None:
-        """What an unloaded run other than the training set's says about the drive (models on
-        the pair's physics; None: nothing)."""
-        return None
+        """An unloaded run that is not the training set's may come from another drive, whose
+        torque per ampere the network cannot know: it reads currents (or a torque difference)
+        scaled by the drive's ratio to the training one. Along the training trajectory, that ratio shows in
+        the unloaded currents (the same motion, so the same torque but for friction): per joint
+        the least-squares scale rho of the given run's current on the training run's. Each
+        joint's 1 / rho - 1 is taken as a possible drive error of that size, moved to the mass
+        through the network (a 1 % scale of that joint's currents, _scaled_windows), and the
+        parts added in quadrature. On another trajectory the catalog's per-joint uncertainty
+        of the torque per ampere stands in for it, as for TS without a calibration. None
+        without a training unloaded run or a robot to take the catalog from."""
+        ref = self._reference_unloaded()
+        name = getattr(self, "_feature_robot", None) or self.robot_
+        if ref is None or name is None:
+            return None
+        spec = get_robot(name)
+        n = self.dof_
+        try:
+            u_ref, u_new, _ = prepare_pair(ref, unloaded, DRIVE_SIGNAL)
+            a, b = u_ref.current, u_new.current
+            den = np.einsum("ij,ij->j", a, a)
+            rho = np.where(den > 0, np.einsum("ij,ij->j", a, b) / np.where(den > 0, den, 1.0), 1.0)
+            err = np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0) - 1.0, drive_prior(spec))
+            how = "unloaded-current ratio"
+        except PayloadIDError:
+            rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
+        step = 0.01
+        parts = np.zeros(n)
+        for j in np.flatnonzero(err != 0):
+            scale = np.ones(n)
+            scale[j] += step
+            parts[j] = (self._predict_windows(self._scaled_windows(rec, unloaded, scale))[0] - mass) / step * err[j]
+        std = float(np.sqrt(np.sum(parts**2)))
+        warn = []
+        if rho is None:
+            warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
+                        f"the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint on the "
+                        "torque per ampere; calibrate with a reference mass (payloadid calibrate, then "
+                        "--calibration) for an accurate mass.")
+        elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
+            j = int(np.argmax(np.abs(err)))
+            warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
+                        f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "
+                        f"({std:.3g} kg); calibrate with a reference mass (payloadid calibrate, then --calibration) "
+                        "for an accurate mass.")
+        return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
+                "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
+                "mass_std_kg": std, "warnings": warn}
+
+    def _drive_reference(self, recordings, masses) -> dict | None:
+        """The first 0 kg training run's positions, velocities and current, kept to compare the
+        drive of an unloaded run given to predict with (None: no such run)."""
+        zero = np.flatnonzero(np.asarray(masses, float) <= 1e-9)
+        if not zero.size or not all(s in recordings[zero[0]].signals for s in ("q", "qd", "current")):
+            return None
+        r0 = recordings[zero[0]]
+        return {"t": r0.t.copy(), **{s: r0.signals[s].copy() for s in ("q", "qd", "current")}}
+
+    def _reference_unloaded(self) -> Recording | None:
+        """The training set's unloaded run (its drive), where training had one."""
+        d = getattr(self, "drive_reference_", None)
+        if d is None:
+            return None
+        return Recording(np.asarray(d["t"]), {k: np.asarray(v) for k, v in d.items() if k != "t"},
+                         {"source": "the training set's unloaded run", "robot": self.robot_})
+
+    def _scaled_windows(self, rec: Recording, unloaded: Recording, scale: np.ndarray) -> np.ndarray:
+        """Windows of rec with each joint's currents times scale (what another drive logs)."""
+        return self._run_windows(with_current_scale(rec, scale), unloaded)
 
     def result(self) -> dict:
         self._check_fitted()
@@ -405,7 +476,9 @@ class NeuralEstimator(PayloadEstimator):
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
               "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_,
-              "channels": self.channels_, "model_extra": self._model_extra(self.y_norm_), **self._extra_state()}
+              "channels": self.channels_, "model_extra": self._model_extra(self.y_norm_),
+              "drive_reference": None if getattr(self, "drive_reference_", None) is None else
+              {k: np.asarray(v).tolist() for k, v in self.drive_reference_.items()}, **self._extra_state()}
 
     @staticmethod
     def load(path) -> "NeuralEstimator":
@@ -442,6 +515,8 @@ class NeuralEstimator(PayloadEstimator):
         est.y_norm_ = Normaliser(np.float32(ck["y_norm"]["mean"]), np.float32(ck["y_norm"]["std"]))
         est.std_scale_, est.summary_, est.history_, est.robot_ = ck["std_scale"], ck["summary"], ck["history"], ck["robot"]
         est.channels_ = ck["channels"]
+        d = ck.get("drive_reference")  # absent in checkpoints from before it was kept
+        est.drive_reference_ = None if d is None else {k: np.asarray(v) for k, v in d.items()}
         est._load_extra(ck)
         return est
 

@@ -19,7 +19,6 @@ from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
 from payloadid.neural.data import Reference
-from payloadid.identification.calibration import drive_prior
 from payloadid.neural.estimator import ESTIMATORS, NeuralEstimator, with_current_scale
 from payloadid.neural.models import register_model
 from payloadid.neural.models.fno import FNOTrunk, Head
@@ -30,7 +29,6 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
 SIGNALS = ("q", "qd", "current")
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
-DRIVE_WARN = 0.02  # an unloaded run's current this far (relative) from the training one's is warned about
 
 
 def conjugate_gradient(a: torch.Tensor, b: torch.Tensor, iterations: int) -> torch.Tensor:
@@ -193,50 +191,15 @@ class PhysicsFNOEstimator(NeuralEstimator):
     def _channel_names(self) -> list[str]:
         return channel_labels(self.dof_)
 
-    def _drive_part(self, rec: Recording, unloaded: Recording, mass: float) -> dict:
-        """An unloaded run that is not the training set's may come from another drive, whose
-        torque per ampere the network cannot know: it reads a torque difference scaled by the
-        drive's ratio to the training one. Along the training trajectory, that ratio shows in
-        the unloaded currents (the same motion, so the same torque but for friction): per joint
-        the least-squares scale rho of the given run's current on the training run's. Each
-        joint's 1 / rho - 1 is taken as a possible drive error of that size, moved to the mass
-        through the network (a 1 % scale of that joint's currents in both runs), and the parts
-        added in quadrature. On another trajectory the catalog's per-joint uncertainty of the
-        torque per ampere stands in for it, as for TS without a calibration."""
-        spec = self._spec(getattr(self, "_feature_robot", None) or self.robot_)
-        n = self.dof_
-        try:
-            u_ref, u_new, _ = prepare_pair(self.unloaded_recording(), unloaded, PAIR_SIGNAL)
-            a, b = u_ref.current, u_new.current
-            den = np.einsum("ij,ij->j", a, a)
-            rho = np.where(den > 0, np.einsum("ij,ij->j", a, b) / np.where(den > 0, den, 1.0), 1.0)
-            err = np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0) - 1.0, drive_prior(spec))
-            how = "unloaded-current ratio"
-        except PayloadIDError:
-            rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
-        step = 0.01
-        parts = np.zeros(n)
-        for j in np.flatnonzero(err != 0):
-            scale = np.ones(n)
-            scale[j] += step
-            x = self._run_windows(with_current_scale(rec, scale), with_current_scale(unloaded, scale))
-            parts[j] = (self._predict_windows(x)[0] - mass) / step * err[j]
-        std = float(np.sqrt(np.sum(parts**2)))
-        warn = []
-        if rho is None:
-            warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
-                        f"the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint on the "
-                        "torque per ampere; calibrate with a reference mass (payloadid calibrate, then "
-                        "--calibration) for an accurate mass.")
-        elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
-            j = int(np.argmax(np.abs(err)))
-            warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
-                        f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "
-                        f"({std:.3g} kg); calibrate with a reference mass (payloadid calibrate, then --calibration) "
-                        "for an accurate mass.")
-        return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
-                "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
-                "mass_std_kg": std, "warnings": warn}
+    def _drive_reference(self, recordings, masses) -> None:
+        return None  # unloaded_ is the reference, kept with the model
+
+    def _reference_unloaded(self) -> Recording:
+        return self.unloaded_recording()
+
+    def _scaled_windows(self, rec: Recording, unloaded: Recording, scale: np.ndarray) -> np.ndarray:
+        """The torque difference reads both runs' currents: both scaled."""
+        return self._run_windows(with_current_scale(rec, scale), with_current_scale(unloaded, scale))
 
     def use_robot(self, robot: str) -> "PhysicsFNOEstimator":
         """Predict for another robot (its payload regressor and nominal gains; give the unloaded
