@@ -941,8 +941,10 @@ def predict(
     runs: list[Path] = typer.Argument(..., help="recordings of the trajectory the model was trained on"),
     model: Path = typer.Option(..., "--model", help="checkpoint from payloadid train"),
     robot: Optional[str] = typer.Option(None, help="check the checkpoint is for this robot"),
-    reference: Optional[Path] = typer.Option(None, "--reference", help="physics_fno: an unloaded run of the same "
-                                                                     "trajectory (default: the one in the checkpoint)"),
+    reference: Optional[Path] = typer.Option(None, "--reference", help="an unloaded run of the robot the runs come "
+                                             "from: physics_fno's torque difference is taken against it (default: the "
+                                             "one in the checkpoint), and every network's std carries how far its drive "
+                                             "is from the training one"),
     calibration: Optional[Path] = typer.Option(None, help="calibration of the robot the runs come from (payloadid "
                                                           "calibrate): its currents are read on the training data's "
                                                           "drive scale"),
