@@ -527,6 +527,26 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)
 
 
+def test_physics_fno_reads_a_run_of_another_log_rate_on_its_training_clock(twin_runs):
+    """A pair logged at 100 Hz (interpolated here from the 125 Hz twin runs, not by the code
+    under test) is put on the training clock: the same windows, each as long in time as in
+    training, and a prediction near the one of the original runs."""
+    from payloadid.recording.record import Recording
+
+    recs, masses = twin_runs
+    net = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3}).fit(recs, masses)
+
+    def at(rec, rate):
+        t = np.arange(rec.t[0], rec.t[-1], 1 / rate)
+        return Recording(t, {k: np.column_stack([np.interp(t, rec.t, v[:, j]) for j in range(v.shape[1])])
+                             for k, v in rec.signals.items()}, dict(rec.meta), [])
+
+    plain = net.predict([recs[5]], unloaded=recs[3])[0]
+    slow = net.predict([at(recs[5], 100.0)], unloaded=at(recs[3], 100.0))[0]
+    assert slow["windows"] == plain["windows"]
+    assert abs(slow["mass_kg"] - plain["mass_kg"]) < 0.05 * plain["mass_kg"]
+
+
 def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held_out_loads(twin_runs):
     """Early stopping counts the start as a candidate: physics_fno starts as its least
     squares, and training that only makes it worse on the held-out loads (here a learning

@@ -11,6 +11,8 @@ recording (or another unloaded run of another trajectory, even of another robot)
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 from torch import nn
@@ -121,9 +123,11 @@ class PhysicsFNO(nn.Module):
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
 
 
-def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording) -> np.ndarray:
-    """(N, channels) of the pair: Y rows (nv x 10), torque difference (nv), sign(qd) (nv)."""
-    u, lo, _ = prepare_pair(unloaded, loaded, PAIR_SIGNAL)
+def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
+                     rate: float | None = None) -> np.ndarray:
+    """(N, channels) of the pair: Y rows (nv x 10), torque difference (nv), sign(qd) (nv), on a
+    uniform clock of `rate` (None: the unloaded run's)."""
+    u, lo, _ = prepare_pair(unloaded, loaded, PAIR_SIGNAL if rate is None else replace(PAIR_SIGNAL, rate=rate))
     y = dyn.payload_regressor(lo.q, lo.qd, lo.qdd)  # (N, nv, 10)
     dtau = (lo.current - u.current) * np.asarray(gains, float)  # (N, nv)
     return np.hstack([y.reshape(y.shape[0], -1), dtau, np.tanh(lo.qd / 0.01)]).astype(np.float32)
@@ -185,7 +189,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
         if not hasattr(self, "_dyn"):
             self._dyn = Dynamics(self._spec(self.robot_))
         u = unloaded if unloaded is not None else self.unloaded_recording()
-        x = physics_channels(self._dyn, self.gains_, u, rec)
+        # on the training clock: a window is as many samples as the network was trained on
+        x = physics_channels(self._dyn, self.gains_, u, rec, float(self.reference_.rate))
         return pair_windows(x, self.window_.length, self.window_.predict_hop, rec.meta.get("source", "the run"))
 
     def _channel_names(self) -> list[str]:
