@@ -510,12 +510,17 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     assert abs(err[1] - 0.1) < 0.01 and abs(err[2] + 0.07) < 0.01
     parts = other["mass_std_parts_kg"]
     assert other["mass_std_kg"] == pytest.approx(np.hypot(parts["network"], parts["drive"]))
-    # physics_fno's least squares is proportional to the currents; a raw network three epochs
-    # in hardly reads them, and is warned about only where the drive moves its mass by 1 %
-    assert parts["drive"] > (2 if name == "physics_fno" else 1) * same["mass_std_parts_kg"]["drive"]
-    warned = any("joint 2" in w and "another drive" in w for w in other["warnings"])
+    # the joints of the drive error carry it: their parts of the mass grow with it (the same
+    # drive's wrist ratios, friction, stay as they were; a network three epochs in on short
+    # windows can be very sensitive there, so the total is not compared)
+    mine, base = np.abs(other["drive"]["mass_parts_kg"][1:3]), np.abs(same["drive"]["mass_parts_kg"][1:3])
+    assert np.all(mine > 5 * base)
+    # warned where the drive moves the mass by 1 %: physics_fno's least squares follows the
+    # currents; a raw network three epochs in hardly reads them
+    warned = any("another drive" in w for w in other["warnings"])
     assert warned == (parts["drive"] > 0.01 * other["mass_kg"])
     assert warned or name != "physics_fno"
+    assert all("joint 2" in w for w in other["warnings"] if "another drive" in w)  # the largest ratio's joint
     found = training_scales(net)
     assert np.all(np.isfinite(found[1:3]))
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
