@@ -100,19 +100,13 @@ class Dynamics:
         q, qd, qdd = (_as2d(x, self.nv, n) for x, n in ((q, "q"), (qd, "qd"), (qdd, "qdd")))
         n, nv = q.shape
         m, d = self.model, self.data
+        full = np.empty((n, nv, 10 * nv))
+        for k in range(n):
+            full[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])
         tau = None
         if with_torque:
-            full = np.empty((n, nv, 10 * nv))
-            for k in range(n):
-                full[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])
-            last = full[:, :, -10:]
-            tau = full.reshape(n * nv, -1) @ self._link_parameters
-            tau = tau.reshape(n, nv) + self.armature * qdd
-        else:
-            last = np.empty((n, nv, 10))
-            for k in range(n):
-                last[k] = pin.computeJointTorqueRegressor(m, d, q[k], qd[k], qdd[k])[:, -10:]
-        return tau, last @ self._flange_map
+            tau = (full.reshape(n * nv, -1) @ self._link_parameters).reshape(n, nv) + self.armature * qdd
+        return tau, full[:, :, -10:] @ self._flange_map
 
     def armature_regressor(self, qdd) -> np.ndarray:
         """(N, nv, nv): column j is qdd_j on joint j (rotor inertia reflected through the gear)."""

@@ -91,7 +91,7 @@ def recording_warnings(spec, *recs: Recording) -> list[str]:
         if q is not None and q.shape[1] == spec.dof:
             qt = np.ascontiguousarray(q.T)  # reductions along contiguous rows: several times faster
             over = np.maximum(lim["lower"] - qt.min(1), qt.max(1) - lim["upper"])
-            fast = np.abs(qd.T).max(1) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
+            fast = np.abs(np.ascontiguousarray(qd.T)).max(1) / lim["velocity"] if qd is not None else np.zeros(spec.dof)
             bad = [j for j in range(spec.dof) if over[j] > 0.05 or fast[j] > 1.2]
             if bad:
                 j = bad[0]

@@ -47,6 +47,7 @@ STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidenc
 CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a drive's torque per ampere scales
 DRIVE_WARN = 0.02  # an unloaded run's current this far (relative) from the training one's is warned about
 DRIVE_SIGNAL = SignalConfig(decimate_to=None)  # the unloaded runs compared sample by sample
+CALIBRATE = "calibrate with a reference mass (payloadid calibrate, then --calibration) for an accurate mass."
 
 
 def training_drive_scales(recordings, masses, robot) -> list[float | None] | None:
@@ -68,6 +69,20 @@ def training_drive_scales(recordings, masses, robot) -> list[float | None] | Non
     # a drive within a factor of two of its catalog; beyond, the currents do not follow the model
     known = [x for x in scales if x is not None]
     return scales if known and all(0.5 < x < 2.0 for x in known) else None
+
+
+UNLOADED_SIGNALS = ("q", "qd", "current")  # what a training unloaded run is kept with
+
+
+def unloaded_signals(rec: Recording) -> dict:
+    """A training unloaded run as plain arrays, to keep with the model."""
+    return {"t": rec.t.copy(), **{s: rec.signals[s].copy() for s in UNLOADED_SIGNALS}}
+
+
+def unloaded_recording_of(d: dict, robot) -> Recording:
+    """The recording unloaded_signals kept."""
+    return Recording(np.asarray(d["t"]), {s: np.asarray(d[s]) for s in UNLOADED_SIGNALS},
+                     {"source": "the training set's unloaded run", "robot": robot})
 
 
 def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
@@ -424,14 +439,12 @@ class NeuralEstimator(PayloadEstimator):
         if rho is None:
             warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
                         f"the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint on the "
-                        "torque per ampere; calibrate with a reference mass (payloadid calibrate, then "
-                        "--calibration) for an accurate mass.")
+                        f"torque per ampere; {CALIBRATE}")
         elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
             j = int(np.argmax(np.abs(err)))
             warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
                         f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "
-                        f"({std:.3g} kg); calibrate with a reference mass (payloadid calibrate, then --calibration) "
-                        "for an accurate mass.")
+                        f"({std:.3g} kg); {CALIBRATE}")
         return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
                 "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
                 "mass_std_kg": std, "warnings": warn}
@@ -440,18 +453,14 @@ class NeuralEstimator(PayloadEstimator):
         """The first 0 kg training run's positions, velocities and current, kept to compare the
         drive of an unloaded run given to predict with (None: no such run)."""
         zero = np.flatnonzero(np.asarray(masses, float) <= 1e-9)
-        if not zero.size or not all(s in recordings[zero[0]].signals for s in ("q", "qd", "current")):
+        if not zero.size or not all(s in recordings[zero[0]].signals for s in UNLOADED_SIGNALS):
             return None
-        r0 = recordings[zero[0]]
-        return {"t": r0.t.copy(), **{s: r0.signals[s].copy() for s in ("q", "qd", "current")}}
+        return unloaded_signals(recordings[zero[0]])
 
     def _reference_unloaded(self) -> Recording | None:
         """The training set's unloaded run (its drive), where training had one."""
         d = getattr(self, "drive_reference_", None)
-        if d is None:
-            return None
-        return Recording(np.asarray(d["t"]), {k: np.asarray(v) for k, v in d.items() if k != "t"},
-                         {"source": "the training set's unloaded run", "robot": self.robot_})
+        return None if d is None else unloaded_recording_of(d, self.robot_)
 
     def _scaled_windows(self, rec: Recording, unloaded: Recording, scale: np.ndarray) -> np.ndarray:
         """Windows of rec with each joint's currents times scale (what another drive logs)."""

@@ -21,7 +21,9 @@ from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
 from payloadid.neural.data import Reference
-from payloadid.neural.estimator import ESTIMATORS, NeuralEstimator, with_current_scale
+from payloadid.neural.estimator import (
+    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, unloaded_recording_of, unloaded_signals, with_current_scale,
+)
 from payloadid.neural.models import register_model
 from payloadid.neural.models.fno import FNOTrunk, Head
 from payloadid.recording.record import Recording
@@ -29,7 +31,7 @@ from payloadid.robots.catalog import get_robot
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
-SIGNALS = ("q", "qd", "current")
+SIGNALS = UNLOADED_SIGNALS  # the pair's signals, what its unloaded run is kept with
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
 
 
@@ -168,7 +170,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
         xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,
                            recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
-        self.unloaded_ = {"t": u.t.copy(), **{s: u.signals[s].copy() for s in SIGNALS}}
+        self.unloaded_ = unloaded_signals(u)
         self.gains_ = gains
         ref = Reference(u.t - u.t[0], u.signals["q"], float(u.rate), np.zeros(0, int), np.zeros(0, int))
         return SIGNALS, ref, xs, masses[keep]
@@ -181,9 +183,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def unloaded_recording(self) -> Recording:
         """The training set's unloaded run (what predict compares with by default)."""
-        d = self.unloaded_
-        return Recording(np.asarray(d["t"]), {s: np.asarray(d[s]) for s in SIGNALS},
-                         {"source": "the training set's unloaded run", "robot": self.robot_})
+        return unloaded_recording_of(self.unloaded_, self.robot_)
 
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
         if not hasattr(self, "_dyn"):

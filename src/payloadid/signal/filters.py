@@ -35,7 +35,7 @@ def butter_lowpass(x, rate: float, cutoff: float = 10.0, order: int = 4) -> np.n
         raise PayloadIDError(f"low-pass cut-off {cutoff:g} Hz must lie between 0 and half the sample rate "
                              f"({rate / 2:g} Hz).")
     coef, zi = _butter(order, float(cutoff), float(rate))
-    sections = len(coef) if isinstance(coef, np.ndarray) else len(coef[1]) // 2
+    sections = (order + 1) // 2  # second-order sections, whichever form the coefficients take
     padlen = min(3 * (2 * sections + 1) * 3, x.shape[0] - 1)
     # scipy's sosfiltfilt (filtfilt in transfer-function form) with its initial conditions computed once per filter
     ext = np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]]) if padlen else x
