@@ -116,14 +116,24 @@ def main(argv=None):
     ap.add_argument("--json", default=None, help="write every row here")
     ap.add_argument("--twin", default=None, help="a twin file from payloadid fit-twin: add members drawn around it")
     a = ap.parse_args(argv)
-    settings = SETTINGS if a.settings == "all" else {k: SETTINGS[k] for k in a.settings.split(",")}
+    names = list(SETTINGS) if a.settings == "all" else a.settings.split(",")
+    unknown = [k for k in names if k not in SETTINGS]
+    if unknown:
+        print(f"--settings: no setting named {', '.join(map(repr, unknown))}; the settings are "
+              f"{', '.join(map(repr, SETTINGS))}.", file=sys.stderr)
+        return 2
+    settings = {k: SETTINGS[k] for k in names}
     t0 = time.perf_counter()
     ks = range(min(a.members, len(SUITE)))
     if a.only:
         ks = [k for k, m in enumerate(SUITE) if m.name in a.only.split(",")]
     members = [SUITE[k] for k in ks]
     if a.twin:
-        robot, cfg, _ = read_twin(a.twin)
+        try:
+            robot, cfg, _ = read_twin(a.twin)
+        except PayloadIDError as e:
+            print(e, file=sys.stderr)
+            return 2
         members += list(members_around(robot, cfg, label=f"{robot}-fitted"))
     jobs = [(m, settings) for m in members]
     rows = []

@@ -8,6 +8,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from payloadid.dynamics import Dynamics
 from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification import TorqueSolution, calibrate
+from payloadid.identification.choice import OFFSET_SWITCH
 from payloadid.recording import read_recording
 from payloadid.robots import get_robot
 from payloadid.signal import SignalConfig, prepare_pair
@@ -82,12 +83,36 @@ def test_a_term_the_data_does_not_support_is_left_out(ur5_traj):
 
 
 def test_offsets_that_differ_between_runs_are_found():
+    """The calibration's pair of this short version needs no offset; the unknown's does (its
+    held-out error falls by more than OFFSET_SWITCH with one), so TS takes it and says so."""
     m = MEMBERS["ur5-offsets"]
     r = run_member(m, duration=9.6, maxiter=8, unknowns=1)
     cal = calibrate(m.robot, r.unloaded, r.reference, r.reference_mass)
     est = TorqueSolution(m.robot, calibration=cal).fit(r.unknown[0], r.unloaded)
     assert "offset" in est.choice_.chosen
     assert abs(est.mass_ - r.masses[0]) < 2 * est.mass_std_ + 0.005
+    if "offset" not in cal.nuisance:
+        assert any("current offset that changed between the runs" in w for w in est.warnings_)
+
+
+def test_a_calibrated_fit_keeps_the_calibrations_nuisance_model_unless_the_offset_is_plain():
+    """With a calibration TS keeps the nuisance model chosen where the mass was known; the
+    other offset setting is taken only where it lowers the held-out error by more than
+    OFFSET_SWITCH. Asymmetric friction is a form an offset only mimics."""
+    m = MEMBERS["ur5-asymmetric"]
+    r = run_member(m, duration=9.6, maxiter=8, unknowns=2)
+    cal = calibrate(m.robot, r.unloaded, r.reference, r.reference_mass)
+    for rec in r.unknown:
+        est = TorqueSolution(m.robot, calibration=cal).fit(rec, r.unloaded)
+        table = {row["nuisance"]: row for row in est.choice_.table}
+        assert set(table) == ({"none", "offset"} if "load" not in cal.nuisance else {"load", "offset+load"})
+        kept = table[cal.nuisance]
+        other = next(row for name, row in table.items() if name != cal.nuisance)
+        switch = other["cv_score"] < OFFSET_SWITCH * kept["cv_score"]
+        assert est.choice_.chosen == (other["nuisance"] if switch else cal.nuisance)
+        assert kept["admissible"] or switch
+        chosen = table[est.choice_.chosen]
+        assert chosen["chosen"] and abs(chosen["mass_kg"] - est.mass_) < 3 * est.mass_std_
 
 
 def test_stated_std_parts_add_up_and_cover_the_noise(ur5_traj):

@@ -86,8 +86,9 @@ class Calibration:
         return np.asarray(self.nominal_torque_per_amp) * np.asarray(self.scales)
 
     @property
-    def load_friction(self) -> bool:
-        return "load" in self.nuisance
+    def candidate(self) -> tuple[bool, bool]:
+        """(offset, torque-dependent friction): the nuisance model TS keeps with this calibration."""
+        return "offset" in self.nuisance, "load" in self.nuisance
 
     def signal_config(self) -> SignalConfig | None:
         """The signal settings the calibration was made with (None in files that predate them)."""

@@ -40,6 +40,13 @@ CANDIDATES = ((False, False), (False, True), (True, False), (True, True))
 # fitted to the real UR10e (benchmarks/bench_robust.py prints the coverage it gives).
 FRICTION_CHANGE = 0.005
 
+# With a calibration, the other offset setting replaces the calibration's only where it lowers
+# the held-out error by more than two standard errors and by at least this share: a current
+# offset that changed between runs does (60-75 % on ur5-offsets); forms an offset only mimics
+# (asymmetric friction, drive efficiency) lower it by at most 11 % on the mismatch suite, and
+# there the offset trades with the payload's gravity torque (benchmarks/bench_robust.py).
+OFFSET_SWITCH = 0.8
+
 NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "offset": ((True, False),),
             "offset+load": ((True, True),)}
 
@@ -183,19 +190,26 @@ class Choice:
 
 def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", physical: bool = True,
                    cond_limit: float = 300.0, nuisance: str = "auto", gain_terms=(), n_blocks: int = N_BLOCKS,
-                   uncertainty: bool = True, load: bool | None = None,
+                   uncertainty: bool = True, calibrated: tuple[bool, bool] | None = None,
                    friction_change: float = FRICTION_CHANGE) -> tuple[Fit, Choice]:
     """TS on a DifferenceDesign: candidates fitted and scored, one chosen, the payload with
     its full covariance. gain_terms: (f (nv,), variance) pairs, the calibration's errors (an
-    error e changes the measured torque difference by db_gain * f * e). load: keep only the
-    candidates with (True) or without (False) the torque-dependent term: a calibration fixes
-    it, since that term and a gain scale are nearly the same column where a joint only drives.
+    error e changes the measured torque difference by db_gain * f * e).
+
+    calibrated: the (offset, load) candidate a calibration chose, where the mass was known.
+    Its torque-dependent term is kept (that term and a gain scale are nearly the same column
+    where a joint only drives), and its offset setting is the choice: in a pair of unknown
+    mass an offset also absorbs part of the payload's gravity torque, so the held-out score
+    can prefer it while the mass moves by several standard errors. The other offset setting
+    is still fitted and scored: where it is admissible its payload enters the model spread,
+    and it is taken (with a warning) only where it lowers the held-out error by more than two
+    standard errors and by OFFSET_SWITCH.
     friction_change: see the module docstring (0: leave that part out)."""
     if nuisance not in NUISANCE:
         raise ValueError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
     cands = NUISANCE[nuisance] or CANDIDATES
-    if load is not None and nuisance == "auto":
-        cands = tuple(c for c in cands if c[1] == load)
+    if calibrated is not None and nuisance == "auto":
+        cands = tuple(c for c in cands if c[1] == calibrated[1])
     n, nv, _ = design.y_pay.shape
     rhs = design.b.reshape(-1)
     joint = np.tile(np.arange(nv), n)
@@ -256,7 +270,16 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     best = min(cands, key=lambda c: scores[c].sum())
     se = {c: float(np.std(scores[c] - scores[best], ddof=1) * np.sqrt(len(scores[c]))) for c in cands}
     within = lambda c, m: scores[c].sum() <= scores[best].sum() + m * se[c]  # noqa: E731
-    chosen = next(c for c in cands if within(c, 1.0))
+    if calibrated is not None and tuple(calibrated) in cands:
+        chosen = tuple(calibrated)
+        ratio = scores[best].sum() / scores[chosen].sum()
+        if not within(chosen, 2.0) and ratio < OFFSET_SWITCH:
+            warnings.append(f"these runs need nuisance {candidate_name(*best)} where the calibration's pair needed "
+                            f"{candidate_name(*chosen)} (held-out error {1 - ratio:.0%} lower with it); taken. A "
+                            "current offset that changed between the runs does this.")
+            chosen = best
+    else:
+        chosen = next(c for c in cands if within(c, 1.0))
     f, cond_full, wl = fits[chosen]
     warnings += wl
     m = len(f.cols)
@@ -265,7 +288,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     cov_ls = f.cov[:m, :m]
     cov_stat = inflate(cov_ls, jackknife_cov(f.jack)[:m, :m]) if uncertainty else cov_ls
     cov_model = np.zeros((m, m))
-    admissible = [c for c in cands if within(c, 2.0)] if uncertainty else [chosen]
+    admissible = ([c for c in cands if within(c, 2.0) or c == chosen] if uncertainty else [chosen])
     for c in admissible:
         g = fits[c][0]
         common = [i for i, col in enumerate(f.cols) if col in g.cols]
@@ -295,6 +318,5 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     return fit, Choice(candidate_name(*chosen), table, parts)
 
 
-__all__ = ["CANDIDATES", "Choice", "FRICTION_CHANGE", "NUISANCE", "block_fit", "block_grams", "extend_grams",
-           "candidate_name", "fit_difference", "inflate",
-           "jackknife_cov"]
+__all__ = ["CANDIDATES", "Choice", "FRICTION_CHANGE", "NUISANCE", "OFFSET_SWITCH", "block_fit", "block_grams",
+           "candidate_name", "extend_grams", "fit_difference", "inflate", "jackknife_cov"]

@@ -19,7 +19,8 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 
 @register("ts", "classical")
 class TorqueSolution(ClassicalEstimator):
-    """nuisance: 'auto' (chosen per fit by cross-validation over time blocks, see
+    """nuisance: 'auto' (with a calibration, the nuisance model it chose where the mass was
+    known; without one, chosen per fit by cross-validation over time blocks; see
     identification.choice), or one of 'none', 'load', 'offset', 'offset+load'.
     uncertainty: include the jackknife, model-spread and friction-change parts in the stated std.
     friction_change: run-to-run change of torque-dependent friction the std allows for, as a
@@ -55,7 +56,7 @@ class TorqueSolution(ClassicalEstimator):
         fit, self.choice_ = fit_difference(design, weighting=self.weighting, inertia=self.inertia,
                                            physical=self.physical, cond_limit=self.cond_limit,
                                            nuisance=self.nuisance, gain_terms=terms, uncertainty=self.uncertainty,
-                                           load=None if cal is None else cal.load_friction,
+                                           calibrated=None if cal is None else cal.candidate,
                                            friction_change=self.friction_change)
         self.gains_ = gains
         # what a plot of the fit shows: the aligned runs, the torque difference and the model's part of it
