@@ -83,6 +83,12 @@ def member_rows(name_and_index):
                 row["fit_ratio_max"] = max(est.goodness_["ratio"])
                 row["unexplained"] = 1 - est.goodness_["explained_total"]
                 row["std_parts"] = est.choice_.std_parts
+                t = {c["nuisance"]: c for c in est.choice_.table}
+                pairs = [(n, f"offset+{n}" if n != "none" else "offset") for n in ("none", "load")]
+                pair = next(((a_, b_) for a_, b_ in pairs if a_ in t and b_ in t), None)
+                if pair:  # how much an offset lowers the held-out error, and the mass with and without it
+                    row["offset_gain"] = 1 - t[pair[1]]["cv_score"] / t[pair[0]]["cv_score"]
+                    row["offset_mass_shift"] = t[pair[1]]["mass_kg"] - t[pair[0]]["mass_kg"]
             rows.append(row)
     return rows
 
@@ -154,7 +160,8 @@ def main(argv=None):
               f"{r['median_fit_ms']:7.1f}")
     default = next(iter(settings))
     print(f"\n{default}, member by member (mass error % of each unknown; * outside 2 std; nuisance chosen; "
-          f"2x the Cramer-Rao bound on the mass, g)")
+          f"2x the Cramer-Rao bound on the mass, g; offset: the most an offset lowers the held-out error over the "
+          f"unknowns, and the most it moves the mass)")
     for m in members:
         mine = [r for r in rows if r["member"] == m.name and r["setting"] == default]
         cells = []
@@ -167,8 +174,10 @@ def main(argv=None):
         chosen = sorted({r.get("nuisance", "") for r in mine if "estimate" in r})
         unexpl = max((r.get("unexplained", 0) for r in mine if "estimate" in r), default=float("nan"))
         b2 = 2e3 * np.median([r["crlb"] for r in mine if "estimate" in r] or [np.nan])
+        gain = max((r["offset_gain"] for r in mine if "offset_gain" in r), default=float("nan"))
+        shift = max((abs(r["offset_mass_shift"]) for r in mine if "offset_mass_shift" in r), default=float("nan"))
         print(f"  {m.name:24s} {' '.join(f'{c:>8s}' for c in cells)}  {'/'.join(chosen):18s} unexplained {unexpl:.2%}"
-              f"  2 CRLB {b2:5.1f} g")
+              f"  2 CRLB {b2:5.1f} g  offset {gain:+4.0%} {shift * 1e3:5.1f} g")
     u = [r["unexplained"] for r in rows if r["setting"] == default and "unexplained" in r]
     if u:
         print(f"share of the torque difference the default's model leaves unexplained on these matching pairs: "
