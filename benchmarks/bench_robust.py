@@ -3,6 +3,7 @@ reference mass, then its four unknown payloads identified, per method and settin
 
     .venv/bin/python benchmarks/bench_robust.py [--members N] [--workers 2] [--json out.json]
     .venv/bin/python benchmarks/bench_robust.py --twin twin.json --members 0   # only members around a fitted twin
+    .venv/bin/python benchmarks/bench_robust.py --only ur10e-temp-between --with '{"temperature_drift": false}'
 
 Prints, per setting: the worst and RMS mass error, the share within max(0.5 %, 5 g), the
 coverage of the stated interval (share with |error| <= 2 std), the median stated std and
@@ -12,6 +13,7 @@ the COM error; then the default's errors member by member.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -121,6 +123,8 @@ def main(argv=None):
     ap.add_argument("--only", default=None, help="comma-separated member names (instead of --members)")
     ap.add_argument("--json", default=None, help="write every row here")
     ap.add_argument("--twin", default=None, help="a twin file from payloadid fit-twin: add members drawn around it")
+    ap.add_argument("--with", dest="changes", default=None,
+                    help='twin settings changed in every member, as JSON (take an effect apart: \'{"friction": false}\')')
     a = ap.parse_args(argv)
     names = list(SETTINGS) if a.settings == "all" else a.settings.split(",")
     unknown = [k for k in names if k not in SETTINGS]
@@ -134,6 +138,15 @@ def main(argv=None):
     if a.only:
         ks = [k for k, m in enumerate(SUITE) if m.name in a.only.split(",")]
     members = [SUITE[k] for k in ks]
+    if a.changes:
+        try:
+            changes = json.loads(a.changes)
+            if not isinstance(changes, dict):
+                raise ValueError("not a JSON object")
+            members = [dataclasses.replace(m, config={**m.config, **changes}) for m in members]
+        except (ValueError, PayloadIDError) as e:
+            print(f"--with: {e}", file=sys.stderr)
+            return 2
     if a.twin:
         try:
             robot, cfg, _ = read_twin(a.twin)

@@ -42,9 +42,10 @@ FRICTION_CHANGE = 0.005
 
 # With a calibration, the other offset setting replaces the calibration's only where it lowers
 # the held-out error by more than two standard errors and by at least this share: a current
-# offset that changed between runs does (60-75 % on ur5-offsets); forms an offset only mimics
-# (asymmetric friction, drive efficiency) lower it by at most 11 % on the mismatch suite, and
-# there the offset trades with the payload's gravity torque (benchmarks/bench_robust.py).
+# offset that changed between runs does (77 % on ur5-offsets); on every other member of the
+# mismatch suite it is at most 17 %, and where an offset only mimics a form (asymmetric
+# friction, drive efficiency) it trades with the payload's gravity torque
+# (benchmarks/bench_robust.py, its "offset" column).
 OFFSET_SWITCH = 0.8
 
 NUISANCE = {"auto": None, "none": ((False, False),), "load": ((False, True),), "offset": ((True, False),),

@@ -13,6 +13,7 @@ load(path) rebuilds everything.
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from payloadid.identification.base import NotFittedError, PayloadEstimator, regi
 from payloadid.identification.calibration import drive_prior
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
+from payloadid.identification.solve import one_blas_thread
 from payloadid.neural.config import TrainConfig
 from payloadid.neural.data import (
     Normaliser, Reference, WindowConfig, channel_names, make_reference, signal_set, split_by_recording, windows,
@@ -48,6 +50,24 @@ CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a dri
 DRIVE_WARN = 0.02  # an unloaded run's current this far (relative) from the training one's is warned about
 DRIVE_SIGNAL = SignalConfig(decimate_to=None)  # the unloaded runs compared sample by sample
 CALIBRATE = "calibrate with a reference mass (payloadid calibrate, then --calibration) for an accurate mass."
+
+
+def one_torch_thread(predict):
+    """Run predict with torch (and BLAS) on one thread. One run's windows are a small batch;
+    more threads only wait on each other, and on a machine whose cores are busy (a robot
+    cell's PC, a monitor beside other jobs) they wait far longer: no change quiet, 3.4-3.5x
+    faster beside two processes of BLAS products (benchmarks/bench_predict_threads.py)."""
+
+    @functools.wraps(predict)
+    def wrapped(*args, **kwargs):
+        n = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return one_blas_thread(predict)(*args, **kwargs)
+        finally:
+            torch.set_num_threads(n)
+
+    return wrapped
 
 
 def training_drive_scales(recordings, masses, robot) -> list[float | None] | None:
@@ -361,6 +381,7 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_ = ratio
         return self
 
+    @one_torch_thread
     def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,
                 unloaded_is_training: bool = False) -> list[dict]:
         """unloaded: for a model that takes the torque difference, the unloaded run of the

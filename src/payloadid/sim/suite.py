@@ -14,7 +14,7 @@ parameters), current noise to three times the default, gain errors to +-15 %.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
 
@@ -45,7 +45,10 @@ class Member:
     seed: int = 0
 
     def __post_init__(self):
-        TwinConfig(**self.config)  # unknown or invalid settings fail here, naming the field
+        unknown = sorted(set(self.config) - {f.name for f in fields(TwinConfig)})
+        if unknown:
+            raise PayloadIDError(f"member {self.name}: unknown twin settings {', '.join(unknown)}.")
+        TwinConfig(**self.config)  # invalid values fail here, naming the field
 
     def twin_config(self) -> TwinConfig:
         return TwinConfig(**self.config)
