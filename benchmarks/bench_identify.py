@@ -172,12 +172,11 @@ def _burn(stop):
         a = np.tanh(a @ a)
 
 
-def blas_threads(u, lo, spec):
-    """Each classical fit with BLAS on one thread (what fit does) against the threads as the
-    process has them (the fit undecorated), alternating, on a quiet machine and beside two
-    processes of BLAS products (a busy one)."""
-    print("### BLAS on one thread inside a fit, against the threads as set (median ms, 25 fits each)\n")
-    print("| machine | method | threads as set | one thread | ratio |\n| --- | --- | --- | --- | --- |")
+def threads_table(calls: dict, rounds: int, what: str = "method") -> None:
+    """Print the median ms of each call with the threads as the process has them (its
+    undecorated form) and on one thread (as decorated), in turn, on a quiet machine and beside
+    two processes of BLAS products. calls: name -> (decorated call, undecorated call)."""
+    print(f"| machine | {what} | threads as set | one thread | ratio |\n| --- | --- | --- | --- | --- |")
     for label in ("quiet", "busy (2 processes of BLAS products beside)"):
         stop, jobs = mp.Event(), []
         if label != "quiet":
@@ -185,22 +184,33 @@ def blas_threads(u, lo, spec):
             for j in jobs:
                 j.start()
             time.sleep(1.0)
-        for name, cls in METHODS.items():
-            est = cls(spec)
-            est.fit(lo, u)
-            a, b = [], []
-            for _ in range(25):
-                t0 = time.perf_counter()
-                type(est).fit.__wrapped__(est, lo, u)
-                a.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                est.fit(lo, u)
-                b.append(time.perf_counter() - t0)
-            ma, mb = statistics.median(a), statistics.median(b)
-            print(f"| {label} | {name.upper()} | {ma * 1e3:.1f} | {mb * 1e3:.1f} | {ma / mb:.2f} |")
-        stop.set()
-        for j in jobs:
-            j.join()
+        try:
+            for name, (one, as_set) in calls.items():
+                one()
+                a, b = [], []
+                for _ in range(rounds):
+                    t0 = time.perf_counter()
+                    as_set()
+                    a.append(time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    one()
+                    b.append(time.perf_counter() - t0)
+                ma, mb = statistics.median(a), statistics.median(b)
+                print(f"| {label} | {name} | {ma * 1e3:.1f} | {mb * 1e3:.1f} | {ma / mb:.2f} |")
+        finally:
+            stop.set()
+            for j in jobs:
+                j.join()
+
+
+def blas_threads(u, lo, spec):
+    """Each classical fit with BLAS on one thread (what fit does) against the threads as the
+    process has them (the fit undecorated), alternating, on a quiet machine and beside two
+    processes of BLAS products (a busy one)."""
+    print("### BLAS on one thread inside a fit, against the threads as set (median ms, 25 fits each)\n")
+    ests = {name.upper(): cls(spec) for name, cls in METHODS.items()}
+    threads_table({name: ((lambda e=e: e.fit(lo, u)), (lambda e=e: type(e).fit.__wrapped__(e, lo, u)))
+                   for name, e in ests.items()}, 25)
     print()
 
 

@@ -12,14 +12,11 @@ trained. Prints the median ms of each and their ratio.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
-import statistics
 import sys
-import time
 
 import torch
 
-from bench_identify import _burn
+from bench_identify import threads_table
 from payloadid.neural import ESTIMATORS
 from payloadid.sim.suite import MEMBERS, run_member
 
@@ -38,30 +35,10 @@ def main(argv=None) -> int:
     runs = [r.unloaded, r.reference, *r.unknown]
     masses = [0.0, r.reference_mass, *r.masses]
     print(f"torch threads as set: {torch.get_num_threads()}\n")
-    print("| machine | model | threads as set | one thread | ratio |\n| --- | --- | --- | --- | --- |")
     ests = {m: ESTIMATORS[m](robot="ur5", epochs=3, seed=0).fit(runs, masses) for m in a.models.split(",")}
-    for label in ("quiet", "busy (2 processes of BLAS products beside)"):
-        stop, jobs = mp.Event(), []
-        if label != "quiet":
-            jobs = [mp.Process(target=_burn, args=(stop,), daemon=True) for _ in range(2)]
-            for j in jobs:
-                j.start()
-            time.sleep(1.0)
-        for name, est in ests.items():
-            est.predict([r.unknown[0]])
-            as_set, one = [], []
-            for _ in range(a.rounds):
-                t0 = time.perf_counter()
-                type(est).predict.__wrapped__(est, [r.unknown[0]])
-                as_set.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                est.predict([r.unknown[0]])
-                one.append(time.perf_counter() - t0)
-            ma, mb = statistics.median(as_set), statistics.median(one)
-            print(f"| {label} | {name} | {ma * 1e3:.1f} | {mb * 1e3:.1f} | {ma / mb:.2f} |")
-        stop.set()
-        for j in jobs:
-            j.join()
+    rec = [r.unknown[0]]
+    threads_table({name: ((lambda e=e: e.predict(rec)), (lambda e=e: type(e).predict.__wrapped__(e, rec)))
+                   for name, e in ests.items()}, a.rounds, "model")
     return 0
 
 
