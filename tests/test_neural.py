@@ -498,7 +498,12 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     warning; its calibration takes the currents back and the ratio with them. A checkpoint
     keeps the training run it compares with."""
     recs, masses = twin_runs
-    net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 3}).fit(recs, masses)
+    # physics_fno on windows long enough for its in-window least squares to determine the
+    # mass: on FAST's 64 samples some windows' least squares is so ill-conditioned that the
+    # prediction moves by 0.15 kg for a change of its input in the 7th digit, and a 1 % scale
+    # of a current reads that, not the drive
+    long = {"window": 512, "hop": 64, "predict_hop": 64} if name == "physics_fno" else {}
+    net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 3, **long}).fit(recs, masses)
     run = recs[4]  # 1 kg
     assert "drive" not in net.predict([run])[0]  # the training set's own unloaded run: its drive
     same = net.predict([run], unloaded=recs[3])[0]
@@ -530,6 +535,28 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     net.save(tmp_path / "m.pt")
     again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["physics_fno", "ffnn"])
+def test_a_runs_windows_scale_with_its_currents_as_the_windows_of_a_scaled_run(twin_runs, name):
+    """The drive part scales a run's windows instead of preparing the run again for each
+    joint: the same as the windows of a run whose currents are scaled (both runs' for
+    physics_fno, which reads their difference), and one pass for all joints gives what each
+    joint's own pass gives."""
+    from payloadid.neural.estimator import with_current_scale
+
+    recs, masses = twin_runs
+    net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 1}).fit(recs, masses)
+    run, u = recs[4], recs[3]
+    k = np.array([1.0, 1.1, 0.93, 1.0, 1.2, 1.0])
+    base = net._run_windows(run, u)
+    fast = net._scaled_windows(base, k)
+    slow = net._run_windows(with_current_scale(run, k), with_current_scale(u, k) if name == "physics_fno" else u)
+    assert np.abs(fast - base).max() > 1e-3  # the scale reaches the windows
+    np.testing.assert_allclose(fast, slow, rtol=1e-5, atol=1e-5 * np.abs(slow).max())
+    many = net._predict_many([base, fast])
+    assert many == [pytest.approx(net._predict_windows(base), rel=1e-5),
+                    pytest.approx(net._predict_windows(fast), rel=1e-5)]
 
 
 def test_physics_fno_reads_a_run_of_another_log_rate_on_its_training_clock(twin_runs):

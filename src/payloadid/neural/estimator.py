@@ -341,14 +341,23 @@ class NeuralEstimator(PayloadEstimator):
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
         """Mass and its (uncalibrated) std from one run's windows (n, channels, time)."""
+        return self._predict_many([x])[0]
+
+    def _predict_many(self, xs: list[np.ndarray]) -> list[tuple[float, float]]:
+        """_predict_windows of several runs' windows in one pass of the network."""
+        if not xs:
+            return []
+        x = np.concatenate(xs)  # (sum of n, channels, time)
         xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]
         with torch.no_grad():
             out = self.net_(torch.from_numpy(xn.astype(np.float32))).numpy()
-        mean = out[:, 0] * self.y_norm_.std + self.y_norm_.mean
-        var = np.exp(np.clip(out[:, 1], -12, 8)) * self.y_norm_.std**2
-        # windows of one run share its noise and drift: their spread is not divided down
-        s = np.sqrt(np.mean(var) + np.var(mean))
-        return float(mean.mean()), float(s)
+        res = []
+        for part in np.split(out, np.cumsum([len(v) for v in xs])[:-1]):
+            mean = part[:, 0] * self.y_norm_.std + self.y_norm_.mean
+            var = np.exp(np.clip(part[:, 1], -12, 8)) * self.y_norm_.std**2
+            # windows of one run share its noise and drift: their spread is not divided down
+            res.append((float(mean.mean()), float(np.sqrt(np.mean(var) + np.var(mean)))))
+        return res
 
     # ---- prediction ---------------------------------------------------------------------
     def use_calibration(self, calibration) -> "NeuralEstimator":
@@ -412,7 +421,7 @@ class NeuralEstimator(PayloadEstimator):
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
             if unloaded is not None and not unloaded_is_training:
-                drive = self._drive_part(r, unloaded, m)
+                drive = self._drive_part(x, unloaded, m)
                 if drive is not None:
                     row["mass_std_kg"] = float(np.hypot(std, drive["mass_std_kg"]))
                     row["mass_std_parts_kg"] = {"network": std, "drive": drive["mass_std_kg"]}
@@ -423,15 +432,15 @@ class NeuralEstimator(PayloadEstimator):
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
 
-    def _drive_part(self, rec: Recording, unloaded: Recording, mass: float) -> dict | None:
+    def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
         """An unloaded run that is not the training set's may come from another drive, whose
         torque per ampere the network cannot know: it reads currents (or a torque difference)
         scaled by the drive's ratio to the training one. Along the training trajectory, that ratio shows in
         the unloaded currents (the same motion, so the same torque but for friction): per joint
         the least-squares scale rho of the given run's current on the training run's. Each
         joint's 1 / rho - 1 is taken as a possible drive error of that size, moved to the mass
-        through the network (a 1 % scale of that joint's currents, _scaled_windows), and the
-        parts added in quadrature. On another trajectory the catalog's per-joint uncertainty
+        through the network (a 1 % scale of that joint's currents in the run's windows x,
+        _scaled_windows; every joint in one pass), and the parts added in quadrature. On another trajectory the catalog's per-joint uncertainty
         of the torque per ampere stands in for it, as for TS without a calibration. None
         without a training unloaded run or a robot to take the catalog from."""
         ref = self._reference_unloaded()
@@ -451,10 +460,10 @@ class NeuralEstimator(PayloadEstimator):
             rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
         step = 0.01
         parts = np.zeros(n)
-        for j in np.flatnonzero(err != 0):
-            scale = np.ones(n)
-            scale[j] += step
-            parts[j] = (self._predict_windows(self._scaled_windows(rec, unloaded, scale))[0] - mass) / step * err[j]
+        joints = np.flatnonzero(err != 0)
+        scaled = [self._scaled_windows(x, np.where(np.arange(n) == j, 1 + step, 1.0)) for j in joints]
+        for j, (m, _) in zip(joints, self._predict_many(scaled)):
+            parts[j] = (m - mass) / step * err[j]
         std = float(np.sqrt(np.sum(parts**2)))
         warn = []
         if rho is None:
@@ -483,9 +492,21 @@ class NeuralEstimator(PayloadEstimator):
         d = getattr(self, "drive_reference_", None)
         return None if d is None else unloaded_recording_of(d, self.robot_)
 
-    def _scaled_windows(self, rec: Recording, unloaded: Recording, scale: np.ndarray) -> np.ndarray:
-        """Windows of rec with each joint's currents times scale (what another drive logs)."""
-        return self._run_windows(with_current_scale(rec, scale), unloaded)
+    def _scaled_windows(self, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        """A run's windows x as another drive would log them, each joint's currents times scale:
+        the channels that are a joint's current times a constant (_current_channels) scaled.
+        The windows are linear in the currents (filters, and alignment by the positions), so
+        this equals the windows of a run whose currents are scaled (tests/test_neural.py)."""
+        out = x.copy()
+        for j, chans in enumerate(self._current_channels()):
+            out[:, chans, :] *= scale[j]
+        return out
+
+    def _current_channels(self) -> list[list[int]]:
+        """Per joint, the input channels that are its current (any of CURRENT_SIGNALS)."""
+        names = self._channel_names()
+        return [[k for k, c in enumerate(names) if c in {f"{s}[{j + 1}]" for s in CURRENT_SIGNALS}]
+                for j in range(self.dof_)]
 
     def result(self) -> dict:
         self._check_fitted()

@@ -22,7 +22,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
 from payloadid.neural.data import Reference
 from payloadid.neural.estimator import (
-    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, unloaded_recording_of, unloaded_signals, with_current_scale,
+    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, unloaded_recording_of, unloaded_signals,
 )
 from payloadid.neural.models import register_model
 from payloadid.neural.models.fno import FNOTrunk, Head
@@ -202,9 +202,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
     def _reference_unloaded(self) -> Recording:
         return self.unloaded_recording()
 
-    def _scaled_windows(self, rec: Recording, unloaded: Recording, scale: np.ndarray) -> np.ndarray:
-        """The torque difference reads both runs' currents: both scaled."""
-        return self._run_windows(with_current_scale(rec, scale), with_current_scale(unloaded, scale))
+    def _current_channels(self) -> list[list[int]]:
+        """The torque difference reads both runs' currents: with both scaled, joint j's dtau is."""
+        return [[10 * self.dof_ + j] for j in range(self.dof_)]
 
     def use_robot(self, robot: str) -> "PhysicsFNOEstimator":
         """Predict for another robot (its payload regressor and nominal gains; give the unloaded
