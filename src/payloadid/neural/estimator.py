@@ -433,16 +433,18 @@ class NeuralEstimator(PayloadEstimator):
         return out
 
     def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
-        """An unloaded run that is not the training set's may come from another drive, whose
-        torque per ampere the network cannot know: it reads currents (or a torque difference)
-        scaled by the drive's ratio to the training one. Along the training trajectory, that ratio shows in
-        the unloaded currents (the same motion, so the same torque but for friction): per joint
-        the least-squares scale rho of the given run's current on the training run's. Each
-        joint's 1 / rho - 1 is taken as a possible drive error of that size, moved to the mass
-        through the network (a 1 % scale of that joint's currents in the run's windows x,
-        _scaled_windows; every joint in one pass), and the parts added in quadrature. On another trajectory the catalog's per-joint uncertainty
-        of the torque per ampere stands in for it, as for TS without a calibration. None
-        without a training unloaded run or a robot to take the catalog from."""
+        """An unloaded run that is not the training set's may come from another drive, whose torque
+        per ampere the network cannot know: it reads currents (or a torque difference)
+        scaled by the drive's ratio to the training one. Along the training trajectory,
+        that ratio shows in the unloaded currents (the same motion, so the same torque
+        but for friction): per joint the least-squares scale rho of the given run's
+        current on the training run's. Each joint's 1 / rho - 1 is taken as a possible
+        drive error of that size, moved to the mass through the network (a 1 % scale of
+        that joint's currents in the run's windows x, _scaled_windows; every joint in
+        one pass), and the parts added in quadrature. On another trajectory the
+        catalog's per-joint uncertainty of the torque per ampere stands in for it, as
+        for TS without a calibration. None without a training unloaded run or a robot to
+        take the catalog from."""
         ref = self._reference_unloaded()
         name = getattr(self, "_feature_robot", None) or self.robot_
         if ref is None or name is None:
