@@ -54,6 +54,9 @@ def latency(est, rec, reps=50):
     torch.set_num_threads(1)
     full = per_call(lambda: est.predict([rec]), reps)
     w = est._run_windows(rec)[:1]  # one window, as the deployed model sees it
+    if not est.exports_onnx:  # variable K routes each run to one of its networks: no single graph
+        return {"predict_run_s": full, "torch_window_s": float("nan"), "onnx_window_s": float("nan"),
+                "onnx_windows_per_s_2cores": float("nan"), "windows_per_run": int(est.last_[0]["windows"])}
     with tempfile.TemporaryDirectory() as d:
         import onnxruntime as ort
 

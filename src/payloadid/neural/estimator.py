@@ -574,6 +574,8 @@ class NeuralEstimator(PayloadEstimator):
         return est
 
     # ---- export -------------------------------------------------------------------------
+    exports_onnx = True  # one network, one graph
+
     def export_onnx(self, path) -> float:
         """ONNX with input x (batch, channels, time), normalised inside, outputs mass and
         mass_std (kg, calibrated); returns the largest |ONNX Runtime - PyTorch| on test input."""

@@ -137,6 +137,8 @@ class VariableKEstimator(NeuralEstimator):
         est.summary_ = ck["summary"]
         return est
 
+    exports_onnx = False  # the routing between networks is not one graph
+
     def export_onnx(self, path) -> float:
         raise PayloadIDError("fno_ffnn_vk picks one of its networks per run from a coarse estimate, which one ONNX "
                              "graph does not hold; export a single-K network (--model fno_ffnn --modes K).")
