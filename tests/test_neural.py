@@ -443,6 +443,27 @@ def training_scales(net) -> np.ndarray:
     return np.array([np.nan if x is None else x for x in net.summary_["drive_scales"]], float)
 
 
+def test_variable_k_reads_another_drive_through_a_calibration_in_every_network(twin_runs):
+    """Variable K's networks (the coarse one that routes, and the one routed to) all read the
+    currents through the calibration: with it, another drive gives the runs' own prediction."""
+    recs, masses = twin_runs
+    settings = {**FAST, "epochs": 2, "modes": 6}
+    vk = ESTIMATORS["fno_ffnn_vk"](robot="ur5", **settings, ks=(4,), ranges=2).fit(recs, masses)
+    found = training_scales(vk)
+    k = np.where(np.isfinite(found), [1.0, 1.1, 0.9, 1.0, 1.0, 1.0], 1.0)
+    other = [stronger_drive(r, k) for r in recs[3:]]
+    plain = vk.predict(recs[3:])
+    raw = [o["mass_kg"] for o in vk.predict(other)]
+    cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
+    got = vk.use_calibration(cal).predict(other, unloaded_is_training=False)
+    np.testing.assert_allclose([o["mass_kg"] for o in got], [o["mass_kg"] for o in plain], atol=1e-5)
+    assert [o["k"] for o in got] == [o["k"] for o in plain]  # routed as the runs themselves
+    # the other drive moves it, by more than 10x the tolerance above
+    assert np.max(np.abs(np.array(raw) - [o["mass_kg"] for o in plain])) > 1e-4
+    vk.use_calibration(None)
+    assert all(m.current_scale_ is None for m in vk.members_.values())
+
+
 def test_a_joint_either_calibration_leaves_undetermined_keeps_its_currents(twin_runs):
     recs, masses = twin_runs
     net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)

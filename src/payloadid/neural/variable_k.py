@@ -100,14 +100,24 @@ class VariableKEstimator(NeuralEstimator):
     def needs_unloaded(self) -> bool:
         return bool(getattr(ESTIMATORS.get(self.model_name), "needs_unloaded", False))
 
-    def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None) -> list[dict]:
+    def use_calibration(self, calibration) -> "VariableKEstimator":
+        """Every network reads the currents on the training drive's scale (NeuralEstimator.use_calibration)."""
+        self._check_fitted()
+        for m in self.members_.values():
+            m.use_calibration(calibration)
+        self.current_scale_ = self.members_[int(self.modes)].current_scale_
+        return self
+
+    def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,
+                unloaded_is_training: bool = False) -> list[dict]:
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
         out = []
+        kw = {"unloaded": unloaded, "unloaded_is_training": unloaded_is_training}
         for i, r in enumerate(recordings):
-            coarse = self.members_[int(self.modes)].predict([r], unloaded=unloaded)[0]
+            coarse = self.members_[int(self.modes)].predict([r], **kw)[0]
             k = int(self.best_k_[int(np.searchsorted(self.edges_, coarse["mass_kg"], side="right"))])
-            p = dict(self.members_[k].predict([r], unloaded=unloaded)[0])
+            p = dict(self.members_[k].predict([r], **kw)[0])
             p.update(file=None if names is None else str(names[i]), model=self.method, k=k,
                      coarse_kg=coarse["mass_kg"])
             out.append(p)
