@@ -23,6 +23,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification import GlobalParameters, ParameterDifference, TorqueSolution, calibrate
+from payloadid.identification.choice import candidate_name
 from payloadid.identification.crlb import crlb_difference, twin_noise
 from payloadid.robots import get_robot
 from payloadid.sim import read_twin
@@ -86,11 +87,12 @@ def member_rows(name_and_index):
                 row["unexplained"] = 1 - est.goodness_["explained_total"]
                 row["std_parts"] = est.choice_.std_parts
                 t = {c["nuisance"]: c for c in est.choice_.table}
-                pairs = [(n, f"offset+{n}" if n != "none" else "offset") for n in ("none", "load")]
-                pair = next(((a_, b_) for a_, b_ in pairs if a_ in t and b_ in t), None)
-                if pair:  # how much an offset lowers the held-out error, and the mass with and without it
-                    row["offset_gain"] = 1 - t[pair[1]]["cv_score"] / t[pair[0]]["cv_score"]
-                    row["offset_mass_shift"] = t[pair[1]]["mass_kg"] - t[pair[0]]["mass_kg"]
+                for load in (False, True):  # how much an offset lowers the held-out error, how far it moves the mass
+                    without, with_ = t.get(candidate_name(False, load)), t.get(candidate_name(True, load))
+                    if without and with_:
+                        row["offset_gain"] = 1 - with_["cv_score"] / without["cv_score"]
+                        row["offset_mass_shift"] = with_["mass_kg"] - without["mass_kg"]
+                        break
             rows.append(row)
     return rows
 

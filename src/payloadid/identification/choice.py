@@ -289,7 +289,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
     cov_ls = f.cov[:m, :m]
     cov_stat = inflate(cov_ls, jackknife_cov(f.jack)[:m, :m]) if uncertainty else cov_ls
     cov_model = np.zeros((m, m))
-    admissible = ([c for c in cands if within(c, 2.0) or c == chosen] if uncertainty else [chosen])
+    admissible = [c for c in cands if within(c, 2.0) or c == chosen] if uncertainty else [chosen]
     for c in admissible:
         g = fits[c][0]
         common = [i for i, col in enumerate(f.cols) if col in g.cols]

@@ -58,12 +58,14 @@ def one_torch_thread(predict):
     cell's PC, a monitor beside other jobs) they wait far longer: no change quiet, 3.4-3.5x
     faster beside two processes of BLAS products (benchmarks/bench_predict_threads.py)."""
 
+    blas_once = one_blas_thread(predict)
+
     @functools.wraps(predict)
     def wrapped(*args, **kwargs):
         n = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            return one_blas_thread(predict)(*args, **kwargs)
+            return blas_once(*args, **kwargs)
         finally:
             torch.set_num_threads(n)
 

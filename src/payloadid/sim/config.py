@@ -143,6 +143,14 @@ class TwinConfig:
             raise PayloadIDError(f"twin drop_rate must lie in [0, 0.5), got {self.drop_rate}.")
 
     @classmethod
+    def from_settings(cls, d: dict) -> "TwinConfig":
+        """The configuration of these settings; an unknown name fails naming it."""
+        bad = sorted(set(d) - set(cls.__dataclass_fields__))
+        if bad:
+            raise PayloadIDError(f"unknown twin settings {', '.join(bad)}.")
+        return cls(**d)
+
+    @classmethod
     def ideal(cls) -> "TwinConfig":
         """Every effect off and perfect tracking: the exact reference for identification tests."""
         return cls(perfect_tracking=True, perturbation=0.0, gain_error=0.0, efficiency_braking=None,

@@ -202,12 +202,8 @@ def read_twin(path) -> tuple[str | None, TwinConfig, dict]:
     robot, report = None, {}
     if d.get("kind") == "payloadid twin":
         robot, report, d = d.get("robot"), d.get("report", {}), d.get("config", {})
-    known = set(TwinConfig.__dataclass_fields__)
-    bad = set(d) - known
-    if bad:
-        raise PayloadIDError(f"{p}: unknown twin settings {', '.join(sorted(bad))}.")
     try:
-        cfg = TwinConfig(**d)
+        cfg = TwinConfig.from_settings(d)
         if robot is not None:  # a fitted twin names its robot: its per-joint settings and links must fit it
             spec = get_robot(robot)
             cfg.per_joint(spec.dof)

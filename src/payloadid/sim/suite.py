@@ -14,7 +14,7 @@ parameters), current noise to three times the default, gain errors to +-15 %.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -45,10 +45,10 @@ class Member:
     seed: int = 0
 
     def __post_init__(self):
-        unknown = sorted(set(self.config) - {f.name for f in fields(TwinConfig)})
-        if unknown:
-            raise PayloadIDError(f"member {self.name}: unknown twin settings {', '.join(unknown)}.")
-        TwinConfig(**self.config)  # invalid values fail here, naming the field
+        try:
+            TwinConfig.from_settings(self.config)  # unknown or invalid settings fail here, naming the field
+        except PayloadIDError as e:
+            raise PayloadIDError(f"member {self.name}: {e}") from None
 
     def twin_config(self) -> TwinConfig:
         return TwinConfig(**self.config)
