@@ -66,6 +66,9 @@ def ar1(e: np.ndarray, rho) -> np.ndarray:
 
 def _mj(spec: RobotSpec, payload: Link | None, dt: float):
     m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
+    # the twin drives joints through qfrc_applied and has no geoms or sensors: skip those stages (about 10 %)
+    for flag in ("ACTUATION", "CONTACT", "SENSOR", "MIDPHASE"):
+        m.opt.disableflags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag}")
     return m, mujoco.MjData(m)
 
 
