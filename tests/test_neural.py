@@ -349,10 +349,11 @@ def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tm
     est = ESTIMATORS["fno_ffnn_vk"](**{**FAST, "modes": 6}, ks=(2, 4), ranges=2).fit(recs, masses)
     assert sorted(est.members_) == [2, 4, 6] and [m.modes for m in est.members_.values()] == [2, 4, 6]
     assert est.edges_.tolist() == [float(np.quantile(masses, 0.5))]
-    _, va = est._split(masses)
+    _, va = est._split(masses, est.ranges)  # at least one held-out load a range
     assert set(masses[va]).isdisjoint(np.delete(masses, va))  # whole loads held out
     assert all(row["validation_recordings"] > 0 for row in est.sweep_)  # each range scored on its own loads
-    assert all(np.array_equal(m._split(masses)[1], va) for m in est.members_.values())  # the split it scores on
+    held = sorted({float(m) for m in masses[va]})
+    assert all(m.summary_["validation_masses_kg"] == held for m in est.members_.values())  # trained on that split
     for row, k in zip(est.sweep_, est.best_k_):  # the sweep's choice, recomputed from the members
         here = [i for i in va if np.searchsorted(est.edges_, masses[i], side="right") == row["part"]]
         if here:

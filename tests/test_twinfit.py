@@ -294,6 +294,35 @@ def test_cli_simulate_replay_writes_a_dataset(tmp_path):
     assert sim.t[-1] == pytest.approx(rec.t[-1] - rec.t[0], abs=0.05)
 
 
+def test_simulate_replay_draws_each_runs_centre_of_mass_within_the_spread(tmp_path):
+    """sim2real trains on payloads whose COM is not known: with --com-spread each run's COM is
+    drawn in a ball around 5 cm out from the flange, on the tool side, the same for a seed."""
+    from payloadid.recording.dataset import Dataset
+
+    rec = synthetic_log(duration=4.0)
+    rec.meta["robot"] = "ur10e"
+    run = tmp_path / "run.parquet"
+    rec.write_parquet(run)
+    coms = []
+    for k in range(2):
+        code, _, err = call("simulate", "replay", "--trajectory-from", str(run), "--robot", "ur10e", "--masses",
+                            "1,2", "--repetitions", "2", "--com-spread", "0.2", "--out", str(tmp_path / f"ds{k}"),
+                            "--workers", "1")
+        assert code == 0, err
+        idx = Dataset(tmp_path / f"ds{k}").index
+        coms.append(idx[["com_x", "com_y", "com_z"]].to_numpy(float))
+    c = coms[0]
+    assert np.array_equal(c, coms[1])  # from the seed
+    assert np.all(np.linalg.norm(c - [0.0, 0.0, 0.05], axis=1) <= 0.2 + 1e-12) and np.all(c[:, 2] >= 0)
+    assert len({tuple(x) for x in c}) == 4  # every run its own
+    sim = Dataset(tmp_path / "ds0")
+    first = sim.load(sim.index["file"].iloc[0])
+    assert first.meta["payload"]["com"] == pytest.approx(c[0].tolist())  # the recording carries it
+    code, _, err = call("simulate", "replay", "--trajectory-from", str(run), "--robot", "ur10e", "--com-spread", "-1",
+                        "--out", str(tmp_path / "bad"))
+    assert code == 2 and "--com-spread must be at least 0 m" in err and "Traceback" not in err
+
+
 @pytest.mark.slow
 def test_sim2real_pipeline_at_a_small_size(ur10e_data):
     """Fit the twin on real unloaded runs, run the shared pair's motion on it with known masses,

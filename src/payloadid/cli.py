@@ -597,6 +597,8 @@ def simulate(
     robot: Optional[str] = typer.Option(None, help="replay: catalog name (default: the twin file's robot)"),
     masses: str = typer.Option("0", help="replay: payload masses, kg, comma-separated"),
     repetitions: int = typer.Option(1, help="replay: runs of each mass"),
+    com_spread: float = typer.Option(0.0, help="replay: m, each run's payload centre of mass drawn within this "
+                                               "radius of 5 cm out from the flange"),
     format: Optional[str] = typer.Option(None, help="replay: reader format of --trajectory-from"),
     executor: str = EXECUTOR_OPTION,
     address: Optional[str] = ADDRESS_OPTION,
@@ -640,7 +642,8 @@ def simulate(
         return
     twin_robot, cfg = (None, None) if config is None else read_twin(config)[:2]
     if protocol == "replay":
-        _simulate_replay(trajectory_from, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format)
+        _simulate_replay(trajectory_from, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format,
+                         com_spread)
         return
     if trajectory_from is not None:
         raise PayloadIDError("--trajectory-from goes with protocol replay: payloadid simulate replay --trajectory-from "
@@ -688,7 +691,7 @@ def _masses(text: str, spec) -> list[float]:
     return ms
 
 
-def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format):
+def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, seed, workers, format, com_spread):
     from rich.progress import Progress
 
     from payloadid.sim import simulate_replay, trajectory_from
@@ -703,6 +706,7 @@ def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, see
     ms = _masses(masses, spec)
     in_range("--repetitions", repetitions, 1, 10000)
     in_range("--workers", workers, 0, 1024)
+    in_range("--com-spread", com_spread, 0, 2, "m")
     writable_folder(out, "--out")
     rec = _read_run(spec, path, format, None)
     traj, rep = trajectory_from(rec)
@@ -715,7 +719,8 @@ def _simulate_replay(path, robot, twin_robot, cfg, masses, repetitions, out, see
     with Progress(console=console) as bar:
         task = bar.add_task(f"replay: {n} recordings", total=n)
         rows = simulate_replay(spec.name, traj, ms, repetitions, out, seed=seed, cfg=cfg, rate=rate,
-                               workers=workers or None, progress=lambda k=1: bar.advance(task, k))
+                               workers=workers or None, progress=lambda k=1: bar.advance(task, k),
+                               com_spread=com_spread)
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
 
 
@@ -830,7 +835,7 @@ def validate_twin(
     console.print(table)
 
 
-from payloadid.neural.config import TrainConfig as _T  # noqa: E402  (no torch: the options' defaults)
+from payloadid.neural.config import SIM2REAL_COM_SPREAD, TrainConfig as _T  # noqa: E402  (no torch: options' defaults)
 
 
 def _labelled_runs(spec, data: Path, format, mapping):
@@ -1006,6 +1011,8 @@ def sim2real(
                                                           "twin, and TS identifies the pair beside the network"),
     masses: str = typer.Option("0,0.5,1,1.5,2,2.5,3,3.5,4,4.5,5", help="training masses, kg, comma-separated"),
     repetitions: int = typer.Option(2, help="twin runs of each training mass"),
+    com_spread: float = typer.Option(SIM2REAL_COM_SPREAD, help="m: each twin run's payload centre of mass drawn "
+                                                                 "within this radius of 5 cm out from the flange"),
     model: str = typer.Option(_T.model, help=MODEL_HELP),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
@@ -1029,6 +1036,7 @@ def sim2real(
     _cut_range(start, stop)
     writable(out, "--out")
     in_range("--repetitions", repetitions, 1, 1000)
+    in_range("--com-spread", com_spread, 0, 2, "m")
     twin_robot, cfg, _ = read_twin(twin)
     _same_robot(twin, twin_robot, robot)
     spec = _robot(robot)
@@ -1056,7 +1064,7 @@ def sim2real(
             bar.update(tasks[stage], completed=done)
 
         res = run(spec, cfg, u, lo_part, ms, repetitions, train_cfg, gains=None if cal is None else cal.gains,
-                  workers=workers or None, progress=progress, pair_unloaded=u_part)
+                  workers=workers or None, progress=progress, pair_unloaded=u_part, com_spread=com_spread)
     est = res.pop("estimator")
     if out is not None:
         est.save(out)

@@ -7,6 +7,13 @@ from dataclasses import asdict, dataclass
 from payloadid.errors import PayloadIDError
 
 
+# sim2real: the twin's training payloads have their centre of mass anywhere within this radius
+# (m) of the default one (5 cm out from the flange), since the real tool's is not known: a
+# gripper and its workpiece put it 5-20 cm out (docs/BENCHMARKS.md, "Sim to real"). A network
+# that reads raw currents trained at one COM misreads a payload at another.
+SIM2REAL_COM_SPREAD = 0.2
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     model: str = "physics_fno"  # the best of benchmarks/bench_neural.py (docs/BENCHMARKS.md)

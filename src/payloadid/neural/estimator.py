@@ -189,8 +189,10 @@ class NeuralEstimator(PayloadEstimator):
                     model=self.model_name)
 
     # ---- training -----------------------------------------------------------------------
-    def fit(self, recordings: list[Recording], masses, progress=None) -> "NeuralEstimator":
-        """recordings: runs of one trajectory with known payload masses (kg)."""
+    def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int = 1) -> "NeuralEstimator":
+        """recordings: runs of one trajectory with known payload masses (kg). held_loads: loads the
+        validation split holds out at least, where there are enough (variable K sets its ranges
+        on them)."""
         self._check()
         t0 = time.perf_counter()
         masses = all_masses = np.asarray(masses, float)
@@ -204,7 +206,7 @@ class NeuralEstimator(PayloadEstimator):
             torch.set_num_threads(int(self.threads))
         win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
         sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot)
-        tr, va = self._split(masses)
+        tr, va = self._split(masses, held_loads)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
         xnorm = Normaliser.fit(x_tr, axis=(0, 2))
@@ -284,14 +286,10 @@ class NeuralEstimator(PayloadEstimator):
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
-    def _split(self, masses) -> tuple[np.ndarray, np.ndarray]:
+    def _split(self, masses, held_loads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Training and held-out indices of the examples with these masses."""
         return split_by_recording(len(masses), VALIDATION_SHARE, self.seed,
-                                  masses if self.validation == "loads" else None, self._min_held_loads())
-
-    def _min_held_loads(self) -> int:
-        """Loads held out at least (variable K sets its ranges on the networks it trains)."""
-        return int(getattr(self, "_held_for_ranges", 1))
+                                  masses if self.validation == "loads" else None, int(held_loads))
 
     def _split_kind(self, masses) -> str:
         """What _split holds out for these masses: loads, or recordings at random."""

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.neural.config import TrainConfig
+from payloadid.neural.config import SIM2REAL_COM_SPREAD, TrainConfig
 from payloadid.neural.data import SIGNAL_SETS
 from payloadid.neural.estimator import ESTIMATORS
 from payloadid.recording.dataset import Dataset
@@ -25,12 +25,14 @@ from payloadid.sim.replay import trajectory_from
 
 def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Recording, masses, repetitions: int = 2,
              train: TrainConfig | None = None, gains=None, workers: int | None = None, progress=None,
-             folder=None, pair_unloaded: Recording | None = None) -> dict:
+             folder=None, pair_unloaded: Recording | None = None,
+             com_spread: float = SIM2REAL_COM_SPREAD) -> dict:
     """progress(stage, done, total). gains: torque per ampere to give the twin (a calibration's),
     else the twin file's. pair_unloaded: the part of the real unloaded run that matches the
     loaded run (default: all of it); a model that takes the torque difference is given the
-    real pair, not the twin's unloaded run. Returns the prediction (as predict --json) with
-    what was done."""
+    real pair, not the twin's unloaded run. com_spread: the training runs' centres of mass drawn
+    in a ball of this radius (m) around the default one (simulate_replay). Returns the
+    prediction (as predict --json) with what was done."""
     train = train or TrainConfig()
     masses = [float(m) for m in masses]
     if len(set(masses)) < 2:
@@ -55,7 +57,7 @@ def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Rec
                 progress("simulate", done[0], n)
 
         simulate_replay(spec.name, traj, masses, repetitions, out, cfg=twin, rate=rate, workers=workers,
-                        progress=sim_progress)
+                        progress=sim_progress, com_spread=com_spread)
         ds = Dataset(out)
         recs = [ds.load(f) for f in ds.index["file"]]
         ms = np.nan_to_num(ds.index["mass"].to_numpy(float))

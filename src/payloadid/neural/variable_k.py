@@ -52,24 +52,21 @@ class VariableKEstimator(NeuralEstimator):
         own = {p: getattr(self, p) for p in NeuralEstimator._param_names()}
         return {**own, "model": self.model_name, "modes": int(k)}
 
-    def _min_held_loads(self) -> int:
-        return int(self.ranges)
-
     def _ks(self) -> list[int]:
         ks = sorted({int(k) for k in self.ks} | {int(self.modes)})
         if not ks or ks[0] < 1 or int(self.ranges) < 1:
             raise PayloadIDError("variable K needs positive numbers of modes (ks) and at least one load range.")
         return ks
 
-    def fit(self, recordings: list[Recording], masses, progress=None) -> "VariableKEstimator":
+    def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int | None = None
+            ) -> "VariableKEstimator":
+        """held_loads: at least one held-out load in each range (default: ranges), where there are enough."""
         ks = self._ks()
         masses = np.asarray(masses, float)
-        members = {}
-        for k in ks:
-            member = ESTIMATORS[self.model_name](**self._member_settings(k))
-            member._held_for_ranges = self._min_held_loads()  # one held-out load in each range, where there are enough
-            members[k] = member.fit(recordings, masses, progress)
-        _, va = self._split(masses)  # the networks' own split
+        held = int(self.ranges) if held_loads is None else int(held_loads)
+        members = {k: ESTIMATORS[self.model_name](**self._member_settings(k)).fit(recordings, masses, progress, held)
+                   for k in ks}
+        _, va = self._split(masses, held)  # the networks' own split
         edges = np.unique(np.quantile(masses, np.arange(1, int(self.ranges)) / int(self.ranges)))
         part = np.searchsorted(edges, masses[va], side="right")
         err = {k: np.array([abs(members[k].predict([recordings[i]])[0]["mass_kg"] - masses[i]) for i in va])

@@ -239,15 +239,26 @@ def _replay_worker(args):
 
 def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int = 0, cfg: TwinConfig | None = None,
                     rate: float | None = None, com=(0.0, 0.0, 0.05), workers: int | None = None,
-                    progress=None, executor=None) -> list[dict]:
+                    progress=None, executor=None, com_spread: float = 0.0) -> list[dict]:
     """A dataset of one trajectory (e.g. fitted to a real run) carrying each mass `repetitions`
-    times, runs numbered in time order; Parquet + index.parquet in folder out."""
+    times, runs numbered in time order; Parquet + index.parquet in folder out. com_spread (m):
+    each run's centre of mass drawn uniformly in a ball of this radius around com, kept on the
+    tool side of the flange (z >= 0), from the seed: an unknown tool's COM is not the
+    training set's one."""
     from payloadid.recording.dataset import write_index
 
+    if not (np.isfinite(com_spread) and com_spread >= 0):
+        raise PayloadIDError(f"com_spread must be a distance >= 0 m, got {com_spread}.")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg or TwinConfig()
     jobs = [{"mass": float(m), "rep": r, "com": tuple(com)} for r in range(repetitions) for m in masses]
+    if com_spread > 0:
+        rng = np.random.default_rng([seed, 7919])
+        for j in jobs:
+            d = rng.normal(size=3)
+            c = np.asarray(com, float) + com_spread * rng.uniform() ** (1 / 3) * d / np.linalg.norm(d)
+            j["com"] = (float(c[0]), float(c[1]), float(max(c[2], 0.0)))
     for k, j in enumerate(jobs):
         j["run"] = k
     batches = [(jobs[k:k + BATCH], robot, traj.to_dict(), cfg.to_dict(), seed, str(out), rate)
