@@ -95,6 +95,30 @@ def test_pinn_residual_is_zero_for_the_true_parameters():
         assert (r < 1e-5) if small else (r > 0.1), (want, r)
 
 
+def test_pinn_reads_the_size_of_the_torque_difference_and_keeps_its_scale(runs, tmp_path):
+    """The mass is in the torque difference's size: the PINN scales each channel by one
+    training-set RMS (not by each window's own spread, which divides the mass out), so twice
+    the torque difference is another input; the scale is saved with the network."""
+    from payloadid.neural.models.pinn import PINN
+
+    rng = np.random.default_rng(3)
+    n, t = 6, 64
+    net = PINN(channels=12 * n, length=t).eval()
+    x = torch.from_numpy(rng.standard_normal((2, 12 * n, t)).astype(np.float32))
+    x2 = x.clone()
+    x2[:, 10 * n:11 * n] *= 2.0
+    with torch.no_grad():
+        assert not torch.allclose(net(x), net(x2))
+    recs, masses = runs
+    est = ESTIMATORS["pinn"](robot="ur5", **{**FAST, "epochs": 2}).fit(recs, masses)
+    scale = est.net_.scale.numpy()
+    assert np.all(scale > 0) and not np.allclose(scale, 1.0)
+    est.save(tmp_path / "pinn.pt")
+    back = NeuralEstimator.load(tmp_path / "pinn.pt")
+    assert np.array_equal(back.net_.scale.numpy(), scale)
+    assert back.predict([recs[3]])[0]["mass_kg"] == pytest.approx(est.predict([recs[3]])[0]["mass_kg"], abs=1e-6)
+
+
 def test_compensation_starts_at_zero():
     """FADA-FNO + CNN untrained is FADA-FNO: the compensation's output starts at zero."""
     net = build_model("fada_fno_cnn", channels=18, length=64)

@@ -215,6 +215,7 @@ class NeuralEstimator(PayloadEstimator):
         ynorm = Normaliser(np.float32(masses[tr].mean()), np.float32(max(masses[tr].std(), 1e-3)))
         net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings(),
                           **self._model_extra(ynorm))
+        self._start_model(net, x_tr)
         norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
@@ -285,6 +286,10 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
+
+    def _start_model(self, net, x_tr: np.ndarray) -> None:
+        """Set what a new network takes from its training windows (x_tr: (windows, channels,
+        time)) besides its weights; saved with its state."""
 
     def _split(self, masses, held_loads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Training and held-out indices of the examples with these masses."""

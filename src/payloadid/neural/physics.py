@@ -245,5 +245,9 @@ class PINNEstimator(PhysicsFNOEstimator):
     def _extra_loss(self, net, x):
         return self.physics_weight * net.physics_residual(x).mean()
 
+    def _start_model(self, net, x_tr):
+        rms = np.sqrt(np.mean(np.square(x_tr, dtype=np.float64), axis=(0, 2)))  # (channels,)
+        net.scale.copy_(torch.from_numpy(np.where(rms > 0, rms, 1.0).astype(np.float32)))
+
 
 ESTIMATORS["pinn"] = register("pinn", "neural")(PINNEstimator)

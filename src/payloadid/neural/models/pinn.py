@@ -23,9 +23,13 @@ class PINN(nn.Module):
         self.net = nn.Sequential(nn.Flatten(), nn.Linear(channels * pooled, hidden), nn.GELU(),
                                  nn.Linear(hidden, width), nn.GELU(), nn.Linear(width, 5))
         self.register_buffer("y", torch.tensor([y_mean, y_std], dtype=torch.float32))
+        # each channel's RMS over the training windows (the estimator sets it): one scale for every
+        # window, so the torque difference keeps its size, which is what tells the mass (a
+        # window's own spread, as physics_fno's correction takes it, divides the mass out)
+        self.register_buffer("scale", torch.ones(channels))
 
     def _raw(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 5)
-        xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)  # each channel by its own spread in the window
+        xs = x / self.scale[None, :, None]
         return self.net(self.pool(xs))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
