@@ -117,6 +117,11 @@ def test_pinn_reads_the_size_of_the_torque_difference_and_keeps_its_scale(runs, 
     back = NeuralEstimator.load(tmp_path / "pinn.pt")
     assert np.array_equal(back.net_.scale.numpy(), scale)
     assert back.predict([recs[3]])[0]["mass_kg"] == pytest.approx(est.predict([recs[3]])[0]["mass_kg"], abs=1e-6)
+    old = torch.load(str(tmp_path / "pinn.pt"), weights_only=True)
+    del old["state"]["scale"]  # a PINN saved before it had the scale
+    torch.save(old, str(tmp_path / "old.pt"))
+    with pytest.raises(PayloadIDError, match="does not match this payloadid.s .*retrain it"):
+        NeuralEstimator.load(tmp_path / "old.pt")
 
 
 def test_compensation_starts_at_zero():

@@ -566,7 +566,11 @@ class NeuralEstimator(PayloadEstimator):
         win = WindowConfig(**ck["window"])
         net = build_model(ck["model"], channels=ck["channels"], length=win.length, **ck["model_settings"],
                           **ck.get("model_extra", {}))
-        net.load_state_dict(ck["state"])
+        try:
+            net.load_state_dict(ck["state"])
+        except RuntimeError:  # the model's parts changed since it was saved (missing or unexpected weights)
+            raise PayloadIDError(f"the checkpoint's {ck['model']} network does not match this payloadid's "
+                                 f"(saved by payloadid {ck.get('payloadid', 'unknown')}); retrain it.") from None
         net.eval()
         est.net_, est.signals_, est.reference_, est.window_, est.dof_ = net, tuple(ck["signals"]), ref, win, ck["dof"]
         est.x_norm_ = Normaliser.from_dict(ck["x_norm"])
