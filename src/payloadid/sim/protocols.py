@@ -242,9 +242,9 @@ def simulate_replay(robot: str, traj, masses, repetitions: int, out, seed: int =
                     progress=None, executor=None, com_spread: float = 0.0) -> list[dict]:
     """A dataset of one trajectory (e.g. fitted to a real run) carrying each mass `repetitions`
     times, runs numbered in time order; Parquet + index.parquet in folder out. com_spread (m):
-    each run's centre of mass drawn uniformly in a ball of this radius around com, kept on the
-    tool side of the flange (z >= 0), from the seed: an unknown tool's COM is not the
-    training set's one."""
+    each run's centre of mass drawn uniformly in a ball of this radius around com, from the
+    seed, a point behind the flange moved onto its plane (z = 0): an unknown tool's COM is
+    not the training set's one."""
     from payloadid.recording.dataset import write_index
 
     if not (np.isfinite(com_spread) and com_spread >= 0):
