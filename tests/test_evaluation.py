@@ -68,6 +68,21 @@ def test_suite_names_and_sizes():
     assert all(callable(f) and f.description for f in SUITES.values())
 
 
+def test_every_method_the_tables_name_is_run_when_asked_for():
+    """A table's method is trained and tested when asked for, variable K included (the
+    benchmark once listed it as not built and showed only the seed's figure)."""
+    from payloadid.evaluation.methods import CLASSICAL, LABELS
+    from payloadid.evaluation.suites import Context
+    from payloadid.neural import ESTIMATORS
+
+    assert set(LABELS) == set(CLASSICAL) | set(ESTIMATORS)
+    ctx = Context(SIZES["quick"], methods=["ts", "fno_ffnn_vk"])
+    try:
+        assert ctx.wanted(["ts", "gp", "fno_ffnn", "fno_ffnn_vk"]) == ["ts", "fno_ffnn_vk"]
+    finally:
+        ctx.close()
+
+
 @pytest.mark.parametrize("args,needle", [
     (["benchmark", "nope", "--out", "OUT"], "unknown suite 'nope'"),
     (["benchmark", "seed2", "--out", "OUT", "--methods", "ts,magic"], "unknown method(s) magic"),

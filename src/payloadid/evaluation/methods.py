@@ -17,18 +17,13 @@ from payloadid.robots import get_robot
 from payloadid.evaluation.metrics import load_metrics
 
 CLASSICAL = tuple(METHODS)  # ts, gp, pd
-# The seeds' methods this project has not built yet: tables list them with their published
-# figures and no number of ours.
-NOT_BUILT = {
-    "fno_ffnn_vk": "FNO_FFNN with a variable K per load range (seed 2)",
-}
 LABELS = {"ts": "TS", "gp": "GP", "pd": "PD", "fcn": "FCN", "ffnn": "FFNN", "fno": "FNO", "fno_ffnn": "FNO_FFNN",
           "physics_fno": "physics_fno", "pinn": "PINN", "fada_fno": "FADA-FNO", "fada_fno_cnn": "FADA-FNO+CNN",
           "fno_ffnn_vk": "FNO_FFNN, variable K"}
 
 
 def known_methods() -> tuple[str, ...]:
-    return CLASSICAL + tuple(ESTIMATORS) + tuple(NOT_BUILT)
+    return CLASSICAL + tuple(ESTIMATORS)
 
 
 def check_methods(names) -> list[str]:

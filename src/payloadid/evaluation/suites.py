@@ -16,7 +16,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.evaluation import figures, published
-from payloadid.evaluation.methods import (CLASSICAL, LABELS, NOT_BUILT, Split, check_methods, evaluate_job,
+from payloadid.evaluation.methods import (CLASSICAL, LABELS, Split, check_methods, evaluate_job,
                                           split_from)
 from payloadid.evaluation.metrics import SMALL_LOAD, load_metrics
 from payloadid.executors import LocalExecutor
@@ -143,10 +143,9 @@ class Context:
         if self._tmp is not None:
             self._tmp.cleanup()
 
-    def wanted(self, names) -> tuple[list[str], list[str]]:
-        """(built, not built) of the methods a table would show, in its order, as asked."""
-        names = [n for n in names if self.methods is None or n in self.methods]
-        return [n for n in names if n not in NOT_BUILT], [n for n in names if n in NOT_BUILT]
+    def wanted(self, names) -> list[str]:
+        """The methods a table would show, in its order, as asked."""
+        return [n for n in names if self.methods is None or n in self.methods]
 
     def dataset(self, proto, cfg: TwinConfig | None = None) -> tuple[list[Recording], np.ndarray]:
         proto = replace(proto, duration=round(proto.duration * self.sizes.duration_factor, 3))
@@ -199,13 +198,18 @@ def _f(x, digits=2):
     return round(x, digits) if np.isfinite(x) else None
 
 
+def _ratio(a, b):
+    """a / b to 2 significant digits (a network 30x slower than TS reads 0.033, not 0)."""
+    return float(f"{a / b:.2g}") if a and b and np.isfinite(a / b) else None
+
+
 def _method_rows(results: list[dict], test: str, ts_s: float | None) -> list[list]:
     rows = []
     for r in results:
         m = r["tests"][test]["metrics"]
         rows.append([r["label"], _f(m["rmse_g"], 1), _f(m["mae_g"], 1), _f(m["max_rel_pct"]), _f(m["mean_rel_pct"]),
                      _f(m["r_error_load"]), _f(m["coverage_2std"] * 100, 0), _f(r["identify_s"] * 1e3, 2),
-                     _f(ts_s / r["identify_s"], 1) if ts_s else None, _f(r["train_s"], 1)])
+                     _ratio(ts_s, r["identify_s"]), _f(r["train_s"], 1)])
     return rows
 
 
@@ -219,11 +223,6 @@ def _raw(results: list[dict]) -> dict:
 
 def _ts_time(results) -> float | None:
     return next((r["identify_s"] for r in results if r["method"] == "ts"), None)
-
-
-def _not_built_note(names) -> str:
-    return ("Not built yet (listed with the seed's figures only): "
-            + "; ".join(f"{LABELS[n]}: {NOT_BUILT[n]}" for n in names) + ".") if names else ""
 
 
 # ---- seed 2 ---------------------------------------------------------------------------------
@@ -268,7 +267,7 @@ def seed2(ctx: Context) -> SuiteResult:
     with part(res, "data"):
         train, test = _seed2_splits(ctx)
     order = ["ts", "gp", "pd", "fcn", "ffnn", "fno", "pinn", "fno_ffnn", "fno_ffnn_vk", "physics_fno"]
-    built, missing = ctx.wanted(order)
+    built = ctx.wanted(order)
     with part(res, "methods"):
         results = ctx.run([(m, train, [test], ctx.net_settings(), "train") for m in built])
     ts_s = _ts_time(results)
@@ -277,16 +276,13 @@ def seed2(ctx: Context) -> SuiteResult:
         key = next(k for k, v in LABELS.items() if v == r[0])
         mae = published.SEED2_UNSEEN_MAE.get(key)
         r += [None if mae is None else mae * 1e3]
-    for n in missing:
-        mae = published.SEED2_UNSEEN_MAE.get(n)
-        rows.append([LABELS[n]] + [None] * (len(METHOD_COLUMNS) - 1) + [None if mae is None else mae * 1e3])
     res.tables.append(Table(
         "seed2_unseen", f"Unseen loads 0-4 kg every {s.unseen_step:g} kg (seed 2 Fig. 13-14, 16)",
         METHOD_COLUMNS + ["theirs: MAE g (seed 2 Fig. 16)"], rows,
         f"Trained on {len(train.runs) + 1} runs of 9 loads 0-4 kg ({_settings_text(s.net)}); TS / GP / PD "
         f"calibrated on the training set's "
         f"unloaded and 2 kg runs. Seed 2 states a mean error of 38 g for FNO_FFNN and 23 g with a variable K, and "
-        f"under {published.SEED2_VK_MAX_REL_ABOVE_05:g} % above 0.5 kg. " + _not_built_note(missing),
+        f"under {published.SEED2_VK_MAX_REL_ABOVE_05:g} % above 0.5 kg.",
         theirs=("theirs: MAE g (seed 2 Fig. 16)",)))
     two = [k for k, m in enumerate(test.masses) if abs(m - 2.0) < 1e-9]
     if two:
@@ -295,7 +291,7 @@ def seed2(ctx: Context) -> SuiteResult:
         for r in results:
             e = r["tests"][test.label]["estimate"][k]
             rows2.append([r["label"], _f(e, 4), _f((e - 2.0) * 1e3, 1), _f((e - 2.0) / 2.0 * 100, 3),
-                          _f(r["identify_s"] * 1e3, 2), _f(ts_s / r["identify_s"], 1) if ts_s else None])
+                          _f(r["identify_s"] * 1e3, 2), _ratio(ts_s, r["identify_s"])])
         res.tables.append(Table(
             "seed2_2kg", "The 2 kg load, a new run of a trained load (seed 2 Table 6)",
             ["method", "estimate kg", "error g", "relative error %", "identify ms", "TS time / this"], rows2,
@@ -394,7 +390,7 @@ def seed1(ctx: Context) -> SuiteResult:
     res = SuiteResult("seed1")
     s = ctx.sizes
     order = ["ts", "gp", "fno", "fcn", "ffnn", "pinn", "fada_fno", "fada_fno_cnn", "physics_fno"]
-    built, missing = ctx.wanted(order)
+    built = ctx.wanted(order)
     with part(res, "QH165"):
         proto = replace(PROTOCOLS["seed1-qh165"], loads=_steps(4.0, s.seed1_step), repetitions=2)
         runs, m = ctx.dataset(proto)
@@ -406,7 +402,7 @@ def seed1(ctx: Context) -> SuiteResult:
         t = r["tests"][test.label]
         est = {float(x): e for x, e in zip(t["truth"], t["estimate"])}
         rows.append([r["label"], "ours"] + [_f(est.get(x), 4) for x in loads])
-    shown = {n for n in order if n in built or n in missing}
+    shown = set(built)
     for n, vals in published.SEED1_TABLE2.items():
         if n in shown:
             pv = dict(zip(published.SEED1_TABLE2_LOADS, vals))
@@ -414,7 +410,7 @@ def seed1(ctx: Context) -> SuiteResult:
     res.tables.append(Table("seed1_table2", "Predicted load per model, QH165 twin (seed 1 Table 2)",
                             ["method", "whose"] + [f"{x:g} kg" for x in loads], rows,
                             "Ours: a second run of each trained load (repetition 1), trained on repetition 0; TS / "
-                            "GP calibrated on repetition 0's unloaded and middle-load runs. " + _not_built_note(missing),
+                            "GP calibrated on repetition 0's unloaded and middle-load runs.",
                             theirs=("whose",)))
     rows3 = []
     for r in results:
@@ -422,23 +418,20 @@ def seed1(ctx: Context) -> SuiteResult:
         pub = published.SEED1_TABLE3.get(r["method"], (None,) * 4)
         rows3.append([r["label"], _f(mt["rmse_g"] / 1e3, 4), _f(mt["mae_g"] / 1e3, 4), _f(mt["max_rel_pct"]),
                       _f(mt["r_error_load"]), _f(mt["coverage_2std"] * 100, 0), _f(r["identify_s"] * 1e3, 2), *pub])
-    for n in missing:
-        rows3.append([LABELS[n]] + [None] * 6 + list(published.SEED1_TABLE3.get(n, (None,) * 4)))
     th = ("theirs: RMSE kg", "theirs: MAE kg", "theirs: max rel %", "theirs: r")
     res.tables.append(Table("seed1_table3", "Load prediction metrics, QH165 twin (seed 1 Table 3)",
                             ["method", "RMSE kg", "MAE kg", "max rel % (>= 0.5 kg)", "r (error, load)",
                              "coverage 2 std %", "identify ms", *th], rows3,
                             "Seed 1 takes the largest relative error over all loads (0 kg included, where it is "
                             "not defined); ours is over loads from 0.5 kg.", theirs=th))
-    abl_built, abl_missing = ctx.wanted(["fno", "fada_fno", "fada_fno_cnn"])
+    abl_built = ctx.wanted(["fno", "fada_fno", "fada_fno_cnn"])
     rows4 = [[r["label"], _f(r["tests"][test.label]["metrics"]["rmse_g"] / 1e3, 4),
               _f(r["tests"][test.label]["metrics"]["mae_g"] / 1e3, 4),
               _f(r["tests"][test.label]["metrics"]["max_rel_pct"]), *published.SEED1_TABLE4[r["method"]]]
              for r in results if r["method"] in abl_built]
-    rows4 += [[LABELS[n], None, None, None, *published.SEED1_TABLE4[n]] for n in abl_missing]
     res.tables.append(Table("seed1_table4", "Ablation: FNO, FADA-FNO, FADA-FNO + CNN (seed 1 Table 4)",
                             ["method", "RMSE kg", "MAE kg", "max rel %", *th], rows4,
-                            _not_built_note(abl_missing), theirs=th))
+                            "", theirs=th))
     res.figures["seed1_qh165"] = ("Predicted against true load, QH165 twin", figures.predicted_vs_true(
         results, test.label, "seed 1, QH165 twin"))
     with part(res, "generalisation"):
@@ -451,18 +444,18 @@ def seed1(ctx: Context) -> SuiteResult:
         gtrain = split_from("seed1-80/train", "efort_qh165", [gruns[k] for k in tr], gm[tr],
                             reference_mass=float(np.median(gm[tr])))
         gtest = Split("seed1-80/test", "efort_qh165", [gruns[k] for k in held], gm[held], gtrain.unloaded)
-        gb, gmiss = ctx.wanted(["ts", "fno", "physics_fno", "fada_fno_cnn"])
+        gb = ctx.wanted(["ts", "fno", "physics_fno", "fada_fno_cnn"])
         gres = ctx.run([(n, gtrain, [gtest], ctx.net_settings(), "train") for n in gb])
     res.tables.append(Table(
         "seed1_generalisation", "Loads not trained on: 80 % of the loads 0-4.5 kg for training (seed 1 Fig. 13)",
         ["method", "held-out loads kg", "RMSE g", "max rel % (>= 0.5 kg)", "theirs: max rel %"],
         [[r["label"], ", ".join(f"{x:g}" for x in gtest.masses), _f(r["tests"][gtest.label]["metrics"]["rmse_g"], 1),
           _f(r["tests"][gtest.label]["metrics"]["max_rel_pct"]), published.SEED1_GENERALISATION.get(r["method"])]
-         for r in gres] + [[LABELS[n], None, None, None, published.SEED1_GENERALISATION.get(n)] for n in gmiss],
+         for r in gres],
         "Seed 1 states 4.24 % with error compensation and 7.25 % for the next best.",
         theirs=("theirs: max rel %",)))
     with part(res, "multirobot"):
-        mb, mmiss = ctx.wanted(["ts", "fno", "fcn", "ffnn", "pinn", "fada_fno_cnn", "physics_fno"])
+        mb = ctx.wanted(["ts", "fno", "fcn", "ffnn", "pinn", "fada_fno_cnn", "physics_fno"])
         rows5, mres = [], {}
         for robot in PROTOCOLS["seed1-multirobot"].robots:
             rated = get_robot(robot).rated_payload
@@ -481,17 +474,14 @@ def seed1(ctx: Context) -> SuiteResult:
                 p = pub.get(r["method"], (None,) * 4)
                 rows5.append([robot, r["label"], _f(r["tests"][mtest.label]["metrics"]["max_rel_pct"]),
                               _f(r["identify_s"] * 1e3, 2), p[0], p[1], p[2], p[3]])
-            for n in mmiss:
-                p = pub.get(n, (None,) * 4)
-                rows5.append([robot, LABELS[n], None, None, p[0], p[1], p[2], p[3]])
     th5 = ("theirs: max rel % before", "theirs: after compensation", "theirs: ms before", "theirs: ms after")
     res.tables.append(Table("seed1_table5", "Three more robots, loads 0 to rated (seed 1 Table 5)",
                             ["robot", "method", "max rel % (>= 0.5 kg)", "identify ms", *th5], rows5,
                             f"Trained on every other load of {s.multirobot_steps + 1} from 0 to the rated payload, "
                             "tested on the loads between. Seed 1's 'proposed model' row is FADA-FNO (+ CNN after "
-                            "compensation). " + _not_built_note(mmiss), theirs=th5))
+                            "compensation).", theirs=th5))
     with part(res, "dynamic"):
-        db, dmiss = ctx.wanted(["ts", "fno", "fcn", "ffnn", "pinn", "fada_fno_cnn", "physics_fno"])
+        db = ctx.wanted(["ts", "fno", "fcn", "ffnn", "pinn", "fada_fno_cnn", "physics_fno"])
         proto = replace(PROTOCOLS["seed1-dynamic"], loads=tuple(s.dynamic_loads), repetitions=2)
         druns, dm = ctx.dataset(proto)
         rows6, dres = [], {}
@@ -503,8 +493,6 @@ def seed1(ctx: Context) -> SuiteResult:
                 rows6.append([sc.name, r["label"], _f(r["tests"][dtest.label]["metrics"]["max_rel_pct"]),
                               _f(r["tests"][dtest.label]["metrics"]["rmse_g"], 1),
                               published.SEED1_TABLE6[sc.name].get(r["method"])])
-            for n in dmiss:
-                rows6.append([sc.name, LABELS[n], None, None, published.SEED1_TABLE6[sc.name].get(n)])
     res.tables.append(Table("seed1_table6", "Dynamic scenarios on the KR20 twin (seed 1 Table 6)",
                             ["scenario", "method", "max rel % (>= 0.5 kg)", "RMSE g", "theirs: max rel %"], rows6,
                             "Each scenario trained on its repetition 0 and tested on repetition 1 (polishing: a "
@@ -530,8 +518,8 @@ def robust(ctx: Context) -> SuiteResult:
                                                           for m in members]))
     tests = [Split(f"robust/{mr.member.name}", mr.member.robot, mr.unknown, np.asarray(mr.masses), mr.unloaded,
                    mr.reference, mr.reference_mass) for mr in mruns]
-    cl, _ = ctx.wanted(list(CLASSICAL))
-    nets, missing = ctx.wanted(["physics_fno", "fno_ffnn", "ffnn"])
+    cl = ctx.wanted(list(CLASSICAL))
+    nets = ctx.wanted(["physics_fno", "fno_ffnn", "ffnn"])
     with part(res, "methods"):
         results = []
         for t in tests:
@@ -552,8 +540,7 @@ def robust(ctx: Context) -> SuiteResult:
                             ["member", "robot"] + methods, rows,
                             "Each member: unloaded, reference (40 % of rated) and four unknown payloads (10-75 % of "
                             "rated). TS / GP / PD calibrate on the member's reference; the networks were trained on "
-                            "the default UR5 twin (seed2-ur5) and see only the UR5 members (blank elsewhere). "
-                            + _not_built_note(missing)))
+                            "the default UR5 twin (seed2-ur5) and see only the UR5 members (blank elsewhere)."))
     summ = []
     for k, name in enumerate(methods):
         pool = [cells[t.label][k] for t in tests if cells[t.label][k] is not None]
@@ -609,7 +596,7 @@ def limit(ctx: Context) -> SuiteResult:
         with part(res, f"bound {label}"):
             bound = _mass_bounds(test, s.crlb_every)
         b = float(np.median(list(bound.values())))
-        built, _ = ctx.wanted(["ts", "gp", "pd", "ffnn", "fno", "fno_ffnn", "physics_fno"])
+        built = ctx.wanted(["ts", "gp", "pd", "ffnn", "fno", "fno_ffnn", "physics_fno"])
         with part(res, f"methods {label}"):
             rr = ctx.run([(n, train, [test], ctx.net_settings(), "train") for n in built])
         for r in rr:
