@@ -145,22 +145,35 @@ def test_model_shapes_and_gradients(name):
 
 def test_physics_operator_least_squares_recovers_a_known_mass():
     """The least squares inside physics_fno: a torque difference made from Y rows of a known
-    payload (plus Coulomb and offset terms) gives back its mass."""
-    from payloadid.neural.physics import PhysicsFNO, conjugate_gradient
+    payload (plus Coulomb and offset terms) gives back its mass; with noise, it is the mass of
+    the full least-squares fit (numpy's, over every joint's rows); a joint that never reverses
+    (its sign is its offset) drops out of the Coulomb term instead of breaking the fit."""
+    from payloadid.neural.physics import PhysicsFNO
 
-    a = torch.randn(3, 7, 7, dtype=torch.float64)
-    a = a @ a.transpose(1, 2) + 7 * torch.eye(7, dtype=torch.float64)
-    b = torch.randn(3, 7, dtype=torch.float64)
-    torch.testing.assert_close(conjugate_gradient(a, b, 30), torch.linalg.solve(a, b))
     rng = np.random.default_rng(0)
     n, t = 6, 128
     y = rng.standard_normal((2, n, 10, t))
     sg = np.sign(rng.standard_normal((2, n, t)))
+    sg[1, 2] = 1.0  # joint 3 of the second window never reverses
     theta = np.array([1.7, 0.05, -0.02, 0.1])
-    dtau = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.1
-    x = torch.from_numpy(np.concatenate([y.reshape(2, 10 * n, t), dtau, sg], axis=1)).float()
-    m = PhysicsFNO(channels=12 * n, length=t).least_squares_mass(x)
-    torch.testing.assert_close(m, torch.full((2,), 1.7), atol=1e-3, rtol=0)
+    clean = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.1
+    for noise in (0.0, 0.5):
+        dtau = clean + noise * rng.standard_normal(clean.shape)
+        x = torch.from_numpy(np.concatenate([y.reshape(2, 10 * n, t), dtau, sg], axis=1)).float()
+        m = PhysicsFNO(channels=12 * n, length=t).least_squares_mass(x).double()
+        if noise == 0:
+            torch.testing.assert_close(m, torch.full((2,), 1.7, dtype=torch.float64), atol=1e-4, rtol=0)
+            continue
+        xd = x.double().numpy()
+        for k in range(2):
+            rows = []
+            for j in range(n):
+                nuisance = np.zeros((t, 2 * n))
+                nuisance[:, j], nuisance[:, n + j] = xd[k, 11 * n + j], 1.0
+                rows.append(np.hstack([xd[k, 10 * j:10 * j + 4].T, nuisance]))
+            a = np.vstack(rows)
+            want = np.linalg.lstsq(a, xd[k, 10 * n:11 * n].reshape(-1), rcond=None)[0][0]
+            assert abs(float(m[k]) - want) < 1e-5, (k, float(m[k]), want)
 
 
 def test_training_inputs_prepared_once_give_what_forward_gives():
@@ -643,6 +656,6 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
     run = recs[4]  # a 1 kg run
     with torch.no_grad():
-        ls = float(est.net_.least_squares_mass(torch.from_numpy(est._run_windows(run))).mean())
+        ls = float(est.net_.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
     assert est.predict([run])[0]["mass_kg"] == pytest.approx(ls, abs=1e-5)
     assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass

@@ -213,8 +213,9 @@ class NeuralEstimator(PayloadEstimator):
         if not self.normalise_inputs:
             xnorm = Normaliser(np.zeros_like(xnorm.mean), np.ones_like(xnorm.std))
         ynorm = Normaliser(np.float32(masses[tr].mean()), np.float32(max(masses[tr].std(), 1e-3)))
+        extra = self._model_extra(ynorm)
         net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings(),
-                          **self._model_extra(ynorm))
+                          **extra)
         self._start_model(net, x_tr)
         norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
@@ -259,7 +260,7 @@ class NeuralEstimator(PayloadEstimator):
             net.load_state_dict(best_state)
         net.eval()
         self.net_, self.signals_, self.reference_, self.window_ = net, tuple(sig), ref, win
-        self.x_norm_, self.y_norm_, self.robot_ = xnorm, ynorm, robot
+        self.x_norm_, self.y_norm_, self.robot_, self.model_extra_ = xnorm, ynorm, robot, extra
         self.dof_ = recordings[0].dof
         self.channels_ = int(x_tr.shape[1])
         self.history_ = history
@@ -328,6 +329,7 @@ class NeuralEstimator(PayloadEstimator):
         return {}
 
     def _model_extra(self, ynorm) -> dict:
+        """Settings of a new network besides width, modes and layers (kept as model_extra_)."""
         return {}
 
     def _extra_loss(self, net, x):
@@ -534,7 +536,7 @@ class NeuralEstimator(PayloadEstimator):
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
               "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_,
-              "channels": self.channels_, "model_extra": self._model_extra(self.y_norm_),
+              "channels": self.channels_, "model_extra": self.model_extra_,
               "drive_reference": None if getattr(self, "drive_reference_", None) is None else
               {k: np.asarray(v).tolist() for k, v in self.drive_reference_.items()}, **self._extra_state()}
 
@@ -564,8 +566,9 @@ class NeuralEstimator(PayloadEstimator):
         est = cls(**ck["settings"])
         ref = Reference.from_dict(ck["reference"])
         win = WindowConfig(**ck["window"])
+        est.model_extra_ = dict(ck.get("model_extra", {}))
         net = build_model(ck["model"], channels=ck["channels"], length=win.length, **ck["model_settings"],
-                          **ck.get("model_extra", {}))
+                          **est.model_extra_)
         try:
             net.load_state_dict(ck["state"])
         except RuntimeError:  # the model's parts changed since it was saved (missing or unexpected weights)
@@ -614,12 +617,13 @@ class _Deployed(torch.nn.Module):
     def __init__(self, est: NeuralEstimator):
         super().__init__()
         self.net = est.net_
+        self.normalise = est.normalise_inputs  # physics_fno takes its channels in their units
         self.register_buffer("x_mean", torch.from_numpy(est.x_norm_.mean)[None, :, None])
         self.register_buffer("x_std", torch.from_numpy(est.x_norm_.std)[None, :, None])
         self.y_mean, self.y_std, self.scale = float(est.y_norm_.mean), float(est.y_norm_.std), float(est.std_scale_)
 
     def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,)
-        out = self.net((x - self.x_mean) / self.x_std)
+        out = self.net((x - self.x_mean) / self.x_std if self.normalise else x)
         mass = out[:, 0] * self.y_std + self.y_mean
         std = torch.sqrt(torch.exp(out[:, 1].clamp(-12, 8))) * self.y_std * self.scale
         return mass, std

@@ -33,27 +33,31 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
 SIGNALS = UNLOADED_SIGNALS  # the pair's signals, what its unloaded run is kept with
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
+def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
+    """Gaussian elimination of the unknowns `pivots` from the normal equations g (..., n, n) of
+    a least-squares fit (its last row and column the right-hand side): what remains is the fit
+    of the other unknowns with these projected out (Frisch-Waugh). A fixed handful of matrix
+    operations: it exports to ONNX, and at a window's size an ONNX run costs by its operations."""
+    for p in pivots:
+        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / g[..., p:p + 1, p:p + 1])
+    return g
 
 
-def conjugate_gradient(a: torch.Tensor, b: torch.Tensor, iterations: int) -> torch.Tensor:
-    """Solve a x = b for a batch of symmetric positive definite a (batch, n, n) by a fixed number
-    of conjugate-gradient steps, Jacobi-scaled: matrix products only, so it exports to ONNX."""
-    eye = torch.eye(a.shape[-1], dtype=a.dtype, device=a.device)
-    d = torch.rsqrt((a * eye).sum(-1) + 1e-30)  # (batch, n): the diagonal (torch.diagonal does not export)
-    a = a * d[:, :, None] * d[:, None, :]
-    b = b * d
-    x = torch.zeros_like(b)
-    r, p = b, b
-    rs = (r * r).sum(-1, keepdim=True)
-    for _ in range(iterations):
-        ap = (a @ p[..., None])[..., 0]
-        alpha = rs / ((p * ap).sum(-1, keepdim=True) + 1e-30)
-        x = x + alpha * p
-        r = r - alpha * ap
-        rs_new = (r * r).sum(-1, keepdim=True)
-        p = r + rs_new / (rs + 1e-30) * p
-        rs = rs_new
-    return x * d
+def _ls_columns(dof: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """index (7 dof,), keep and ones (7 dof, 1): channels[index] * keep + ones are, per joint, the
+    columns [offset, Coulomb, 3 first moments, mass] and the torque difference (one gather,
+    not a slice a column)."""
+    index = torch.zeros(7 * dof, dtype=torch.long)
+    keep = torch.ones(7 * dof, 1, dtype=torch.float64)
+    ones = torch.zeros(7 * dof, 1, dtype=torch.float64)
+    for j in range(dof):
+        r = 7 * j
+        keep[r], ones[r] = 0.0, 1.0  # the offset's column is ones
+        index[r + 1] = 11 * dof + j  # sign(qd)
+        index[r + 2:r + 5] = torch.arange(10 * j + 1, 10 * j + 4)  # Y's first-moment columns
+        index[r + 5] = 10 * j  # Y's mass column
+        index[r + 6] = 10 * dof + j  # torque difference
+    return index, keep, ones
 
 
 @register_model("physics_fno")
@@ -73,12 +77,11 @@ class PhysicsFNO(nn.Module):
     start_is_an_estimate = True
 
     def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4,
-                 iterations: int = 24, y_mean: float = 0.0, y_std: float = 1.0):
+                 y_mean: float = 0.0, y_std: float = 1.0):
         super().__init__()
         self.dof = channels // 12
         if channels != 12 * self.dof:
             raise PayloadIDError(f"physics_fno needs 12 channels a joint, got {channels}.")
-        self.iterations = iterations
         self.trunk = FNOTrunk(channels, width, modes, layers)
         self.head = Head(width)
         self.ls_scale = nn.Parameter(torch.ones(1))
@@ -88,24 +91,22 @@ class PhysicsFNO(nn.Module):
             self.head.net[-1].weight[0].zero_()
             self.head.net[-1].bias[0].zero_()
         self.register_buffer("y", torch.tensor([y_mean, y_std], dtype=torch.float32))
+        index, keep, ones = _ls_columns(self.dof)  # constants, not state: checkpoints stay as they were
+        self.register_buffer("index", index, persistent=False)
+        self.register_buffer("keep", keep, persistent=False)
+        self.register_buffer("ones", ones, persistent=False)
+        self.register_buffer("ridge", 1.0 + 1e-9 * torch.eye(7, dtype=torch.float64), persistent=False)
 
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
-        n = self.dof
-        b, _, t = x.shape
-        xd = x.double()
-        y = xd[:, :10 * n].reshape(b, n, 10, t)[:, :, :4]  # mass and first moments: (batch, dof, 4, time)
-        dtau, sg = xd[:, 10 * n:11 * n], xd[:, 11 * n:12 * n]  # (batch, dof, time)
-        eye = torch.eye(n, dtype=xd.dtype, device=x.device)
-        # rows (joint, time), columns [4 payload | dof Coulomb | dof offset]
-        fr = sg[:, None, :, :] * eye[None, :, :, None]  # (batch, dof, dof, time): joint j's sign on row j
-        off = eye[None, :, :, None] * torch.ones_like(sg)[:, None, :, :]  # (batch, dof, dof, time), broadcast
-        cols = torch.cat([y, fr, off], dim=2)  # (batch, dof, 4 + 2 dof, time)
-        cols = cols.permute(0, 2, 1, 3).reshape(b, 4 + 2 * n, n * t)  # (batch, unknowns, rows)
-        rhs = dtau.reshape(b, 1, n * t)
-        a = cols @ cols.transpose(1, 2)  # (batch, unknowns, unknowns)
-        r = (cols * rhs).sum(-1)  # (batch, unknowns)
-        theta = conjugate_gradient(a, r, self.iterations)
-        return theta[:, 0].float()
+        n, t = self.dof, int(x.shape[-1])
+        cols = (x[:, self.index].double() * self.keep + self.ones).reshape(-1, n, 7, t)  # (batch, dof, 7, time)
+        g = cols @ cols.transpose(-1, -2)  # (batch, dof, 7, 7): each joint's normal equations
+        # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
+        # never reverses: its sign is its offset) drops out instead of dividing by zero
+        g = g * self.ridge
+        g = eliminate(g, (0, 1)).sum(1)  # (batch, 7, 7): each joint's own offset and Coulomb out
+        g = eliminate(g, (2, 3, 4))  # the first moments out
+        return (g[:, 5, 6] / g[:, 5, 5]).float()  # the mass
 
     def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The parts of forward without weights: the least-squares mass (batch,) and the

@@ -7,18 +7,27 @@ it exports to ONNX.
 
 from __future__ import annotations
 
-import math
+import functools
 
+import numpy as np
 import torch
 from torch import nn
 
 
-def dft_tables(length: int, modes: int, device=None, dtype=torch.float32, first: int = 0):
-    """cos and sin of 2 pi k t / length for k = first .. first + modes - 1, each (length, modes)."""
-    t = torch.arange(length, device=device, dtype=dtype)[:, None]
-    k = torch.arange(first, first + modes, device=device, dtype=dtype)[None, :]
-    ang = 2 * math.pi * t * k / length
-    return torch.cos(ang), torch.sin(ang)
+@functools.lru_cache(maxsize=64)
+def _transforms(length: int, modes: int, first: int, device: str, dtype: torch.dtype):
+    """The forward transform (length, 2 k) to [Re | Im] of the kept modes and its inverse (2 k,
+    length) for a real signal whose other modes are zero. Made once per length, in float64 and
+    outside torch: an exported graph holds them as constants instead of computing cos and sin
+    (and a float32 angle 2 pi k t / length is off by 1e-3 rad at the window's end)."""
+    ang = 2 * np.pi * np.arange(length)[:, None] * np.arange(first, first + modes)[None, :] / length
+    cos, sin = np.cos(ang), np.sin(ang)
+    c = np.full((modes, 1), 2.0)  # the conjugate half counts twice
+    if first == 0:
+        c[0] = 1.0  # the mean does not
+    fwd = np.hstack([cos, -sin])
+    inv = np.vstack([c * cos.T, -c * sin.T]) / length
+    return tuple(torch.from_numpy(a).to(device=device, dtype=dtype) for a in (fwd, inv))
 
 
 class SpectralConv1d(nn.Module):
@@ -28,25 +37,26 @@ class SpectralConv1d(nn.Module):
     def __init__(self, channels_in: int, channels_out: int, modes: int, first: int = 0):
         super().__init__()
         self.modes, self.first = modes, first
+        self.channels_in, self.channels_out = channels_in, channels_out
         scale = 1.0 / (channels_in * channels_out)
         self.w_re = nn.Parameter(scale * torch.randn(channels_in, channels_out, modes))
         self.w_im = nn.Parameter(scale * torch.randn(channels_in, channels_out, modes))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # x: (batch, channels_in, time)
-        n = x.shape[-1]
+        n = int(x.shape[-1])
         k = max(0, min(self.modes, n // 2 + 1 - self.first))
+        ci, co = self.channels_in, self.channels_out
         if k == 0:  # the band lies above the window's Nyquist mode
-            return torch.zeros(x.shape[0], self.w_re.shape[1], n, device=x.device, dtype=x.dtype)
-        cos, sin = dft_tables(n, k, x.device, x.dtype, self.first)  # (time, k)
-        x_re, x_im = x @ cos, -(x @ sin)  # (batch, channels_in, k): the first k DFT coefficients
-        w_re, w_im = self.w_re[:, :, :k], self.w_im[:, :, :k]
-        y_re = torch.einsum("bik,iok->bok", x_re, w_re) - torch.einsum("bik,iok->bok", x_im, w_im)
-        y_im = torch.einsum("bik,iok->bok", x_re, w_im) + torch.einsum("bik,iok->bok", x_im, w_re)
-        # inverse DFT of a real signal from its first k coefficients (the others are zero)
-        c = torch.full((k,), 2.0, device=x.device, dtype=x.dtype)
-        if self.first == 0:
-            c[0] = 1.0
-        return ((y_re * c) @ cos.T - (y_im * c) @ sin.T) / n  # (batch, channels_out, time)
+            return x[:, :1] * torch.zeros(co, 1, device=x.device, dtype=x.dtype)
+        fwd, inv = _transforms(n, k, self.first, str(x.device), x.dtype)
+        # few graph operations (at a window's size their count, not the arithmetic, is what an
+        # ONNX run costs; ONNX Runtime's Einsum is slow): the complex product y = x w of each
+        # mode as one real batched product on stacked (Re, Im) channels, [[w_re, w_im], [-w_im, w_re]]
+        spec = (x @ fwd).reshape(-1, ci, 2, k).permute(3, 0, 2, 1).reshape(k, -1, 2 * ci)  # (k, batch, (Re | Im, in))
+        w_re, w_im = self.w_re[:, :, :k].permute(2, 0, 1), self.w_im[:, :, :k].permute(2, 0, 1)  # (k, in, out)
+        w = torch.cat([torch.cat([w_re, w_im], dim=2), torch.cat([-w_im, w_re], dim=2)], dim=1)  # (k, 2 in, 2 out)
+        y = (spec @ w).reshape(k, -1, 2, co).permute(1, 3, 2, 0).reshape(-1, co, 2 * k)  # (batch, out, Re | Im)
+        return y @ inv  # (batch, channels_out, time)
 
 
 class FourierLayer(nn.Module):
