@@ -66,8 +66,9 @@ def ar1(e: np.ndarray, rho) -> np.ndarray:
 
 def _mj(spec: RobotSpec, payload: Link | None, dt: float):
     m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
-    # the twin drives joints through qfrc_applied and has no geoms or sensors: skip those stages (about 10 %)
-    for flag in ("ACTUATION", "CONTACT", "SENSOR", "MIDPHASE"):
+    # the twin drives joints through qfrc_applied and has no geoms or sensors: skip those stages (about
+    # 10 %), and island discovery (one chain is one island)
+    for flag in ("ACTUATION", "CONTACT", "SENSOR", "MIDPHASE", "ISLAND"):
         m.opt.disableflags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag}")
     return m, mujoco.MjData(m)
 
@@ -357,7 +358,7 @@ class Twin:
         warm = (c.temp_coefficient * c.temp_within_run * t_ctrl / max(t_ctrl[-1], 1e-9)
                 if fric and c.temp_within_run else None)
         cv_c, cv_v = self.fc_nm, self.fv_nm
-        tanh, exp, where, clip = np.tanh, np.exp, np.where, np.clip
+        tanh, exp, where, lo, hi = np.tanh, np.exp, np.where, np.maximum, np.minimum  # (np.clip's wrapper: 3 us a call)
         datas = [d for _, d in sims]
         models = [m for m, _ in sims]
         push = [(d.qpos, d.qvel, d.qfrc_applied) for d in datas]
@@ -383,9 +384,9 @@ class Twin:
             i = i_ff[s] + kp * err + kd * (qdt[s] - fvel)
             if ki is not None:  # integral action, clamped to the current limit and frozen while the target
                 # rests (drives hold their integrator in position, so a stuck arm does not hunt)
-                integ = clip(integ + where(qdt[s] != 0.0, ki * err * self.dt, 0.0), -ilim, ilim)
+                integ = hi(lo(integ + where(qdt[s] != 0.0, ki * err * self.dt, 0.0), -ilim), ilim)
                 i = i + integ
-            i = clip(i, -ilim, ilim)
+            i = hi(lo(i, -ilim), ilim)
             tau_m = i * where(i * fvel >= 0, k_mot, k_brk)
             if fric:
                 x = qvel * inv_vs
