@@ -19,7 +19,7 @@ def _transforms(length: int, modes: int, first: int, device: str, dtype: torch.d
     """The forward transform (length, 2 k) to [Re | Im] of the kept modes and its inverse (2 k,
     length) for a real signal whose other modes are zero. Made once per length, in float64 and
     outside torch: an exported graph holds them as constants instead of computing cos and sin
-    (and a float32 angle 2 pi k t / length is off by 1e-3 rad at the window's end)."""
+    (and a float32 angle 2 pi k t / length is off by up to 1e-5 rad)."""
     ang = 2 * np.pi * np.arange(length)[:, None] * np.arange(first, first + modes)[None, :] / length
     cos, sin = np.cos(ang), np.sin(ang)
     c = np.full((modes, 1), 2.0)  # the conjugate half counts twice
