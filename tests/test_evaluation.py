@@ -81,6 +81,18 @@ def test_every_method_the_tables_name_is_run_when_asked_for():
         assert ctx.wanted(["ts", "gp", "fno_ffnn", "fno_ffnn_vk"]) == ["ts", "fno_ffnn_vk"]
     finally:
         ctx.close()
+    # and the benchmark's one call trains and tests it (tiny networks on synthetic runs)
+    from payloadid.evaluation.methods import Split, evaluate
+    from tests.test_neural import CHEAP, FAST, labelled_run
+
+    masses = np.array([0.5, 1.0, 1.5, 2.0] * 2)
+    runs = [labelled_run(m, seed=k) for k, m in enumerate(masses)]
+    train = Split("train", "ur5", runs, masses, labelled_run(0.0, seed=20))
+    test = Split("test", "ur5", [labelled_run(m, seed=30 + k) for k, m in enumerate((0.75, 1.25))],
+                 np.array([0.75, 1.25]), train.unloaded)
+    r = evaluate("fno_ffnn_vk", train, [test], dict(FAST, **CHEAP["fno_ffnn_vk"]))
+    assert r["label"] == "FNO_FFNN, variable K" and r["train_s"] > 0 and r["identify_s"] > 0
+    assert all(np.isfinite(r["tests"]["test"]["estimate"])) and np.isfinite(r["tests"]["test"]["metrics"]["rmse_g"])
 
 
 @pytest.mark.parametrize("args,needle", [
