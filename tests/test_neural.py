@@ -147,7 +147,8 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
     """The least squares inside physics_fno: a torque difference made from Y rows of a known
     payload (plus Coulomb and offset terms) gives back its mass; with noise, it is the mass of
     the full least-squares fit (numpy's, over every joint's rows); a joint that never reverses
-    (its sign is its offset) drops out of the Coulomb term instead of breaking the fit."""
+    (its sign is its offset) drops out of the Coulomb term instead of breaking the fit, and so
+    does one that rests all window."""
     from payloadid.neural.physics import PhysicsFNO
 
     rng = np.random.default_rng(0)
@@ -155,6 +156,7 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
     y = rng.standard_normal((2, n, 10, t))
     sg = np.sign(rng.standard_normal((2, n, t)))
     sg[1, 2] = 1.0  # joint 3 of the second window never reverses
+    sg[0, 4] = 0.0  # joint 5 of the first rests all window (sign(0) = 0: a column of zeros)
     theta = np.array([1.7, 0.05, -0.02, 0.1])
     clean = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.1
     for noise in (0.0, 0.5):

@@ -38,8 +38,8 @@ def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
     a least-squares fit (its last row and column the right-hand side): what remains is the fit
     of the other unknowns with these projected out (Frisch-Waugh). A fixed handful of matrix
     operations: it exports to ONNX, and at a window's size an ONNX run costs by its operations."""
-    for p in pivots:
-        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / g[..., p:p + 1, p:p + 1])
+    for p in pivots:  # (+ 1e-300: a column of zeros, a joint at rest all window, has a zero row too)
+        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / (g[..., p:p + 1, p:p + 1] + 1e-300))
     return g
 
 
@@ -106,7 +106,7 @@ class PhysicsFNO(nn.Module):
         g = g * self.ridge
         g = eliminate(g, (0, 1)).sum(1)  # (batch, 7, 7): each joint's own offset and Coulomb out
         g = eliminate(g, (2, 3, 4))  # the first moments out
-        return (g[:, 5, 6] / g[:, 5, 5]).float()  # the mass
+        return (g[:, 5, 6] / (g[:, 5, 5] + 1e-300)).float()  # the mass
 
     def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The parts of forward without weights: the least-squares mass (batch,) and the
