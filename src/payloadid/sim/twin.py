@@ -68,8 +68,8 @@ def _mj(spec: RobotSpec, payload: Link | None, dt: float):
     m = mujoco.MjModel.from_xml_string(spec.to_mjcf(payload=payload, timestep=dt))
     # the twin drives joints through qfrc_applied and has no geoms or sensors: skip those stages (about
     # 10 %), and island discovery (one chain is one island)
-    for flag in ("ACTUATION", "CONTACT", "SENSOR", "MIDPHASE", "ISLAND"):
-        m.opt.disableflags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag}")
+    for flag in ("ACTUATION", "CONTACT", "SENSOR", "MIDPHASE", "ISLAND"):  # (a flag older MuJoCo lacks: skipped)
+        m.opt.disableflags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag}", 0)
     return m, mujoco.MjData(m)
 
 
