@@ -33,6 +33,8 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
 SIGNALS = UNLOADED_SIGNALS  # the pair's signals, what its unloaded run is kept with
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
+
+
 def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
     """Gaussian elimination of the unknowns `pivots` from the normal equations g (..., n, n) of
     a least-squares fit (its last row and column the right-hand side): what remains is the fit

@@ -37,7 +37,7 @@ class SpectralConv1d(nn.Module):
     def __init__(self, channels_in: int, channels_out: int, modes: int, first: int = 0):
         super().__init__()
         self.modes, self.first = modes, first
-        self.channels_in, self.channels_out = channels_in, channels_out
+        self.channels_in, self.channels_out = channels_in, channels_out  # plain ints: no shape ops in a graph
         scale = 1.0 / (channels_in * channels_out)
         self.w_re = nn.Parameter(scale * torch.randn(channels_in, channels_out, modes))
         self.w_im = nn.Parameter(scale * torch.randn(channels_in, channels_out, modes))

@@ -358,7 +358,11 @@ class Twin:
         warm = (c.temp_coefficient * c.temp_within_run * t_ctrl / max(t_ctrl[-1], 1e-9)
                 if fric and c.temp_within_run else None)
         cv_c, cv_v = self.fc_nm, self.fv_nm
-        tanh, exp, where, lo, hi = np.tanh, np.exp, np.where, np.maximum, np.minimum  # (np.clip's wrapper: 3 us a call)
+        tanh, exp, where, lo, hi = np.tanh, np.exp, np.where, np.maximum, np.minimum
+
+        def clamp(v):  # to the current limit (np.clip's wrapper costs 3 us a call)
+            return hi(lo(v, -ilim), ilim)
+
         datas = [d for _, d in sims]
         models = [m for m, _ in sims]
         push = [(d.qpos, d.qvel, d.qfrc_applied) for d in datas]
@@ -384,9 +388,9 @@ class Twin:
             i = i_ff[s] + kp * err + kd * (qdt[s] - fvel)
             if ki is not None:  # integral action, clamped to the current limit and frozen while the target
                 # rests (drives hold their integrator in position, so a stuck arm does not hunt)
-                integ = hi(lo(integ + where(qdt[s] != 0.0, ki * err * self.dt, 0.0), -ilim), ilim)
+                integ = clamp(integ + where(qdt[s] != 0.0, ki * err * self.dt, 0.0))
                 i = i + integ
-            i = hi(lo(i, -ilim), ilim)
+            i = clamp(i)
             tau_m = i * where(i * fvel >= 0, k_mot, k_brk)
             if fric:
                 x = qvel * inv_vs
