@@ -167,7 +167,9 @@ def test_identify_bad_input(pair_files, tmp_path):
         assert len(err.strip().splitlines()) == 1
     code, _, err = call("identify", "--robot", "ur10e", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"))
     assert code == 2 and "recorded on robot 'ur5', not 'ur10e'" in err
-    for g, needle in (("1,2,x", "comma-separated numbers"), ("1,2,3", "6 positive torques per ampere")):
+    for g, needle in (("1,2,x", "comma-separated numbers"), ("1,2,3", "6 positive torques per ampere"),
+                      ("1,2,3,4,5,nan", "6 positive torques per ampere"),
+                      ("1,2,3,4,5,inf", "6 positive torques per ampere")):
         code, _, err = call("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded",
                             str(d / "l.csv"), "--gains", g)
         assert code == 2 and needle in err and "Traceback" not in err, err

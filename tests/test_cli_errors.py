@@ -7,6 +7,7 @@ import io
 import json
 import math
 import string
+import warnings
 
 import numpy as np
 import pytest
@@ -51,6 +52,15 @@ def call(*args):
     (["identify", "--robot", "ur5", "--unloaded", "a", "--loaded", "b", "--map", "t"], 2, "is not signal=column"),
     (["simulate", "seed2-ur5", "--box", "1,2"], 2, "expected six numbers"),
     (["simulate", "seed2-ur5", "--margin", "-1"], 2, "--margin must be at least 0 m"),
+    (["monitor", "--robot", "ur5", "--source", "replay:x.csv", "--unloaded", "u.csv", "--window", "1e9"], 2,
+     "--window must be above 0 s and at most 600 s"),
+    (["monitor", "--robot", "ur5", "--source", "replay:x.csv", "--unloaded", "u.csv", "--configured", "nan"], 2,
+     "--configured must be at least 0 kg, got nan kg"),
+    (["monitor", "--robot", "ur5", "--source", "replay:x.csv", "--unloaded", "u.csv", "--k", "inf"], 2,
+     "monitor k must be a finite number"),
+    (["dashboard", "--robot", "ur5", "--recording", "x.csv", "--unloaded", "u.csv", "--configured", "-1"], 2,
+     "--configured must be at least 0 kg"),
+    (["serve-tcp", "--replay", "x.csv", "--configured", "inf"], 2, "--configured must be at least 0 kg"),
 ])
 def test_usage_and_value_errors_exit_2_without_traceback(args, code, needle, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -262,3 +272,40 @@ def test_cli_defaults_are_the_configs_defaults():
     for k in ("harmonics", "duration", "periods", "span", "velocity_scale", "seed", "criterion", "maxiter",
               "reciprocating"):
         assert e[k] == getattr(ex, k), k
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_a_run_of_one_or_two_samples_is_one_sentence_without_numpy_warnings(tmp_path, n):
+    from payloadid.recording import Recording
+
+    t = np.arange(n) * 0.008
+    rec = Recording(t, {"q": np.zeros((n, 6)), "qd": np.zeros((n, 6)), "current": np.zeros((n, 6))},
+                    {"robot": "ur10e", "source": "short"})
+    f = tmp_path / "short.parquet"
+    rec.write_parquet(f)
+    twin = tmp_path / "twin.json"
+    twin.write_text(json.dumps({"kind": "payloadid twin", "robot": "ur10e", "config": {}}))
+    pair = ["--robot", "ur10e", "--unloaded", str(f), "--loaded", str(f)]
+    for args in (["identify", *pair], ["identify", *pair, "--method", "pd"],
+                 ["calibrate", *pair, "--mass", "1", "--out", str(tmp_path / "c.json")],
+                 ["fit-twin", "--robot", "ur10e", str(f), "--out", str(tmp_path / "t.json")],
+                 ["validate-twin", "--twin", str(twin), str(f)]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # a mean of nothing must not reach the user
+            rc, out, err = call(*args)
+        assert rc == 2, (args, out, err)
+        assert "sample(s): too few for a run" in err and "Traceback" not in err, (args, err)
+
+
+@pytest.mark.parametrize("settings_,needle", [
+    ({"pd_integral": "x"}, "twin setting pd_integral must be a finite number, got 'x'"),
+    ({"stick": 1}, "twin setting stick must be true or false, got 1"),
+    ({"coulomb_nm": [1, "a", 3, 4, 5, 6]}, "twin setting coulomb_nm must be a list of numbers or null"),
+    ({"log_decimals": 4.5}, "twin setting log_decimals must be a whole number or null, got 4.5"),
+    ({"gain_distribution": 3}, "twin setting gain_distribution must be a name, got 3"),
+])
+def test_a_twin_file_with_a_value_of_the_wrong_kind_names_the_setting(tmp_path, settings_, needle):
+    twin = tmp_path / "twin.json"
+    twin.write_text(json.dumps({"kind": "payloadid twin", "robot": "ur10e", "config": settings_}))
+    rc, out, err = call("simulate", "seed2-ur5", "--out", str(tmp_path / "ds"), "--config", str(twin))
+    assert rc == 2 and needle in err and "Traceback" not in err, err

@@ -367,6 +367,12 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     (folder / "labels.csv").write_text("file,mass_kg\nrun0.parquet,heavy\n")
     code, _, err = call(*args)
     assert code == 2 and "must be numbers" in err
+    (folder / "labels.csv").write_text("file,mass_kg\nrun0.parquet,0\nrun0.parquet,1.5\n")
+    code, _, err = call(*args)
+    assert code == 2 and "line 3: file 'run0.parquet' is labelled already on line 2" in err
+    (folder / "labels.csv").write_text("file,mass_kg,com_x_m,com_y_m,com_z_m\nrun0.parquet,1,0,nan,0.05\n")
+    code, _, err = call(*args)
+    assert code == 2 and "must be finite numbers" in err
     code, _, err = call("predict", "--model", str(folder / "labels.csv"), str(test))
     assert code == 2 and "checkpoint" in err
 

@@ -1088,7 +1088,7 @@ def sim2real(
         console.print(f"warning: {w}")
 
 
-from payloadid.live.config import MonitorConfig  # noqa: E402  (its defaults are the options' defaults)
+from payloadid.live.config import MAX_WINDOW_S, MonitorConfig  # noqa: E402  (its defaults are the options' defaults)
 
 _MON = MonitorConfig()
 
@@ -1160,7 +1160,7 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
     elif (unloaded is None) == (baseline is None):
         raise PayloadIDError("give one of --unloaded (a run without payload) or --baseline (a saved baseline).")
     _check_source_robot(source, spec)
-    cfg = MonitorConfig(window_s=in_range("--window", window, 0, unit="s", lo_open=True),
+    cfg = MonitorConfig(window_s=in_range("--window", window, 0, MAX_WINDOW_S, unit="s", lo_open=True),
                         hop_s=in_range("--hop", hop, 0, unit="s", lo_open=True), k=k, hold_s=hold,
                         min_change_kg=min_change, retries=retries)
     writable(save_baseline)
@@ -1209,6 +1209,7 @@ def monitor(
     from payloadid.live.monitor import Monitor
 
     spec = _robot(robot, drive)
+    in_range("--configured", configured, 0, unit="kg")
     writable(out)
     src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
                                       hop, k, hold, min_change, retries, model)
@@ -1276,6 +1277,7 @@ def dashboard(
         print(f"warning: the dashboard is served on {host}: anyone who can reach port {port} sees the robot's data.",
               file=sys.stderr)
     spec = _robot(robot, drive)
+    in_range("--configured", configured, 0, unit="kg")
     source = source or f"replay:{recording}"
     src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
                                       hop, k, hold, min_change, retries, model)
@@ -1320,10 +1322,11 @@ def _serve(kind: str, replay: Path, host: str, port: int, speed: float, loop: bo
     from payloadid.live.servers import RtdeReplayServer, TcpReplayServer
     from payloadid.recording import read_recording
 
+    in_range("--configured", configured, 0, unit="kg")
+    in_range("--speed", speed, 0, lo_open=True)
     rec = read_recording(replay)
     if configured is not None:
         rec.meta["configured_payload"] = {"mass_kg": configured, "com_m": [0.0, 0.0, 0.0]}
-    in_range("--speed", speed, 0, lo_open=True)
     cls = RtdeReplayServer if kind == "rtde" else TcpReplayServer
     srv = cls(rec, host=host, port=port, speed=speed, loop=loop)
     print(f"serving {replay} ({rec.n_samples} samples at {rec.rate:.4g} Hz) as {kind} on {srv.host}:{srv.port}; "

@@ -66,7 +66,7 @@ def resolve_gains(spec, gains, cal: Calibration | None, warnings: list[str]) -> 
         return cal.gains
     if gains is not None:
         g = np.asarray(gains, float)
-        if g.shape != (spec.dof,) or np.any(g <= 0):
+        if g.shape != (spec.dof,) or not np.all(np.isfinite(g) & (g > 0)):
             raise PayloadIDError(f"gains must be {spec.dof} positive torques per ampere, got {gains!r}.")
         return g
     if spec.extra.get("drive") == "assumed":
@@ -102,7 +102,7 @@ def recording_warnings(spec, *recs: Recording) -> list[str]:
         if r.problems:
             out.append(f"{src}: {len(r.problems)} reader problem(s), first: {r.problems[0]}")
         dt = np.diff(r.t)
-        gaps = int(np.sum(dt > 1.5 * np.median(dt)))
+        gaps = int(np.sum(dt > 1.5 * np.median(dt))) if dt.size else 0  # one sample: the fit says it is too few
         if gaps > 0.01 * len(dt):
             out.append(f"{src}: {gaps} gaps longer than 1.5 sample periods were interpolated.")
     return out

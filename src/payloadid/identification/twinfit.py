@@ -39,7 +39,7 @@ from payloadid.robots.spec import RobotSpec
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.replay import trajectory_from, true_runs
 from payloadid.sim.twin import MOVING_SPEED, Twin, ar1, arm_spec
-from payloadid.signal.align import resample
+from payloadid.signal.align import resample, too_few
 from payloadid.signal.filters import butter_lowpass, central_difference
 
 SCHEMA_VERSION = 1
@@ -164,6 +164,7 @@ def run_stats(spec: RobotSpec, rec: Recording, gains, dyn: Dynamics | None = Non
     n = spec.dof
     if rec.dof != n:
         raise PayloadIDError(f"{rec.meta.get('source', 'recording')} has {rec.dof} joints; robot {spec.name} has {n}.")
+    too_few(rec, 10)  # as the pair's alignment asks
     dyn = dyn or Dynamics(spec)
     k = np.asarray(gains, float)
     t, s = rec.t, rec.signals

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 
 from payloadid.errors import PayloadIDError
+
+MAX_WINDOW_S = 600.0  # a longer window is no live estimate, and its buffers would not fit in memory
 
 
 @dataclass
@@ -21,6 +24,12 @@ class MonitorConfig:
     backoff_max_s: float = 10.0  # ... up to this
 
     def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None and not math.isfinite(v):
+                raise PayloadIDError(f"monitor {f.name} must be a finite number, got {v}.")
+        if self.window_s > MAX_WINDOW_S:
+            raise PayloadIDError(f"monitor window_s must be at most {MAX_WINDOW_S:g} s, got {self.window_s:g} s.")
         for name in ("window_s", "hop_s", "k", "backoff_s", "backoff_max_s"):
             if not getattr(self, name) > 0:
                 raise PayloadIDError(f"monitor {name} must be positive, got {getattr(self, name)}.")

@@ -204,10 +204,14 @@ def read_labels(folder: Path) -> list[tuple[Path, float, tuple | None]]:
         raise PayloadIDError(f"{p}: cannot be read ({e}).") from None
     if not lines or "file" not in lines[0] or "mass_kg" not in lines[0]:
         raise PayloadIDError(f"{p}: needs a header with columns file and mass_kg.")
+    seen: dict[Path, int] = {}
     for k, row in enumerate(lines, start=2):
         f = folder / (row.get("file") or "").strip()
         if not f.is_file():
             raise PayloadIDError(f"{p} line {k}: file {f.name!r} is not in {folder}.")
+        if f in seen:  # one recording, one load: a second label would train on a contradiction
+            raise PayloadIDError(f"{p} line {k}: file {f.name!r} is labelled already on line {seen[f]}.")
+        seen[f] = k
         try:
             m = float(row["mass_kg"])
             com = tuple(float(row[c]) for c in ("com_x_m", "com_y_m", "com_z_m")) if row.get("com_x_m") else None
@@ -215,6 +219,8 @@ def read_labels(folder: Path) -> list[tuple[Path, float, tuple | None]]:
             raise PayloadIDError(f"{p} line {k}: mass_kg (and com_*_m) must be numbers.") from None
         if not np.isfinite(m) or m < 0:
             raise PayloadIDError(f"{p} line {k}: mass_kg must be a number of at least 0, got {row['mass_kg']!r}.")
+        if com is not None and not np.all(np.isfinite(com)):
+            raise PayloadIDError(f"{p} line {k}: com_x_m, com_y_m and com_z_m must be finite numbers.")
         rows.append((f, m, com))
     if not rows:
         raise PayloadIDError(f"{p}: no recordings listed.")

@@ -8,10 +8,17 @@ from payloadid.errors import PayloadIDError
 from payloadid.recording.record import Recording
 
 
+def too_few(rec: Recording, least: int) -> None:
+    if rec.n_samples < least:
+        raise PayloadIDError(f"{rec.meta.get('source', 'recording')} holds {rec.n_samples} sample(s): too few for "
+                             "a run.")
+
+
 def resample(rec: Recording, rate: float | None = None, t0: float | None = None, n: int | None = None,
              signals=None) -> Recording:
     """Linear interpolation onto t0 + k / rate (drops and jitter go away). Default: the
     recording's median rate from its first sample to its last."""
+    too_few(rec, 2)  # also where a rate is given: interpolation needs two samples
     rate = rate or rec.rate
     if not np.isfinite(rate) or rate <= 0:
         raise PayloadIDError(f"{rec.meta.get('source', 'recording')}: cannot resample with too few samples.")
@@ -109,6 +116,8 @@ def align_pair(unloaded: Recording, loaded: Recording, rate: float | None = None
     src_u, src_l = unloaded.meta.get("source", "unloaded run"), loaded.meta.get("source", "loaded run")
     if unloaded.dof != loaded.dof:
         raise PayloadIDError(f"{src_u} has {unloaded.dof} joints and {src_l} has {loaded.dof}.")
+    for r in (unloaded, loaded):
+        too_few(r, 10)  # as trim and cut ask
     rate = rate or unloaded.rate
     u = resample(unloaded, rate, signals=["q"])
     lo = resample(loaded, rate, signals=["q"])

@@ -15,7 +15,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.recording.record import Recording
-from payloadid.signal.align import align_pair, resample, trim
+from payloadid.signal.align import align_pair, resample, too_few, trim
 from payloadid.signal.filters import FILTERS, central_difference, smooth
 
 
@@ -157,6 +157,7 @@ def prepare(rec: Recording, cfg: SignalConfig | None = None) -> Motion:
     """One run on a uniform clock, smoothed, differentiated, trimmed."""
     cfg = cfg or SignalConfig()
     _required(rec, cfg)
+    too_few(rec, 10)  # as a pair's alignment asks
     r = resample(rec, cfg.rate, signals=_needed(cfg))
     return _motion(r, cfg, usable(r.t, r["qd"], cfg, gaps(rec, cfg.gap_factor)))
 

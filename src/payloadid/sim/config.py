@@ -26,9 +26,34 @@ Figures not from a datasheet are engineering estimates for these classes of driv
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, fields, replace
 
+import numpy as np
+
 from payloadid.errors import PayloadIDError
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def _check_type(name: str, kind: str, v) -> None:
+    """One sentence naming the setting when a twin file gives it the wrong kind of value
+    (a comparison further on would fail with Python's own words)."""
+    if v is None and kind.endswith("| None"):
+        return
+    base = kind.split(" |")[0]
+    ok = {"bool": lambda: isinstance(v, (bool, np.bool_)),
+          "int": lambda: isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)),
+          "float": lambda: _is_number(v) and math.isfinite(v), "str": lambda: isinstance(v, str),
+          "tuple": lambda: isinstance(v, tuple) and all(
+              _is_number(x) or (isinstance(x, tuple) and all(_is_number(y) for y in x)) for x in v)}[base]()
+    if not ok:
+        want = {"bool": "true or false", "int": "a whole number", "float": "a finite number", "str": "a name",
+                "tuple": "a list of numbers"}[base]
+        raise PayloadIDError(f"twin setting {name} must be {want}{' or null' if kind.endswith('| None') else ''}, "
+                             f"got {list(v) if isinstance(v, tuple) else v!r}.")
 
 
 @dataclass(frozen=True)
@@ -99,6 +124,7 @@ class TwinConfig:
             v = getattr(self, f.name)
             if isinstance(v, list):
                 object.__setattr__(self, f.name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+            _check_type(f.name, f.type, getattr(self, f.name))
         for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
                   "target_coulomb_nm", "target_viscous_nms", "armature"):
             v = getattr(self, k)
