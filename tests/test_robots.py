@@ -74,6 +74,11 @@ def test_broken_urdf_is_one_sentence(tmp_path):
         spec_from_file(p)
     with pytest.raises(PayloadIDError, match="does not exist"):
         spec_from_file(tmp_path / "missing.urdf")
+    empty = tmp_path / "empty.xml"
+    empty.write_text("<mujoco/>")
+    with pytest.raises(PayloadIDError) as e:  # Pinocchio's message, not where in its C++ it was thrown
+        spec_from_file(empty)
+    assert str(e.value) == f"robot description {empty} does not load: MJCF parser: no body found in parsed tree."
 
 
 def test_drive_gain_formula():

@@ -54,7 +54,10 @@ def spec_from_file(path, flange: str | None = None) -> RobotSpec:
         with _quiet_stderr():  # the URDF parser prints its own diagnostics in C++
             model = pin.buildModelFromUrdf(str(p)) if p.suffix.lower() == ".urdf" else pin.buildModelFromMJCF(str(p))
     except Exception as e:  # Pinocchio raises plain RuntimeError / ValueError with long text
-        reason = str(e).strip().splitlines()[0].rstrip(".") if str(e).strip() else type(e).__name__
+        text = str(e).strip()
+        # Pinocchio's C++ exceptions put where they were thrown first and the message after "message:"
+        reason = text.split("message:")[-1].strip() if "message:" in text else text
+        reason = reason.splitlines()[0].rstrip(".") if reason else type(e).__name__
         raise PayloadIDError(f"robot description {p} does not load: {reason}.") from None
     if model.njoints < 2:
         raise PayloadIDError(f"robot description {p} has no movable joints.")
