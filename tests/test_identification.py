@@ -288,3 +288,16 @@ def test_an_identification_runs_blas_on_one_thread_and_gives_back_the_setting(id
     est = TorqueSolution(get_robot("ur5"))
     plain = TorqueSolution.fit.__wrapped__(est, lo, u).mass_
     assert est.fit(lo, u).mass_ == pytest.approx(plain, rel=1e-9)
+
+
+def test_a_recording_of_another_robot_with_the_same_joint_ranges_is_warned_of(ur5):
+    """A UR5's runs identified as a UR10e (same joint ranges, other sizes): the arm's own torque
+    is far from the model's, and TS says so; on the right robot it does not."""
+    spec, traj = ur5
+    twin = Twin(spec, TwinConfig(), seed=0)
+    u, lo = twin.run(traj, None, run=0), twin.run(traj, PAYLOAD, run=1)
+    right = TorqueSolution(spec).fit(lo, u)
+    assert not any("is it a recording of this robot" in w for w in right.warnings_), right.warnings_
+    wrong = TorqueSolution("ur10e", physical=False, allow_empty=True).fit(lo, u)
+    hit = [w for w in wrong.warnings_ if "is it a recording of this robot" in w]
+    assert len(hit) == 1 and "model of ur10e" in hit[0], wrong.warnings_

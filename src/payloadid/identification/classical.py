@@ -108,6 +108,30 @@ def recording_warnings(spec, *recs: Recording) -> list[str]:
     return out
 
 
+# The measured torque of the joint the model loads most, as a multiple of the model's along the
+# unloaded run, outside which TS warns of another robot. Drive and link errors keep it near 1 on
+# the right robot (0.95-1.12 on the unloaded runs of the mismatch suite's members, 0.87-0.89 on
+# the real UR10e's); a UR10e read as a UR5 gives 2.2-2.9x, a UR5 read as a UR10e 0.36-0.42x.
+ARM_SCALE = (0.5, 2.0)
+
+
+def arm_scale_warning(spec, tau_model, torque, qd, src: str) -> list[str]:
+    """The run's measured torque against the model's on the joint the model loads most (N, nv
+    arrays along the unloaded motion), with a Coulomb and a viscous term: another robot's arm
+    (same joint ranges, other sizes) shows up as a scale far from 1. Skipped where the drive
+    figures are placeholders."""
+    if spec.extra.get("drive") == "assumed":
+        return []
+    j = int(np.argmax(np.sqrt(np.mean(tau_model**2, axis=0))))
+    a = np.stack([tau_model[:, j], np.tanh(qd[:, j] / 0.02), qd[:, j]], axis=1)
+    scale = float(np.linalg.lstsq(a, torque[:, j], rcond=None)[0][0])
+    if ARM_SCALE[0] <= scale <= ARM_SCALE[1]:
+        return []
+    return [f"{src}: joint {j + 1}'s measured torque is {scale:.2g}x what the model of {spec.name} needs for this "
+            f"motion (expected {ARM_SCALE[0]:g}-{ARM_SCALE[1]:g}x on the right robot): is it a recording of this robot "
+            "(--robot)?"]
+
+
 class ClassicalEstimator(PayloadEstimator):
     """What TS, GP and PD share: checked settings, the robot, reader warnings, the gains;
     fit(loaded, unloaded=None) stores a least-squares Fit."""

@@ -9,7 +9,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
-from payloadid.identification.classical import ClassicalEstimator
+from payloadid.identification.classical import ClassicalEstimator, arm_scale_warning
 from payloadid.identification.design import difference_design, dynamics_for
 from payloadid.identification.choice import FRICTION_CHANGE, NUISANCE, fit_difference
 from payloadid.identification.solve import equilibrated_cond, one_blas_thread
@@ -53,6 +53,8 @@ class TorqueSolution(ClassicalEstimator):
         dyn = dynamics_for(spec)
         design = difference_design(dyn, u, lo, gains, self.tracking_correction)
         check_excitation(design.y_pay, self.min_excitation)
+        warnings += arm_scale_warning(spec, design.tau_u, design.torque_u, u.qd,
+                                      unloaded.meta.get("source", "the unloaded run"))
         fit, self.choice_ = fit_difference(design, weighting=self.weighting, inertia=self.inertia,
                                            physical=self.physical, cond_limit=self.cond_limit,
                                            nuisance=self.nuisance, gain_terms=terms, uncertainty=self.uncertainty,
@@ -81,7 +83,8 @@ class TorqueSolution(ClassicalEstimator):
 # It is large where the payload's torque is small against friction and noise: on the matching
 # pairs of the model-mismatch suite up to 18 % (0.7 kg on a GP7 with asymmetric friction;
 # median 0.05 %, benchmarks/bench_robust.py prints it), so this catches only gross mismatch.
-# A recording from another robot is caught by its joint ranges (recording_warnings).
+# A recording from another robot is caught by its joint ranges (recording_warnings) and its arm's
+# torque against the model's (arm_scale_warning).
 POOR_FIT = 0.30
 
 
