@@ -176,6 +176,52 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
             a = np.vstack(rows)
             want = np.linalg.lstsq(a, xd[k, 10 * n:11 * n].reshape(-1), rcond=None)[0][0]
             assert abs(float(m[k]) - want) < 1e-5, (k, float(m[k]), want)
+        # weighted: each joint's rows by its weight, as numpy's lstsq on rows scaled by its root
+        net = PhysicsFNO(channels=12 * n, length=t)
+        w = np.array([0.5, 2.0, 1.0, 4.0, 0.25, 1.5])
+        net.joint_w.copy_(torch.from_numpy(w))
+        mw = net.least_squares_mass(x).double()
+        for k in range(2):
+            rows, rhs = [], []
+            for j in range(n):
+                nuisance = np.zeros((t, 2 * n))
+                nuisance[:, j], nuisance[:, n + j] = xd[k, 11 * n + j], 1.0
+                rows.append(np.sqrt(w[j]) * np.hstack([xd[k, 10 * j:10 * j + 4].T, nuisance]))
+                rhs.append(np.sqrt(w[j]) * xd[k, 10 * n + j])
+            want = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
+            assert abs(float(mw[k]) - want) < 1e-5, (k, float(mw[k]), want)
+
+
+def test_physics_operator_weighs_each_joint_by_its_residual_variance():
+    """The weights physics_fno's least squares takes from its training windows: each joint's
+    residual variance of each window's own fit, against numpy's lstsq residuals, for joints
+    of different noise (one of them at rest all of one window); the weights are their
+    inverses."""
+    from payloadid.neural.physics import PhysicsFNO, joint_residual_variance, joint_weights
+
+    rng = np.random.default_rng(1)
+    n, t, b = 6, 128, 5
+    y = rng.standard_normal((b, n, 10, t))
+    sg = np.sign(rng.standard_normal((b, n, t)))
+    sg[1, 2], sg[0, 4] = 1.0, 0.0
+    noise = np.array([0.5, 0.1, 0.2, 0.05, 0.3, 1.0])
+    clean = np.einsum("bjct,c->bjt", y[:, :, :4], np.array([1.7, 0.05, -0.02, 0.1])) + 0.3 * sg + 0.1
+    dtau = clean + noise[None, :, None] * rng.standard_normal(clean.shape)
+    x = torch.from_numpy(np.concatenate([y.reshape(b, 10 * n, t), dtau, sg], axis=1))
+    got = joint_residual_variance(PhysicsFNO(channels=12 * n, length=t), x, chunk=2).numpy()
+    total = np.zeros(n)
+    for k in range(b):
+        rows = []
+        for j in range(n):
+            nuisance = np.zeros((t, 2 * n))
+            nuisance[:, j], nuisance[:, n + j] = sg[k, j], 1.0
+            rows.append(np.hstack([y[k, j, :4].T, nuisance]))
+        a, rhs = np.vstack(rows), dtau[k].reshape(-1)
+        total += ((rhs - a @ np.linalg.lstsq(a, rhs, rcond=None)[0]).reshape(n, t) ** 2).sum(1)
+    np.testing.assert_allclose(got, total / (b * t), rtol=1e-9)
+    w = joint_weights(torch.from_numpy(got)).numpy()
+    np.testing.assert_allclose(w / w[0], got[0] / got, rtol=1e-9)  # weighted least squares
+    assert abs(w.mean() - 1.0) < 1e-12
 
 
 def test_training_inputs_prepared_once_give_what_forward_gives():

@@ -98,14 +98,27 @@ class PhysicsFNO(nn.Module):
         self.register_buffer("keep", keep, persistent=False)
         self.register_buffer("ones", ones, persistent=False)
         self.register_buffer("ridge", 1.0 + 1e-9 * torch.eye(7, dtype=torch.float64), persistent=False)
+        # each joint's weight in the least squares: 1 / its residual variance over the training
+        # windows (the estimator sets it; WLS, as TS weighs its joints); ones: plain least squares
+        self.register_buffer("joint_w", torch.ones(self.dof, dtype=torch.float64))
 
-    def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # a checkpoint from before the joint weights: its least squares weighed the joints alike
+        state_dict.setdefault(prefix + "joint_w", torch.ones(self.dof, dtype=torch.float64))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def joint_normal_equations(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
+        """(batch, dof, 7, 7): each joint's normal equations of its columns [offset, Coulomb,
+        3 first moments, mass | torque difference], unweighted."""
         n, t = self.dof, int(x.shape[-1])
         cols = (x[:, self.index].double() * self.keep + self.ones).reshape(-1, n, 7, t)  # (batch, dof, 7, time)
-        g = cols @ cols.transpose(-1, -2)  # (batch, dof, 7, 7): each joint's normal equations
+        return cols @ cols.transpose(-1, -2)
+
+    def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
+        g = self.joint_normal_equations(x)  # (batch, dof, 7, 7)
         # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
         # never reverses: its sign is its offset) drops out instead of dividing by zero
-        g = g * self.ridge
+        g = g * self.ridge * self.joint_w[:, None, None]
         g = eliminate(g, (0, 1)).sum(1)  # (batch, 7, 7): each joint's own offset and Coulomb out
         g = eliminate(g, (2, 3, 4))  # the first moments out
         return (g[:, 5, 6] / (g[:, 5, 5] + 1e-300)).float()  # the mass
@@ -126,6 +139,36 @@ class PhysicsFNO(nn.Module):
         # (a quarter of the training masses' std), so an input unlike the training set cannot
         # move the mass further than that
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
+
+
+def joint_weights(residual_var: torch.Tensor) -> torch.Tensor:
+    """(dof,) each joint's weight in physics_fno's least squares, relative to their mean: 1 /
+    its residual variance over the training windows (weighted least squares, as TS weighs its
+    joints)."""
+    w = 1.0 / torch.clamp(residual_var, min=1e-12 * float(residual_var.max()) + 1e-300)
+    return w / w.mean()
+
+
+def joint_residual_variance(net: PhysicsFNO, x: torch.Tensor, chunk: int = 256) -> torch.Tensor:
+    """(dof,) each joint's residual variance (N.m^2), averaged over the windows x (batch,
+    channels, time), of each window's own unweighted least squares (the fit
+    least_squares_mass makes with equal weights: every joint's offset and Coulomb, the
+    payload's first moments and mass)."""
+    n = net.dof
+    own = [torch.tensor([2 * j, 2 * j + 1, *range(2 * n, 2 * n + 4)]) for j in range(n)]  # joint j's 6 unknowns
+    total = torch.zeros(n, dtype=torch.float64)
+    for c in range(0, x.shape[0], chunk):
+        g = net.joint_normal_equations(x[c:c + chunk])  # (batch, dof, 7, 7)
+        a = torch.zeros(g.shape[0], 2 * n + 4, 2 * n + 4, dtype=torch.float64)
+        r = torch.zeros(g.shape[0], 2 * n + 4, dtype=torch.float64)
+        for j, ix in enumerate(own):
+            a[:, ix[:, None], ix[None, :]] += g[:, j, :6, :6]
+            r[:, ix] += g[:, j, :6, 6]
+        sol = torch.linalg.lstsq(a, r[..., None], driver="gelsd").solution[..., 0]  # a joint at rest: rank-deficient
+        for j, ix in enumerate(own):
+            v = torch.cat([sol[:, ix], -torch.ones(sol.shape[0], 1, dtype=torch.float64)], dim=1)  # (batch, 7)
+            total[j] += torch.einsum("bi,bij,bj->", v, g[:, j], v)  # the residual sum of squares
+    return total / (x.shape[0] * x.shape[-1])
 
 
 def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
@@ -226,6 +269,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def _model_extra(self, ynorm) -> dict:
         return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std)}
+
+    def _start_model(self, net, x_tr: np.ndarray) -> None:
+        net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
 
     def _extra_state(self) -> dict:
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
