@@ -407,18 +407,15 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     assert code == 2 and "trained on robot 'ur5'" in err
     code, out, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "m.onnx"))
     assert code == 0 and "largest difference" in " ".join(out.split())
-    (folder / "labels.csv").write_text("file,mass_kg\nmissing.parquet,1.0\n")
-    code, _, err = call(*args)
-    assert code == 2 and "missing.parquet" in err
-    (folder / "labels.csv").write_text("file,mass_kg\nrun0.parquet,heavy\n")
-    code, _, err = call(*args)
-    assert code == 2 and "must be numbers" in err
-    (folder / "labels.csv").write_text("file,mass_kg\nrun0.parquet,0\nrun0.parquet,1.5\n")
-    code, _, err = call(*args)
-    assert code == 2 and "line 3: file 'run0.parquet' is labelled already on line 2" in err
-    (folder / "labels.csv").write_text("file,mass_kg,com_x_m,com_y_m,com_z_m\nrun0.parquet,1,0,nan,0.05\n")
-    code, _, err = call(*args)
-    assert code == 2 and "must be finite numbers" in err
+    for labels, needle in (("file,mass_kg\nmissing.parquet,1.0\n", "missing.parquet"),
+                           ("file,mass_kg\nrun0.parquet,heavy\n", "must be numbers"),
+                           ("file,mass_kg\nrun0.parquet,0\nrun0.parquet,1.5\n",
+                            "line 3: file 'run0.parquet' is labelled already on line 2"),
+                           ("file,mass_kg,com_x_m,com_y_m,com_z_m\nrun0.parquet,1,0,nan,0.05\n",
+                            "must be finite numbers")):
+        (folder / "labels.csv").write_text(labels)
+        code, _, err = call(*args)
+        assert code == 2 and needle in err, (labels, err)
     code, _, err = call("predict", "--model", str(folder / "labels.csv"), str(test))
     assert code == 2 and "checkpoint" in err
 
