@@ -646,7 +646,10 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     back = net.use_calibration(cal).predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
     net.use_calibration(None)
-    np.testing.assert_allclose(back["drive"]["scale_error"][1:3], same["drive"]["scale_error"][1:3], atol=1e-6)
+    # through the calibration the drive reads as the training one again, with the calibration's
+    # own error (0.01 a joint here) added in quadrature, as TS's std carries it
+    np.testing.assert_allclose(np.abs(back["drive"]["scale_error"][1:3]),
+                               np.hypot(same["drive"]["scale_error"][1:3], 0.01), atol=1e-6)
     net.save(tmp_path / "m.pt")
     again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)

@@ -378,7 +378,7 @@ class NeuralEstimator(PayloadEstimator):
         self._check_fitted()
         cal = load_calibration(calibration)
         if cal is None:
-            self.current_scale_ = None
+            self.current_scale_ = self.current_scale_std_ = None
             return self
         robot = getattr(self, "_feature_robot", None) or self.robot_
         if robot:
@@ -395,6 +395,7 @@ class NeuralEstimator(PayloadEstimator):
         ratio = np.ones(len(train))
         ratio[own] = np.asarray(cal.scales, float)[own] / np.array([x for x, k in zip(train, own) if k], float)
         self.current_scale_ = ratio
+        self.current_scale_std_ = np.where(own, np.asarray(cal.scale_std, float), 0.0)  # what the drive part adds
         return self
 
     @one_torch_thread
@@ -450,8 +451,10 @@ class NeuralEstimator(PayloadEstimator):
         that joint's currents in the run's windows x, _scaled_windows; every joint in
         one pass), and the parts added in quadrature. On another trajectory the
         catalog's per-joint uncertainty of the torque per ampere stands in for it, as
-        for TS without a calibration. None without a training unloaded run or a robot to
-        take the catalog from."""
+        for TS without a calibration. Where a calibration moved the currents
+        (use_calibration), each joint's calibrated scale std is added to its error in
+        quadrature, as TS's std carries it. None without a training unloaded run or a robot
+        to take the catalog from."""
         ref = self._reference_unloaded()
         name = getattr(self, "_feature_robot", None) or self.robot_
         if ref is None or name is None:
@@ -467,6 +470,9 @@ class NeuralEstimator(PayloadEstimator):
             how = "unloaded-current ratio"
         except PayloadIDError:
             rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
+        cal_std = getattr(self, "current_scale_std_", None)
+        if cal_std is not None:  # a calibration moved the currents: its own error per joint is a drive error too
+            err = np.where(err < 0, -1.0, 1.0) * np.hypot(err, cal_std)
         step = 0.01
         parts = np.zeros(n)
         joints = np.flatnonzero(err != 0)
