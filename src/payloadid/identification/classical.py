@@ -9,7 +9,7 @@ from payloadid.dynamics.params import from_vector, is_physical
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import PayloadEstimator
 from payloadid.identification.calibration import Calibration, drive_prior, nominal_gain_terms
-from payloadid.identification.design import as_spec
+from payloadid.identification.design import COULOMB_WIDTH, as_spec
 from payloadid.identification.solve import Fit
 from payloadid.recording.record import Recording
 
@@ -123,7 +123,7 @@ def arm_scale_warning(spec, tau_model, torque, qd, src: str) -> list[str]:
     if spec.extra.get("drive") == "assumed":
         return []
     j = int(np.argmax(np.sqrt(np.mean(tau_model**2, axis=0))))
-    a = np.stack([tau_model[:, j], np.tanh(qd[:, j] / 0.02), qd[:, j]], axis=1)
+    a = np.stack([tau_model[:, j], np.tanh(qd[:, j] / COULOMB_WIDTH), qd[:, j]], axis=1)
     scale = float(np.linalg.lstsq(a, torque[:, j], rcond=None)[0][0])
     if ARM_SCALE[0] <= scale <= ARM_SCALE[1]:
         return []
