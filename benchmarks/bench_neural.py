@@ -6,7 +6,7 @@ model trained on that twin's own `seed2-ur5` runs and tested on its unseen loads
 trained on the UR5, on other robots without retraining (`--transfer`: their own
 excitation, loads 0.25-4 kg, their own unloaded run given).
 
-    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
+    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150] [--seed 0]
         [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
         [--cache DIR] [--json rows.json]
 
@@ -128,6 +128,7 @@ def main(argv=None):
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
     ap.add_argument("--transfer", default="ur10e,kuka_kr20", help="robots physics_fno is tested on without retraining")
     ap.add_argument("--epochs", type=int, default=150)
+    ap.add_argument("--seed", type=int, default=0, help="the networks' training seed (the data's stay)")
     ap.add_argument("--reps", type=int, default=None, help="repetitions of each training load (default: the protocol's)")
     ap.add_argument("--mismatch", default='{"noise_ar1": 0.9, "gain_error": 0.1, "gain_distribution": "uniform"}')
     ap.add_argument("--own", action="store_true", help="also train on the mismatched twin and test on it")
@@ -181,7 +182,7 @@ def main(argv=None):
     transfer = {}
     for name in a.models.split(","):
         t1 = time.perf_counter()
-        net = ESTIMATORS[name](epochs=a.epochs, seed=0, validation=a.validation).fit(train, m_train)
+        net = ESTIMATORS[name](epochs=a.epochs, seed=a.seed, validation=a.validation).fit(train, m_train)
         if name == "physics_fno":
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
@@ -206,7 +207,7 @@ def main(argv=None):
         net.use_calibration(None)
         if a.own:  # trained and tested on the same member: what the model can do on that twin
             t1 = time.perf_counter()
-            own = ESTIMATORS[name](epochs=a.epochs, seed=0, validation=a.validation).fit(own_train, m_own)
+            own = ESTIMATORS[name](epochs=a.epochs, seed=a.seed, validation=a.validation).fit(own_train, m_own)
             own_s = time.perf_counter() - t1
             out = own.predict(mis, unloaded=mis[int(np.argmin(m_mis))])
             est = np.array([o["mass_kg"] for o in out])

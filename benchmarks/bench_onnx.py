@@ -21,7 +21,8 @@ import onnx
 import onnxruntime as ort
 import torch
 
-from payloadid.neural import MODELS, build_model
+from payloadid.neural import ESTIMATORS, MODELS, build_model
+from payloadid.neural.data import Normaliser
 
 # channels a window has: physics channels (12 a joint) or seed 2's nine signals on six joints
 CHANNELS = {"physics_fno": 72, "pinn": 72}
@@ -43,7 +44,9 @@ def per_call(fn, reps: int) -> float:
 def measure(name: str, window: int) -> dict:
     torch.manual_seed(0)
     channels = CHANNELS.get(name, DEFAULT_CHANNELS)
-    net = build_model(name, channels=channels, length=window).eval()
+    # the settings training gives a new network besides its size (physics_fno: the FNO's pooling)
+    extra = ESTIMATORS[name](window=window)._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
+    net = build_model(name, channels=channels, length=window, **extra).eval()
     x = torch.randn(1, channels, window)
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "m.onnx"

@@ -14,7 +14,7 @@ import torch
 from payloadid.errors import PayloadIDError
 from payloadid.identification import REGISTRY, NotFittedError
 from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
-from payloadid.neural.data import make_reference, split_by_recording, windows, WindowConfig
+from payloadid.neural.data import Normaliser, WindowConfig, make_reference, split_by_recording, windows
 from payloadid.neural.spectral import SpectralConv1d
 from payloadid.recording.record import Recording
 
@@ -244,6 +244,33 @@ def test_training_inputs_prepared_once_give_what_forward_gives():
     assert prepared(plain, x18, chunk=2)[0] is x18
     with torch.no_grad():
         torch.testing.assert_close(run(plain, (x18,)), plain(x18))
+
+
+def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mode():
+    """The correction's FNO reads each channel, scaled by its spread, averaged over `pool`
+    samples (the least squares keeps every sample); the estimator picks pool so the FNO sees
+    4 samples a kept mode, and a network built without it (a checkpoint from before) reads
+    every sample."""
+    from payloadid.neural.physics import trunk_pool
+
+    assert trunk_pool(512, 16) == 8 and trunk_pool(512, 32) == 4 and trunk_pool(48, 16) == 1
+    assert ESTIMATORS["physics_fno"](window=256, modes=8)._model_extra(Normaliser(0.0, 1.0))["pool"] == 8
+    assert "pool" not in ESTIMATORS["pinn"]()._model_extra(Normaliser(0.0, 1.0))
+    torch.manual_seed(0)
+    net = build_model("physics_fno", channels=72, length=64, modes=4, pool=4)
+    with torch.no_grad():
+        net.head.net[-1].weight.normal_()
+    x = torch.randn(3, 72, 64)
+    xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)
+    by_hand = xs.reshape(3, 72, 16, 4).mean(-1)  # (batch, channels, time / 4)
+    m_ls, got = net.prepare(x)
+    torch.testing.assert_close(got, by_hand)
+    torch.testing.assert_close(m_ls, net.least_squares_mass(x))  # on every sample
+    with torch.no_grad():
+        torch.testing.assert_close(net(x), net.forward_prepared(m_ls, by_hand))
+    assert build_model("physics_fno", channels=72, length=64).pool == 1
+    with pytest.raises(PayloadIDError, match="cannot average 64 samples"):
+        build_model("physics_fno", channels=72, length=64, pool=64)
 
 
 def test_training_lowers_the_loss_and_predicts(trained, runs):
@@ -646,10 +673,14 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     back = net.use_calibration(cal).predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
     net.use_calibration(None)
-    # through the calibration the drive reads as the training one again, with the calibration's
-    # own error (0.01 a joint here) added in quadrature, as TS's std carries it
+    # through the calibration the drive reads as the training one again, with the error of the
+    # ratio of the two scales added in quadrature, as TS's std carries its calibration's: the
+    # calibration's own (0.01 a joint here) and the training runs' scale's, each relative
+    t_std = np.array([np.nan if x is None else x for x in net.summary_["drive_scale_std"]], float)
+    assert np.all(t_std[1:3] > 0)
+    ratio_std = np.hypot(0.01 / (found * k), t_std / found)[1:3]
     np.testing.assert_allclose(np.abs(back["drive"]["scale_error"][1:3]),
-                               np.hypot(same["drive"]["scale_error"][1:3], 0.01), atol=1e-6)
+                               np.hypot(same["drive"]["scale_error"][1:3], ratio_std), atol=1e-6)
     net.save(tmp_path / "m.pt")
     again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)

@@ -72,25 +72,26 @@ def one_torch_thread(predict):
     return wrapped
 
 
-def training_drive_scales(recordings, masses, robot) -> list[float | None] | None:
+def training_drive_scales(recordings, masses, robot) -> tuple[list, list] | tuple[None, None]:
     """The training runs' torque per ampere against the robot's catalog, from their own
     labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory), per
-    joint, None on a joint whose scale that pair does not determine (a wrist the payload
-    hardly loads). None without a robot, a 0 kg run and a loaded one, where the pair
-    determines no joint's scale, or where a determined scale is not within a factor of two of
-    the catalog (currents the robot's model does not explain)."""
+    joint, and each scale's std; None on a joint whose scale that pair does not determine (a
+    wrist the payload hardly loads). (None, None) without a robot, a 0 kg run and a loaded
+    one, where the pair determines no joint's scale, or where a determined scale is not
+    within a factor of two of the catalog (currents the robot's model does not explain)."""
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
-        return None
+        return None, None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
         cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False)
     except PayloadIDError:
-        return None
+        return None, None
     scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
+    stds = [float(x) if own else None for x, own in zip(cal.scale_std, cal.per_joint)]
     # a drive within a factor of two of its catalog; beyond, the currents do not follow the model
     known = [x for x in scales if x is not None]
-    return scales if known and all(0.5 < x < 2.0 for x in known) else None
+    return (scales, stds) if known and all(0.5 < x < 2.0 for x in known) else (None, None)
 
 
 UNLOADED_SIGNALS = ("q", "qd", "current")  # what a training unloaded run is kept with
@@ -281,8 +282,9 @@ class NeuralEstimator(PayloadEstimator):
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_epoch": best_epoch, "best_val_mse": float(best), "std_scale": self.std_scale_,
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
-            "drive_scales": training_drive_scales(recordings, all_masses, robot),
         }
+        self.summary_["drive_scales"], self.summary_["drive_scale_std"] = training_drive_scales(
+            recordings, all_masses, robot)
         self.drive_reference_ = self._drive_reference(recordings, all_masses)
         self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
@@ -392,10 +394,15 @@ class NeuralEstimator(PayloadEstimator):
             raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on "
                                  f"{len(train)}.")
         own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
-        ratio = np.ones(len(train))
-        ratio[own] = np.asarray(cal.scales, float)[own] / np.array([x for x, k in zip(train, own) if k], float)
-        self.current_scale_ = ratio
-        self.current_scale_std_ = np.where(own, np.asarray(cal.scale_std, float), 0.0)  # what the drive part adds
+        known = lambda v: np.array([np.nan if x is None else x for x in v], float)  # noqa: E731
+        t = known(train)
+        # a checkpoint from before the training scales' std was kept: their error is taken as zero
+        t_std = known(self.summary_.get("drive_scale_std") or [0.0] * len(train))
+        c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
+        self.current_scale_ = np.where(own, c / np.where(own, t, 1.0), 1.0)
+        # the ratio of two estimates: its relative variance is the sum of theirs (what the drive part adds)
+        self.current_scale_std_ = np.where(own, np.hypot(c_std / np.where(own, c, 1.0),
+                                                         np.nan_to_num(t_std) / np.where(own, t, 1.0)), 0.0)
         return self
 
     @one_torch_thread

@@ -33,6 +33,14 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
 SIGNALS = UNLOADED_SIGNALS  # the pair's signals, what its unloaded run is kept with
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
+# the correction's FNO reads the window averaged down to this many samples per kept mode: its
+# spectral layers keep K modes, and 4 K samples hold twice those; more only costs (docs/NEURAL.md)
+SAMPLES_PER_MODE = 4
+
+
+def trunk_pool(window: int, modes: int) -> int:
+    """Samples averaged into one for the correction's FNO: window // (SAMPLES_PER_MODE modes), at least 1."""
+    return max(1, int(window) // (SAMPLES_PER_MODE * int(modes)))
 
 
 def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
@@ -79,9 +87,14 @@ class PhysicsFNO(nn.Module):
     start_is_an_estimate = True
 
     def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4,
-                 y_mean: float = 0.0, y_std: float = 1.0):
+                 y_mean: float = 0.0, y_std: float = 1.0, pool: int = 1):
         super().__init__()
         self.dof = channels // 12
+        # pool: samples the FNO's input averages into one (trunk_pool; 1, every sample, in a checkpoint
+        # from before it)
+        self.pool = int(pool)
+        if self.pool < 1 or length // self.pool < 2:
+            raise PayloadIDError(f"physics_fno cannot average {pool} samples into one in a window of {length}.")
         if channels != 12 * self.dof:
             raise PayloadIDError(f"physics_fno needs 12 channels a joint, got {channels}.")
         self.trunk = FNOTrunk(channels, width, modes, layers)
@@ -126,8 +139,12 @@ class PhysicsFNO(nn.Module):
     def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The parts of forward without weights: the least-squares mass (batch,) and the
         channels each by its own spread in the window (batch, channels, time). Training
-        computes them once, not every epoch (a third of a training step)."""
-        return self.least_squares_mass(x), x / (x.std(dim=-1, keepdim=True) + 1e-6)
+        computes them once, not every epoch (a third of a training step). The channels are
+        averaged over `pool` samples (batch, channels, time // pool)."""
+        xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)
+        if self.pool > 1:
+            xs = nn.functional.avg_pool1d(xs, self.pool)
+        return self.least_squares_mass(x), xs
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
         return self.forward_prepared(*self.prepare(x))
@@ -268,7 +285,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
                                  f"model's physics is {mine!r} (use_robot to predict for another robot).")
 
     def _model_extra(self, ynorm) -> dict:
-        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std)}
+        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std), "pool": trunk_pool(self.window, self.modes)}
 
     def _start_model(self, net, x_tr: np.ndarray) -> None:
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
@@ -293,6 +310,9 @@ class PINNEstimator(PhysicsFNOEstimator):
 
     def _extra_loss(self, net, x):
         return self.physics_weight * net.physics_residual(x).mean()
+
+    def _model_extra(self, ynorm) -> dict:
+        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std)}  # its own pooling is a setting of its own
 
     def _start_model(self, net, x_tr):
         rms = np.sqrt(np.mean(np.square(x_tr, dtype=np.float64), axis=(0, 2)))  # (channels,)
