@@ -246,7 +246,7 @@ def test_training_inputs_prepared_once_give_what_forward_gives():
         torch.testing.assert_close(run(plain, (x18,)), plain(x18))
 
 
-def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mode():
+def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mode(tmp_path):
     """The correction's FNO reads each channel, scaled by its spread, averaged over `pool`
     samples (the least squares keeps every sample); the estimator picks pool so the FNO sees
     4 samples a kept mode, and a network built without it (a checkpoint from before) reads
@@ -268,6 +268,18 @@ def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mo
     torch.testing.assert_close(m_ls, net.least_squares_mass(x))  # on every sample
     with torch.no_grad():
         torch.testing.assert_close(net(x), net.forward_prepared(m_ls, by_hand))
+    import warnings
+
+    import onnxruntime as ort
+
+    with warnings.catch_warnings():  # the pooled graph exports and ONNX Runtime gives the same answer
+        warnings.simplefilter("ignore")
+        torch.onnx.export(net.eval(), (x,), str(tmp_path / "p.onnx"), input_names=["x"],
+                          dynamic_axes={"x": {0: "batch"}}, dynamo=False)
+    got_onnx = ort.InferenceSession(str(tmp_path / "p.onnx"), providers=["CPUExecutionProvider"]).run(
+        None, {"x": x.numpy()})[0]
+    with torch.no_grad():
+        np.testing.assert_allclose(got_onnx, net(x).numpy(), atol=1e-5)
     assert build_model("physics_fno", channels=72, length=64).pool == 1
     with pytest.raises(PayloadIDError, match="cannot average 64 samples"):
         build_model("physics_fno", channels=72, length=64, pool=64)
