@@ -604,6 +604,14 @@ def test_a_joint_either_calibration_leaves_undetermined_keeps_its_currents(twin_
     cal = ur5_calibration([1.1, 1.2, 1.3, 1.4, 1.5, 1.6], per_joint=[True, True, False, True, True, True])
     net.use_calibration(cal)
     np.testing.assert_allclose(net.current_scale_, [1.1, 0.6, 1.0, 1.4, 1.5, 1.0])
+    # the ratio's relative std: the calibration's (0.01 a joint) and the training scale's, in quadrature
+    net.summary_["drive_scale_std"] = [0.02, 0.04, 0.01, 0.0, 0.01, None]
+    net.use_calibration(cal)
+    rel = np.hypot(0.01 / np.array([1.1, 1.2, 1.3, 1.4, 1.5, 1.6]), [0.02, 0.02, 0.01, 0.0, 0.01, 0.0])
+    np.testing.assert_allclose(net.current_scale_std_, np.where([1, 1, 0, 1, 1, 0], rel, 0.0))
+    del net.summary_["drive_scale_std"]  # a checkpoint from before it was kept: the calibration's alone
+    net.use_calibration(cal)
+    np.testing.assert_allclose(net.current_scale_std_, np.where([1, 1, 0, 1, 1, 0], 0.01 / np.array(cal.scales), 0.0))
     net.use_calibration(None)
 
 
