@@ -6,7 +6,7 @@ model trained on that twin's own `seed2-ur5` runs and tested on its unseen loads
 trained on the UR5, on other robots without retraining (`--transfer`: their own
 excitation, loads 0.25-4 kg, their own unloaded run given).
 
-    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150] [--seed 0]
+    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150] [--seeds 0,1,2]
         [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
         [--cache DIR] [--json rows.json]
 
@@ -128,7 +128,9 @@ def main(argv=None):
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
     ap.add_argument("--transfer", default="ur10e,kuka_kr20", help="robots physics_fno is tested on without retraining")
     ap.add_argument("--epochs", type=int, default=150)
-    ap.add_argument("--seed", type=int, default=0, help="the networks' training seed (the data's stay)")
+    ap.add_argument("--seeds", default="0", help="the networks' training seeds, each trained and tested (the data "
+                                                "stay); with more than one, each row names its seed and a summary "
+                                                "gives the spread")
     ap.add_argument("--reps", type=int, default=None, help="repetitions of each training load (default: the protocol's)")
     ap.add_argument("--mismatch", default='{"noise_ar1": 0.9, "gain_error": 0.1, "gain_distribution": "uniform"}')
     ap.add_argument("--own", action="store_true", help="also train on the mismatched twin and test on it")
@@ -180,10 +182,11 @@ def main(argv=None):
                                   ar1=rho)[0, 0]) for r in test[::10]]
     print(f"Cramer-Rao bound on the mass (TS's protocol, mass and COM): median {np.median(cr) * 1e3:.2f} g")
     transfer = {}
-    for name in a.models.split(","):
+    seeds = [int(x) for x in str(a.seeds).split(",")]
+    for name, seed in ((n, sd) for n in a.models.split(",") for sd in seeds):
         t1 = time.perf_counter()
-        net = ESTIMATORS[name](epochs=a.epochs, seed=a.seed, validation=a.validation).fit(train, m_train)
-        if name == "physics_fno":
+        net = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation).fit(train, m_train)
+        if name == "physics_fno" and seed == seeds[0]:  # on the first seed only
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
         lat = latency(net, test[0])
@@ -201,18 +204,18 @@ def main(argv=None):
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
-            rows.append({"method": name, "test": label, **load_metrics(est, std, truth), "train_s": train_s,
+            rows.append({"method": name, "seed": seed, "test": label, **load_metrics(est, std, truth), "train_s": train_s,
                          "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
         net.use_calibration(None)
         if a.own:  # trained and tested on the same member: what the model can do on that twin
             t1 = time.perf_counter()
-            own = ESTIMATORS[name](epochs=a.epochs, seed=a.seed, validation=a.validation).fit(own_train, m_own)
+            own = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation).fit(own_train, m_own)
             own_s = time.perf_counter() - t1
             out = own.predict(mis, unloaded=mis[int(np.argmin(m_mis))])
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
-            rows.append({"method": name, "test": "mismatched, own", **load_metrics(est, std, m_mis),
+            rows.append({"method": name, "seed": seed, "test": "mismatched, own", **load_metrics(est, std, m_mis),
                          "train_s": own_s, "epochs": len(own.history_), **lat,
                          "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
@@ -222,8 +225,17 @@ def main(argv=None):
         extra = (f"{r['train_s']:7.0f} {r['predict_run_s'] * 1e3:7.2f} {r['onnx_window_s'] * 1e3:8.3f} "
                  f"{r['ratio_to_ts_onnx']:8.0f} {r['onnx_windows_per_s_2cores']:8.0f}" if "train_s" in r
                  else f"{'':7s} {r['fit_s'] * 1e3:7.1f}")
-        print(f"{r['method']:16s} {r['test']:16s} {r['rmse_g']:7.1f} {r['mae_g']:7.1f} {r['max_rel_pct']:9.2f} "
+        method = r["method"] + (f" s{r['seed']}" if len(seeds) > 1 and "seed" in r else "")
+        print(f"{method:16s} {r['test']:16s} {r['rmse_g']:7.1f} {r['mae_g']:7.1f} {r['max_rel_pct']:9.2f} "
               f"{r['r_error_load']:6.2f} {r['coverage_2std']:6.0%} {r['median_std_g']:6.1f} {extra}")
+    if len(seeds) > 1:  # the spread over the training seeds, per network and test
+        for name in a.models.split(","):
+            for label in dict.fromkeys(r["test"] for r in rows if r["method"] == name):
+                mine = [r for r in rows if r["method"] == name and r["test"] == label]
+                rmse = ", ".join(f"{r['rmse_g']:.1f}" for r in mine)
+                cover = ", ".join(f"{r['coverage_2std']:.0%}" for r in mine)
+                mean = np.mean([r["rmse_g"] for r in mine])
+                print(f"{name} {label}, seeds {a.seeds}: RMSE {rmse} g (mean {mean:.1f}); coverage {cover}")
     for robot, r in transfer.items():
         print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
               f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "
