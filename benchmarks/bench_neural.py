@@ -6,8 +6,8 @@ model trained on that twin's own `seed2-ur5` runs and tested on its unseen loads
 trained on the UR5, on other robots without retraining (`--transfer`: their own
 excitation, loads 0.25-4 kg, their own unloaded run given).
 
-    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150] [--seeds 0,1,2]
-        [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
+    .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
+        [--seeds 0,1,2] [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
         [--cache DIR] [--json rows.json]
 
 Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
@@ -204,8 +204,9 @@ def main(argv=None):
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
-            rows.append({"method": name, "seed": seed, "test": label, **load_metrics(est, std, truth), "train_s": train_s,
-                         "epochs": len(net.history_), **lat, "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
+            rows.append({"method": name, "seed": seed, "test": label, **load_metrics(est, std, truth),
+                         "train_s": train_s, "epochs": len(net.history_), **lat,
+                         "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
         net.use_calibration(None)
         if a.own:  # trained and tested on the same member: what the model can do on that twin
