@@ -394,15 +394,14 @@ class NeuralEstimator(PayloadEstimator):
             raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on "
                                  f"{len(train)}.")
         own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
-        known = lambda v: np.array([np.nan if x is None else x for x in v], float)  # noqa: E731
-        t = known(train)
         # a checkpoint from before the training scales' std was kept: their error is taken as zero
-        t_std = known(self.summary_.get("drive_scale_std") or [0.0] * len(train))
+        t_std = self.summary_.get("drive_scale_std") or [0.0] * len(train)
+        t = np.array([x if k else 1.0 for x, k in zip(train, own)], float)  # 1 where the ratio is not formed
+        t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
-        self.current_scale_ = np.where(own, c / np.where(own, t, 1.0), 1.0)
+        self.current_scale_ = np.where(own, c / t, 1.0)
         # the ratio of two estimates: its relative variance is the sum of theirs (what the drive part adds)
-        self.current_scale_std_ = np.where(own, np.hypot(c_std / np.where(own, c, 1.0),
-                                                         np.nan_to_num(t_std) / np.where(own, t, 1.0)), 0.0)
+        self.current_scale_std_ = np.where(own, np.hypot(c_std / c, t_std / t), 0.0)
         return self
 
     @one_torch_thread
@@ -459,8 +458,9 @@ class NeuralEstimator(PayloadEstimator):
         one pass), and the parts added in quadrature. On another trajectory the
         catalog's per-joint uncertainty of the torque per ampere stands in for it, as
         for TS without a calibration. Where a calibration moved the currents
-        (use_calibration), each joint's calibrated scale std is added to its error in
-        quadrature, as TS's std carries it. None without a training unloaded run or a robot
+        (use_calibration), the relative std of each joint's ratio it applied (the
+        calibration's and the training scale's, current_scale_std_) is added to its error in
+        quadrature, as TS's std carries a calibration's. None without a training unloaded run or a robot
         to take the catalog from."""
         ref = self._reference_unloaded()
         name = getattr(self, "_feature_robot", None) or self.robot_

@@ -312,7 +312,9 @@ class PINNEstimator(PhysicsFNOEstimator):
         return self.physics_weight * net.physics_residual(x).mean()
 
     def _model_extra(self, ynorm) -> dict:
-        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std)}  # its own pooling is a setting of its own
+        extra = super()._model_extra(ynorm)
+        del extra["pool"]  # the PINN's own pooling is a setting of its own
+        return extra
 
     def _start_model(self, net, x_tr):
         rms = np.sqrt(np.mean(np.square(x_tr, dtype=np.float64), axis=(0, 2)))  # (channels,)
