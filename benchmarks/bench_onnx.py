@@ -1,11 +1,13 @@
 """Latency of each network's ONNX graph at its default size: one window (batch 1) on one
-thread, and windows a second on two threads in batches of 256, in ONNX Runtime and PyTorch.
+thread, and windows a second on two threads in batches, in ONNX Runtime and PyTorch.
 
 The networks are untrained (their speed does not depend on their weights), so this runs in
 a minute and can be run on two versions of the code one after the other; the trained
-models' latencies, with their accuracy and their ratio to TS, are bench_neural.py's.
+models' latencies, with their accuracy and their ratio to TS, are bench_neural.py's. A
+network with a forward_export (the graph export_onnx writes) is also timed as its plain
+forward, the two in turns within the run, and the ratio printed.
 
-    .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512]
+    .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512] [--batch 256]
 """
 
 from __future__ import annotations
@@ -23,15 +25,38 @@ import torch
 
 from payloadid.neural import ESTIMATORS, MODELS, build_model
 from payloadid.neural.data import Normaliser
+from payloadid.neural.estimator import deployed_forward
 
 # channels a window has: physics channels (12 a joint) or seed 2's nine signals on six joints
 CHANNELS = {"physics_fno": 72, "pinn": 72}
 DEFAULT_CHANNELS = 54
 
 
+class Exported(torch.nn.Module):
+    """The network as export_onnx exports it (its forward_export where it has one)."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x):
+        return deployed_forward(self.net, x)
+
+
+class Plain(torch.nn.Module):
+    """The network's own forward, as training runs it."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x):
+        return self.net(x)
+
+
 def per_call(fn, reps: int) -> float:
-    """Median seconds a call over reps calls, after 20 to warm up."""
-    for _ in range(20):
+    """Median seconds a call over reps calls, after 5 to warm up."""
+    for _ in range(5):
         fn()
     times = []
     for _ in range(reps):
@@ -41,54 +66,78 @@ def per_call(fn, reps: int) -> float:
     return float(np.median(times))
 
 
-def measure(name: str, window: int) -> dict:
+def session(path, threads: int) -> ort.InferenceSession:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads, so.inter_op_num_threads = threads, 1
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
+    """One row a form of the network (the exported one, and its plain forward where they
+    differ), timed in turns: each figure the median over `rounds` rounds."""
     torch.manual_seed(0)
     channels = CHANNELS.get(name, DEFAULT_CHANNELS)
     # the settings training gives a new network besides its size (physics_fno: the FNO's pooling)
     extra = ESTIMATORS[name](window=window)._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
     net = build_model(name, channels=channels, length=window, **extra).eval()
+    forms = {"export": Exported(net)}
+    if hasattr(net, "forward_export"):
+        forms["forward"] = Plain(net)
     x = torch.randn(1, channels, window)
+    xi = x.numpy()
+    big = np.repeat(xi, batch, axis=0)
+    rows, paths = {}, {}
     with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "m.onnx"
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(net, (x,), str(p), input_names=["x"], dynamic_axes={"x": {0: "batch"}}, dynamo=False)
-        nodes = sum(n.op_type != "Constant" for n in onnx.load(str(p)).graph.node)
-
-        def session(threads):
-            so = ort.SessionOptions()
-            so.intra_op_num_threads, so.inter_op_num_threads = threads, 1
-            return ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"])
-
-        one, two = session(1), session(2)
-        xi = x.numpy()
-        big = np.repeat(xi, 256, axis=0)
-        onnx_one = per_call(lambda: one.run(None, {"x": xi}), 500)
-        throughput = big.shape[0] / per_call(lambda: two.run(None, {"x": big}), 10)
-        with torch.no_grad():
-            parity = float(np.abs(one.run(None, {"x": xi})[0] - net(x).numpy()).max())
-    torch.set_num_threads(1)
-    with torch.no_grad():
-        torch_one = per_call(lambda: net(x), 200)
-    return {"model": name, "channels": channels, "nodes": nodes, "onnx_ms": onnx_one * 1e3,
-            "torch_ms": torch_one * 1e3, "onnx_per_s_2": throughput, "parity": parity}
+        for form, mod in forms.items():
+            p = paths[form] = Path(d) / f"{form}.onnx"
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(mod, (x,), str(p), input_names=["x"], dynamic_axes={"x": {0: "batch"}},
+                                  dynamo=False)
+            with torch.no_grad():
+                parity = float(np.abs(session(p, 1).run(None, {"x": xi})[0] - mod(x).numpy()).max())
+            rows[form] = {"model": name, "form": form, "channels": channels, "parity": parity, "one": [], "two": [],
+                          "torch": [], "nodes": sum(n.op_type != "Constant" for n in onnx.load(str(p)).graph.node)}
+        torch.set_num_threads(1)
+        # in turns, a fresh session each round: the machine's drift falls on every form alike, and
+        # one session's latency can sit 1.5x from the next one's (where its buffers fall)
+        for _ in range(rounds):
+            for form, mod in forms.items():
+                r, one, two = rows[form], session(paths[form], 1), session(paths[form], 2)
+                r["one"].append(per_call(lambda: one.run(None, {"x": xi}), 100))
+                r["two"].append(per_call(lambda: two.run(None, {"x": big}), 3))
+                with torch.no_grad():
+                    r["torch"].append(per_call(lambda: mod(x), 40))
+    out = []
+    for r in rows.values():
+        out.append({**{k: v for k, v in r.items() if k not in ("one", "two", "torch")},
+                    "onnx_ms": float(np.median(r["one"])) * 1e3, "torch_ms": float(np.median(r["torch"])) * 1e3,
+                    "onnx_per_s_2": batch / float(np.median(r["two"]))})
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
     ap.add_argument("--window", type=int, default=512)
+    ap.add_argument("--batch", type=int, default=256, help="windows a batch for the two-core throughput")
     a = ap.parse_args(argv)
     names = [m for m in a.models.split(",") if m]
     unknown = [m for m in names if m not in MODELS]
     if unknown:
         raise SystemExit(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(sorted(MODELS))}")
-    print(f"{'model':12s} {'channels':>8s} {'nodes':>6s} {'onnx ms':>8s} {'torch ms':>9s} {'onnx/s 2 cores':>15s} "
-          f"{'|onnx - torch|':>15s}")
+    print(f"{'model':12s} {'form':8s} {'channels':>8s} {'nodes':>6s} {'onnx ms':>8s} {'torch ms':>9s} "
+          f"{'onnx/s 2 cores':>15s} {'|onnx - torch|':>15s}")
     for name in names:
-        r = measure(name, a.window)
-        print(f"{r['model']:12s} {r['channels']:8d} {r['nodes']:6d} {r['onnx_ms']:8.3f} {r['torch_ms']:9.3f} "
-              f"{r['onnx_per_s_2']:15.0f} {r['parity']:15.1e}", flush=True)
+        rows = measure(name, a.window, a.batch)
+        for r in rows:
+            print(f"{r['model']:12s} {r['form']:8s} {r['channels']:8d} {r['nodes']:6d} {r['onnx_ms']:8.3f} "
+                  f"{r['torch_ms']:9.3f} {r['onnx_per_s_2']:15.0f} {r['parity']:15.1e}", flush=True)
+        if len(rows) == 2:
+            e, f = rows
+            print(f"{name}: forward_export against forward, in turns in this run: one window "
+                  f"{f['onnx_ms'] / e['onnx_ms']:.2f}x faster, windows a second {e['onnx_per_s_2'] / f['onnx_per_s_2']:.2f}x, "
+                  f"PyTorch {f['torch_ms'] / e['torch_ms']:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

@@ -76,6 +76,29 @@ def test_spectral_band_above_the_kept_modes_matches_rfft():
     assert SpectralConv1d(3, 4, 8, first=40)(x).abs().max() == 0  # above Nyquist: nothing
 
 
+def test_spectral_layer_time_major_is_the_same_map():
+    """forward_time_major (what an exported FNO runs) is forward on time-major input: kept low
+    modes, FADA's band above them, a band above Nyquist, and through a Fourier layer."""
+    from payloadid.neural.spectral import FourierLayer
+
+    torch.manual_seed(2)
+    x = torch.randn(3, 5, 48)  # (batch, channels, time)
+    for layer in (SpectralConv1d(5, 4, 8), SpectralConv1d(5, 4, 8, first=8), SpectralConv1d(5, 4, 8, first=30),
+                  SpectralConv1d(5, 4, 40)):
+        with torch.no_grad():
+            torch.testing.assert_close(layer.forward_time_major(x.transpose(1, 2)).transpose(1, 2), layer(x))
+    for last in (False, True):
+        f = FourierLayer(5, 6, last=last)
+        with torch.no_grad():
+            torch.testing.assert_close(f.forward_time_major(x.transpose(1, 2)).transpose(1, 2), f(x))
+    from payloadid.neural.models.fno import FNOTrunk
+
+    for layers in (1, 3):  # the last layer read through its mean over time alone
+        trunk = FNOTrunk(5, 6, 8, layers)
+        with torch.no_grad():
+            torch.testing.assert_close(trunk.forward_time_major(x.transpose(1, 2)), trunk(x))
+
+
 def test_pinn_residual_is_zero_for_the_true_parameters():
     """The PINN's physics term: a torque difference made of Y @ theta plus Coulomb and offset
     terms leaves no residual at theta, and a large one at another mass."""
@@ -283,6 +306,60 @@ def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mo
     assert build_model("physics_fno", channels=72, length=64).pool == 1
     with pytest.raises(PayloadIDError, match="cannot average 64 samples"):
         build_model("physics_fno", channels=72, length=64, pool=64)
+
+
+def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
+    """forward_export (the graph export_onnx writes: channels averaged before they are scaled,
+    the FNO time-major, the offsets out of the least squares by the columns' sums) gives
+    forward's outputs, also for a joint that never reverses and one at rest all window, and
+    for a pool that does not divide the window; ONNX Runtime on the exported graph gives the
+    trained form's forward."""
+    import warnings
+
+    import onnxruntime as ort
+
+    from payloadid.neural.estimator import deployed_forward
+
+    rng = np.random.default_rng(3)
+    n = 6
+    for length, modes, pool in ((128, 8, 4), (100, 4, 6)):
+        torch.manual_seed(0)
+        net = build_model("physics_fno", channels=12 * n, length=length, modes=modes, width=8, layers=2,
+                          pool=pool).eval()
+        with torch.no_grad():
+            net.head.net[-1].weight.normal_()  # untrained, the correction is zero: make it count
+            net.ls_scale.fill_(1.1)
+            net.joint_w.copy_(torch.from_numpy(rng.uniform(0.5, 2.0, n)))
+        y = 3 * rng.standard_normal((4, n, 10, length)) + 1
+        sg = np.tanh(np.cumsum(rng.standard_normal((4, n, length)), axis=-1) / 3)
+        sg[1, 2] = 1.0  # joint 3 of the second window never reverses
+        sg[0, 4] = 0.0  # joint 5 of the first rests all window
+        dtau = np.einsum("bjct,c->bjt", y[:, :, :4], [1.7, 0.05, -0.02, 0.1]) + 0.3 * sg + 0.1
+        dtau += 0.2 * rng.standard_normal(dtau.shape)
+        x = torch.from_numpy(np.concatenate([y.reshape(4, 10 * n, length), dtau, sg], axis=1)).float()
+        with torch.no_grad():
+            torch.testing.assert_close(net.least_squares_mass_centred(x), net.least_squares_mass(x),
+                                       rtol=1e-6, atol=1e-7)
+            want = net(x)
+            torch.testing.assert_close(net.forward_export(x), want, rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(deployed_forward(net, x), want, rtol=1e-5, atol=1e-6)
+
+    class Deployed(torch.nn.Module):
+        def __init__(self, net):
+            super().__init__()
+            self.net = net
+
+        def forward(self, x):
+            return deployed_forward(self.net, x)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(Deployed(net), (x,), str(tmp_path / "e.onnx"), input_names=["x"],
+                          dynamic_axes={"x": {0: "batch"}}, dynamo=False)
+    got = ort.InferenceSession(str(tmp_path / "e.onnx"), providers=["CPUExecutionProvider"]).run(
+        None, {"x": x.numpy()})[0]
+    np.testing.assert_allclose(got, want.numpy(), rtol=1e-5, atol=1e-5)
+    assert deployed_forward(build_model("ffnn", channels=6, length=16), torch.zeros(1, 6, 16)).shape == (1, 2)
 
 
 def test_training_lowers_the_loss_and_predicts(trained, runs):

@@ -624,6 +624,12 @@ class NeuralEstimator(PayloadEstimator):
         return float(max(np.abs(g - w.numpy()).max() for g, w in zip(got, want)))
 
 
+def deployed_forward(net: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """net(x) as a deployed (exported) network computes it: its forward_export where it has
+    one (the same outputs in the layout an exported graph runs fastest), else forward."""
+    return net.forward_export(x) if hasattr(net, "forward_export") else net(x)
+
+
 class _Deployed(torch.nn.Module):
     """The network with its normalisers and std calibration, for one window a row."""
 
@@ -636,7 +642,7 @@ class _Deployed(torch.nn.Module):
         self.y_mean, self.y_std, self.scale = float(est.y_norm_.mean), float(est.y_norm_.std), float(est.std_scale_)
 
     def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,)
-        out = self.net((x - self.x_mean) / self.x_std if self.normalise else x)
+        out = deployed_forward(self.net, (x - self.x_mean) / self.x_std if self.normalise else x)
         mass = out[:, 0] * self.y_std + self.y_mean
         std = torch.sqrt(torch.exp(out[:, 1].clamp(-12, 8))) * self.y_std * self.scale
         return mass, std

@@ -36,6 +36,10 @@ CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the
 # the correction's FNO reads the window averaged down to this many samples per kept mode: its
 # spectral layers keep K modes, and 4 K samples hold twice those; more only costs (docs/NEURAL.md)
 SAMPLES_PER_MODE = 4
+# added to each pivot of the least squares: a column of zeros (a joint at rest all window) has a
+# zero row too, which then drops out. Not smaller: ONNX Runtime removes an Add of a constant
+# that is 0 in float32 (1e-300 was), and its graph gave NaN for such a window
+PIVOT_FLOOR = 1e-30
 
 
 def trunk_pool(window: int, modes: int) -> int:
@@ -48,8 +52,8 @@ def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
     a least-squares fit (its last row and column the right-hand side): what remains is the fit
     of the other unknowns with these projected out (Frisch-Waugh). A fixed handful of matrix
     operations: it exports to ONNX, and at a window's size an ONNX run costs by its operations."""
-    for p in pivots:  # (+ 1e-300: a column of zeros, a joint at rest all window, has a zero row too)
-        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / (g[..., p:p + 1, p:p + 1] + 1e-300))
+    for p in pivots:
+        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / (g[..., p:p + 1, p:p + 1] + PIVOT_FLOOR))
     return g
 
 
@@ -110,6 +114,7 @@ class PhysicsFNO(nn.Module):
         self.register_buffer("index", index, persistent=False)
         self.register_buffer("keep", keep, persistent=False)
         self.register_buffer("ones", ones, persistent=False)
+        self.register_buffer("index_centred", index.reshape(self.dof, 7)[:, 1:].reshape(-1), persistent=False)
         self.register_buffer("ridge", 1.0 + 1e-9 * torch.eye(7, dtype=torch.float64), persistent=False)
         # each joint's weight in the least squares: 1 / its residual variance over the training
         # windows (the estimator sets it; WLS, as TS weighs its joints); ones: plain least squares
@@ -128,13 +133,30 @@ class PhysicsFNO(nn.Module):
         return cols @ cols.transpose(-1, -2)
 
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
-        g = self.joint_normal_equations(x)  # (batch, dof, 7, 7)
         # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
         # never reverses: its sign is its offset) drops out instead of dividing by zero
-        g = g * self.ridge * self.joint_w[:, None, None]
-        g = eliminate(g, (0, 1)).sum(1)  # (batch, 7, 7): each joint's own offset and Coulomb out
-        g = eliminate(g, (2, 3, 4))  # the first moments out
-        return (g[:, 5, 6] / (g[:, 5, 5] + 1e-300)).float()  # the mass
+        return self._mass(self.joint_normal_equations(x) * self.ridge, own=2)
+
+    def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
+        """least_squares_mass with each joint's offset eliminated by the columns' sums (C C' -
+        s s' / time) instead of a row of ones: the same mass to the ridge's 1e-9 (the ridge
+        taken on the uncentred diagonal, as there), with a seventh fewer columns and no pass
+        over the samples in float64 but the product: 1.2x faster in an exported graph."""
+        n, t = self.dof, int(x.shape[-1])
+        cols = x[:, self.index_centred].double()  # (batch, 6 dof, time): [Coulomb, 3 first moments, mass | dtau]
+        s = cols.sum(-1).reshape(-1, n, 6)  # (batch, dof, 6)
+        cols = cols.reshape(-1, n, 6, t)
+        g = (cols @ cols.transpose(-1, -2)) * self.ridge[1:, 1:] - s[..., :, None] * (s[..., None, :] / t)
+        return self._mass(g, own=1)
+
+    def _mass(self, g: torch.Tensor, own: int) -> torch.Tensor:  # (batch, dof, m, m) -> (batch,)
+        """The mass from each joint's normal equations whose first `own` unknowns are its own
+        (offset and Coulomb, or Coulomb alone once the offset is out), then 3 first moments,
+        the mass, the torque difference."""
+        g = g * self.joint_w[:, None, None]
+        g = eliminate(g, range(own)).sum(1)  # (batch, m, m): each joint's own unknowns out
+        g = eliminate(g, range(own, own + 3))  # the first moments out
+        return (g[:, -2, -1] / (g[:, -2, -2] + PIVOT_FLOOR)).float()  # the mass
 
     def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The parts of forward without weights: the least-squares mass (batch,) and the
@@ -149,8 +171,24 @@ class PhysicsFNO(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
         return self.forward_prepared(*self.prepare(x))
 
+    def forward_export(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
+        """forward, computed the way an exported graph runs fastest: the channels averaged
+        before they are divided by their spread (8x fewer divisions), the FNO time-major
+        (FNOTrunk.forward_time_major), the offsets out of the least squares by the columns'
+        sums (least_squares_mass_centred). The same outputs to float rounding (test); training
+        keeps forward, so a trained network reads the same either way."""
+        xs = x
+        if self.pool > 1:  # avg_pool2d: ONNX Runtime's 1-D average pool is 4x slower
+            xs = nn.functional.avg_pool2d(x[:, :, None], (1, self.pool))[:, :, 0]  # (batch, channels, time // pool)
+        xs = (xs / (x.std(dim=-1, keepdim=True) + 1e-6)).transpose(1, 2)  # (batch, time // pool, channels)
+        m_ls = self.least_squares_mass_centred(x)
+        return self._output(m_ls, self.head(self.trunk.forward_time_major(xs)))
+
     def forward_prepared(self, m_ls: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:  # -> (batch, 2)
-        out = self.head(self.trunk(xs))  # (batch, 2) in normalised mass units
+        return self._output(m_ls, self.head(self.trunk(xs)))
+
+    def _output(self, m_ls: torch.Tensor, out: torch.Tensor) -> torch.Tensor:  # (batch,), (batch, 2) -> (batch, 2)
+        """out: the FNO's (correction, log variance) in normalised mass units."""
         base = (self.ls_scale * m_ls - self.y[0]) / self.y[1]
         # the network corrects the least squares, it does not replace them: its part is bounded
         # (a quarter of the training masses' std), so an input unlike the training set cannot

@@ -30,6 +30,15 @@ def _transforms(length: int, modes: int, first: int, device: str, dtype: torch.d
     return tuple(torch.from_numpy(a).to(device=device, dtype=dtype) for a in (fwd, inv))
 
 
+@functools.lru_cache(maxsize=64)
+def _time_major_transforms(length: int, modes: int, first: int, device: str, dtype: torch.dtype):
+    """_transforms for time-major input, each mode's (Re, Im) side by side: the forward (2 k,
+    length) to rows Re_0, Im_0, Re_1, ... and the inverse (length, 2 k) from them."""
+    fwd, inv = _transforms(length, modes, first, device, dtype)
+    order = torch.stack([torch.arange(modes), torch.arange(modes) + modes], dim=1).reshape(-1)
+    return fwd[:, order].T.contiguous(), inv[order].T.contiguous()
+
+
 class SpectralConv1d(nn.Module):
     """Modes first .. first + modes - 1 (first > 0: a band above the kept low modes, FADA's
     extension to higher frequencies)."""
@@ -49,14 +58,30 @@ class SpectralConv1d(nn.Module):
         if k == 0:  # the band lies above the window's Nyquist mode
             return x[:, :1] * torch.zeros(co, 1, device=x.device, dtype=x.dtype)
         fwd, inv = _transforms(n, k, self.first, str(x.device), x.dtype)
-        # few graph operations (at a window's size their count, not the arithmetic, is what an
-        # ONNX run costs; ONNX Runtime's Einsum is slow): the complex product y = x w of each
-        # mode as one real batched product on stacked (Re, Im) channels, [[w_re, w_im], [-w_im, w_re]]
+        # few graph operations (ONNX Runtime's Einsum is slow): the complex product y = x w of
+        # each mode as one real batched product on stacked (Re, Im) channels
         spec = (x @ fwd).reshape(-1, ci, 2, k).permute(3, 0, 2, 1).reshape(k, -1, 2 * ci)  # (k, batch, (Re | Im, in))
-        w_re, w_im = self.w_re[:, :, :k].permute(2, 0, 1), self.w_im[:, :, :k].permute(2, 0, 1)  # (k, in, out)
-        w = torch.cat([torch.cat([w_re, w_im], dim=2), torch.cat([-w_im, w_re], dim=2)], dim=1)  # (k, 2 in, 2 out)
-        y = (spec @ w).reshape(k, -1, 2, co).permute(1, 3, 2, 0).reshape(-1, co, 2 * k)  # (batch, out, Re | Im)
+        y = (spec @ self._mode_weights(k)).reshape(k, -1, 2, co).permute(1, 3, 2, 0).reshape(-1, co, 2 * k)
         return y @ inv  # (batch, channels_out, time)
+
+    def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, channels_in)
+        """forward on time-major input, (batch, time, channels_out) out: no transposes, and
+        each mode's product one small matrix product a window, which ONNX Runtime runs 1.3x
+        (one window) to 2.5x (in batches) faster than forward's layout (docs/BENCHMARKS.md)."""
+        n = int(h.shape[1])
+        k = max(0, min(self.modes, n // 2 + 1 - self.first))
+        ci, co = self.channels_in, self.channels_out
+        if k == 0:
+            return h[:, :, :1] * torch.zeros(co, device=h.device, dtype=h.dtype)
+        fwd, inv = _time_major_transforms(n, k, self.first, str(h.device), h.dtype)
+        spec = (fwd @ h).reshape(-1, k, 1, 2 * ci)  # (batch, k, 1, (Re | Im, in))
+        y = (spec @ self._mode_weights(k)).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
+        return inv @ y  # (batch, time, channels_out)
+
+    def _mode_weights(self, k: int) -> torch.Tensor:
+        """(k, 2 in, 2 out): each mode's complex weight as the real block [[w_re, w_im], [-w_im, w_re]]."""
+        w_re, w_im = self.w_re[:, :, :k].permute(2, 0, 1), self.w_im[:, :, :k].permute(2, 0, 1)  # (k, in, out)
+        return torch.cat([torch.cat([w_re, w_im], dim=2), torch.cat([-w_im, w_re], dim=2)], dim=1)
 
 
 class FourierLayer(nn.Module):
@@ -70,4 +95,8 @@ class FourierLayer(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, width, time)
         y = self.spectral(x) + self.local(x)
+        return y if self.last else nn.functional.gelu(y)
+
+    def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, width)
+        y = self.spectral.forward_time_major(h) + nn.functional.linear(h, self.local.weight[:, :, 0], self.local.bias)
         return y if self.last else nn.functional.gelu(y)

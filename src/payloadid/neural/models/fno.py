@@ -34,6 +34,20 @@ class FNOTrunk(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, width)
         return self.features(x).mean(-1)
 
+    def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, channels) -> (batch, width)
+        """forward on time-major input: the layout an exported graph runs fastest (FourierLayer).
+        The last layer has no GELU and the readout is its mean over time, which its spectral
+        path adds to only through mode 0 (the window's mean times the mode's real weight): so
+        it is one small product on the mean, not a layer over the window."""
+        h = nn.functional.linear(h, self.lift.weight[:, :, 0], self.lift.bias)  # (batch, time, width)
+        *body, last = self.layers
+        for layer in body:
+            h = layer.forward_time_major(h)
+        if not last.last or last.spectral.first != 0:
+            return last.forward_time_major(h).mean(1)
+        m = h.mean(1)  # (batch, width)
+        return nn.functional.linear(m, last.local.weight[:, :, 0], last.local.bias) + m @ last.spectral.w_re[:, :, 0]
+
 
 @register_model("fno")
 class FNO(nn.Module):
