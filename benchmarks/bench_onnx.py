@@ -80,9 +80,9 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
     # the settings training gives a new network besides its size (physics_fno: the FNO's pooling)
     extra = ESTIMATORS[name](window=window)._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
     net = build_model(name, channels=channels, length=window, **extra).eval()
-    forms = {"export": Exported(net)}
+    forms = {"export": Exported(net).eval()}  # eval: export puts back the mode it found, recursively
     if hasattr(net, "forward_export"):
-        forms["forward"] = Plain(net)
+        forms["forward"] = Plain(net).eval()
     x = torch.randn(1, channels, window)
     xi = x.numpy()
     big = np.repeat(xi, batch, axis=0)

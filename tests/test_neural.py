@@ -354,7 +354,7 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(Deployed(net), (x,), str(tmp_path / "e.onnx"), input_names=["x"],
+        torch.onnx.export(Deployed(net).eval(), (x,), str(tmp_path / "e.onnx"), input_names=["x"],
                           dynamic_axes={"x": {0: "batch"}}, dynamo=False)
     got = ort.InferenceSession(str(tmp_path / "e.onnx"), providers=["CPUExecutionProvider"]).run(
         None, {"x": x.numpy()})[0]
@@ -416,6 +416,17 @@ def test_checkpoint_round_trip_and_onnx_parity(trained, tmp_path):
     assert back.get_params() == trained.get_params()
     diff = back.export_onnx(tmp_path / "m.onnx")
     assert diff < 1e-4
+
+
+def test_export_leaves_a_batchnorm_network_in_eval_mode(runs, tmp_path):
+    """torch.onnx.export puts back the training mode it found: the FCN's BatchNorm must not be
+    left training (its parity would compare against batch statistics, and later predictions
+    would move)."""
+    recs, masses = runs
+    est = ESTIMATORS["fcn"](**FAST).fit(recs[:5], masses[:5])
+    before = est.predict([recs[1]])[0]["mass_kg"]
+    assert est.export_onnx(tmp_path / "f.onnx") < 1e-4
+    assert not est.net_.training and est.predict([recs[1]])[0]["mass_kg"] == before
 
 
 def test_predict_refuses_what_it_was_not_trained_on(trained):

@@ -609,7 +609,7 @@ class NeuralEstimator(PayloadEstimator):
         import onnxruntime as ort
 
         self._check_fitted()
-        wrapped = _Deployed(self)
+        wrapped = _Deployed(self).eval()  # eval: export puts back the mode it found (BatchNorm would then train)
         x = torch.randn(3, self.channels_, self.window_.length) * torch.from_numpy(self.x_norm_.std)[None, :, None] \
             + torch.from_numpy(self.x_norm_.mean)[None, :, None]
         with warnings.catch_warnings():
