@@ -406,6 +406,51 @@ def test_windows_are_cut_at_the_same_phase_after_a_rest():
     np.testing.assert_allclose(a[:n, :12], b[:n, :12], atol=2e-3)  # positions and velocities line up
 
 
+def test_output_fit_inverts_the_networks_line_on_its_training_loads():
+    """The trained network's mass is read through the line of its own outputs against the
+    training masses (a calibration line pred = c + d truth, inverted): it recovers a known
+    line, and is the identity with fewer than three loads or a slope off by more than 2x."""
+    from payloadid.neural.estimator import output_fit
+
+    rng = np.random.default_rng(0)
+    truth = np.repeat(np.arange(0.0, 4.01, 0.5), 2)
+    pred = 0.004 + 0.997 * truth + 1e-4 * rng.standard_normal(truth.size)
+    a, b = output_fit(pred, truth)
+    np.testing.assert_allclose(a + b * pred, truth, atol=5e-4)
+    assert b == pytest.approx(1 / 0.997, abs=1e-3) and a == pytest.approx(-0.004 / 0.997, abs=3e-4)
+    assert output_fit(pred[:4], truth[:4]) == (0.0, 1.0)  # loads 0 and 0.5 only
+    assert output_fit(0.1 * truth + 1.0, truth) == (0.0, 1.0)  # the network has not learned the mass
+
+
+def test_the_output_line_is_fitted_on_the_windows_predict_reads_and_travels_with_the_model(trained, runs, tmp_path):
+    """The line is fitted on each training run's windows every predict_hop samples, the ones
+    predict averages (a subset of windows has a bias of its own: every run shares the
+    trajectory); it is applied by predict, kept in the checkpoint (one from before it reads
+    as trained) and inside the exported graph."""
+    from payloadid.neural.estimator import _Deployed
+
+    recs, masses = runs
+    _, _, xs, _ = trained._training_windows(recs, np.asarray(masses), trained.window_, "ur5")
+    step = trained.predict_hop // trained.hop
+    for k in (0, 3):
+        np.testing.assert_array_equal(xs[k][::step], trained._run_windows(recs[k]))
+    a, b = trained.output_fit_
+    assert (a, b) != (0.0, 1.0)
+    run = labelled_run(0.7, seed=42)
+    w = trained._run_windows(run)
+    with torch.no_grad():
+        deployed = float(_Deployed(trained).eval()(torch.from_numpy(w))[0].mean())
+    got = trained.predict([run])[0]["mass_kg"]
+    assert deployed == pytest.approx(got, abs=1e-5)
+    ck = trained.checkpoint()
+    assert ck["output_fit"] == [a, b]
+    del ck["output_fit"]
+    torch.save(ck, str(tmp_path / "old.pt"))
+    old = NeuralEstimator.load(tmp_path / "old.pt")
+    assert old.output_fit_ == (0.0, 1.0)
+    assert old.predict([run])[0]["mass_kg"] == pytest.approx((got - a) / b, abs=1e-5)
+
+
 def test_checkpoint_round_trip_and_onnx_parity(trained, tmp_path):
     p = tmp_path / "m.pt"
     trained.save(p)
@@ -850,5 +895,6 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     run = recs[4]  # a 1 kg run
     with torch.no_grad():
         ls = float(est.net_.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
-    assert est.predict([run])[0]["mass_kg"] == pytest.approx(ls, abs=1e-5)
+    a, b = est.output_fit_  # the output's line on the training runs, on top of what the network kept
+    assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * ls, abs=1e-5)
     assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass

@@ -132,6 +132,23 @@ def std_scale(z: np.ndarray, groups=None) -> float:
     return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
 
 
+def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """(a, b): the trained network's mass read as a + b x its output. Its run means on its
+    training runs against their masses, as a calibration line pred = c + d truth inverted
+    (a = -c / d, b = 1 / d): a network that ends training with its scale a little off (Adam
+    moves a scale of 1 by about its step size, 1e-3, every step, and early stopping keeps one
+    such epoch: 0.25 % is 10 g at 4 kg) reads its own training loads off by that scale, and
+    the line takes it out. Identity with fewer than 3 loads (two points would fit exactly)
+    or a slope off by more than 2x (a network that has not learned the mass)."""
+    pred, truth = np.asarray(pred, float), np.asarray(truth, float)
+    if np.unique(np.round(truth, 9)).size < 3:
+        return 0.0, 1.0
+    d, c = np.polyfit(truth, pred, 1)
+    if not 0.5 <= d <= 2.0:
+        return 0.0, 1.0
+    return float(-c / d), float(1.0 / d)
+
+
 def prepared(net, x: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
     """A network's inputs for every row of x: its prepare(x) (what forward computes without
     weights, once instead of every epoch) where it has one, else (x,)."""
@@ -265,11 +282,17 @@ class NeuralEstimator(PayloadEstimator):
         self.dof_ = recordings[0].dof
         self.channels_ = int(x_tr.shape[1])
         self.history_ = history
+        self.output_fit_ = (0.0, 1.0)
+        # the windows predict reads, every predict_hop samples (the training windows at the same
+        # start): all runs share the trajectory, so a subset of windows has a bias of its own
+        seen = [x[::self.predict_hop // self.hop] if self.predict_hop % self.hop == 0 else x for x in xs]
+        # the output's line on every example run, the held-out loads too
+        self.output_fit_ = output_fit([self._predict_windows(x)[0] for x in seen], masses)
         self.std_scale_ = 1.0
         if len(va):  # calibrate the stated std on the held-out recordings
             z = []
             for k in va:
-                m, s = self._predict_windows(xs[k])
+                m, s = self._predict_windows(seen[k])
                 z.append((m - masses[k]) / s)
             loads = self._split_kind(masses) == "loads"
             self.std_scale_ = std_scale(np.asarray(z), np.round(masses[va], 9) if loads else None)
@@ -361,9 +384,10 @@ class NeuralEstimator(PayloadEstimator):
         with torch.no_grad():
             out = self.net_(torch.from_numpy(xn.astype(np.float32))).numpy()
         res = []
+        a, b = getattr(self, "output_fit_", (0.0, 1.0))
         for part in np.split(out, np.cumsum([len(v) for v in xs])[:-1]):
-            mean = part[:, 0] * self.y_norm_.std + self.y_norm_.mean
-            var = np.exp(np.clip(part[:, 1], -12, 8)) * self.y_norm_.std**2
+            mean = a + b * (part[:, 0] * self.y_norm_.std + self.y_norm_.mean)
+            var = np.exp(np.clip(part[:, 1], -12, 8)) * (b * self.y_norm_.std) ** 2
             # windows of one run share its noise and drift: their spread is not divided down
             res.append((float(mean.mean()), float(np.sqrt(np.mean(var) + np.var(mean)))))
         return res
@@ -548,7 +572,7 @@ class NeuralEstimator(PayloadEstimator):
               "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
-              "std_scale": self.std_scale_, "summary": self.summary_, "history": self.history_, "robot": self.robot_,
+              "std_scale": self.std_scale_, "output_fit": list(self.output_fit_), "summary": self.summary_, "history": self.history_, "robot": self.robot_,
               "channels": self.channels_, "model_extra": self.model_extra_,
               "drive_reference": None if getattr(self, "drive_reference_", None) is None else
               {k: np.asarray(v).tolist() for k, v in self.drive_reference_.items()}, **self._extra_state()}
@@ -592,6 +616,7 @@ class NeuralEstimator(PayloadEstimator):
         est.x_norm_ = Normaliser.from_dict(ck["x_norm"])
         est.y_norm_ = Normaliser(np.float32(ck["y_norm"]["mean"]), np.float32(ck["y_norm"]["std"]))
         est.std_scale_, est.summary_, est.history_, est.robot_ = ck["std_scale"], ck["summary"], ck["history"], ck["robot"]
+        est.output_fit_ = tuple(ck.get("output_fit", (0.0, 1.0)))  # a checkpoint from before it: as trained
         est.channels_ = ck["channels"]
         d = ck.get("drive_reference")  # absent in checkpoints from before it was kept
         est.drive_reference_ = None if d is None else {k: np.asarray(v) for k, v in d.items()}
@@ -639,7 +664,10 @@ class _Deployed(torch.nn.Module):
         self.normalise = est.normalise_inputs  # physics_fno takes its channels in their units
         self.register_buffer("x_mean", torch.from_numpy(est.x_norm_.mean)[None, :, None])
         self.register_buffer("x_std", torch.from_numpy(est.x_norm_.std)[None, :, None])
-        self.y_mean, self.y_std, self.scale = float(est.y_norm_.mean), float(est.y_norm_.std), float(est.std_scale_)
+        a, b = est.output_fit_
+        # the output's line folded into the de-normalisation: mass = a + b (out y_std + y_mean)
+        self.y_mean, self.y_std = a + b * float(est.y_norm_.mean), b * float(est.y_norm_.std)
+        self.scale = float(est.std_scale_)
 
     def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,)
         out = deployed_forward(self.net, (x - self.x_mean) / self.x_std if self.normalise else x)

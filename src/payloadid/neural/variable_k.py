@@ -27,7 +27,7 @@ from payloadid.recording.record import Recording
 KS = (4, 8, 12, 16, 20, 24)  # seed 2's sweep of K
 # what the monitor and the checks read, taken from the coarse network: its trajectory and signals
 FROM_COARSE = ("net_", "signals_", "reference_", "window_", "x_norm_", "y_norm_", "robot_", "dof_", "channels_",
-               "history_", "std_scale_")
+               "history_", "std_scale_", "output_fit_")
 
 
 class VariableKEstimator(NeuralEstimator):
