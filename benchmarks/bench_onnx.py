@@ -8,6 +8,7 @@ network with a forward_export (the graph export_onnx writes) is also timed as it
 forward, the two in turns within the run, and the ratio printed.
 
     .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512] [--batch 256]
+    .venv/bin/python benchmarks/bench_onnx.py --parts   # physics_fno's exported graph part by part
 """
 
 from __future__ import annotations
@@ -116,12 +117,55 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
     return out
 
 
+class Part(torch.nn.Module):
+    def __init__(self, net, fn):
+        super().__init__()
+        self.net, self.fn = net, fn
+
+    def forward(self, x):
+        return self.fn(x)
+
+
+def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:
+    """physics_fno's exported form part by part, each exported alone: one window on one
+    thread, the parts in turns, a fresh session each round (median of `rounds`), less a graph
+    that does nothing (a run's own cost)."""
+    torch.manual_seed(0)
+    extra = ESTIMATORS["physics_fno"](window=window)._model_extra(Normaliser(0.0, 1.0))
+    net = build_model("physics_fno", channels=72, length=window, **extra).eval()
+    x = torch.randn(1, 72, window)
+    xs = net.export_channels(x).detach()
+    todo = [("a graph that does nothing", lambda v: v[:, :1, :1] * 2, x),
+            ("spread and average pool", net.export_channels, x),
+            ("least squares (float64, every sample)", net.least_squares_mass_centred, x),
+            ("FNO and head (on the averaged window)", lambda v: net.head(net.trunk.forward_time_major(v)), xs)]
+    times = [[] for _ in todo]
+    with tempfile.TemporaryDirectory() as d:
+        paths = []
+        for k, (_, fn, inp) in enumerate(todo):
+            paths.append(Path(d) / f"part{k}.onnx")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(Part(net, fn).eval(), (inp,), str(paths[k]), input_names=["x"], dynamo=False)
+        for _ in range(rounds):
+            for k, (_, _, inp) in enumerate(todo):
+                one, xi = session(paths[k], 1), inp.numpy()
+                times[k].append(per_call(lambda: one.run(None, {"x": xi}), 200))
+    med = [float(np.median(t)) for t in times]
+    return [(label, m if k == 0 else m - med[0]) for k, ((label, _, _), m) in enumerate(zip(todo, med))]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
     ap.add_argument("--window", type=int, default=512)
     ap.add_argument("--batch", type=int, default=256, help="windows a batch for the two-core throughput")
+    ap.add_argument("--parts", action="store_true", help="only physics_fno's exported form, part by part")
     a = ap.parse_args(argv)
+    if a.parts:
+        for label, t in parts(a.window):
+            print(f"{label:40s} {t * 1e6:7.1f} us", flush=True)
+        return
     names = [m for m in a.models.split(",") if m]
     unknown = [m for m in names if m not in MODELS]
     if unknown:

@@ -341,6 +341,8 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
             torch.testing.assert_close(net.least_squares_mass_centred(x), net.least_squares_mass(x),
                                        rtol=1e-6, atol=1e-7)
             want = net(x)
+            torch.testing.assert_close(net.export_channels(x), net.prepare(x)[1].transpose(1, 2), rtol=1e-5,
+                                       atol=1e-6)
             torch.testing.assert_close(net.forward_export(x), want, rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(deployed_forward(net, x), want, rtol=1e-5, atol=1e-6)
 

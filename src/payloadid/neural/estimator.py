@@ -134,7 +134,7 @@ def std_scale(z: np.ndarray, groups=None) -> float:
 
 def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(a, b): the trained network's mass read as a + b x its output. Its run means on its
-    training runs against their masses, as a calibration line pred = c + d truth inverted
+    example runs against their masses, as a calibration line pred = c + d truth inverted
     (a = -c / d, b = 1 / d): a network that ends training with its scale a little off (Adam
     moves a scale of 1 by about its step size, 1e-3, every step, and early stopping keeps one
     such epoch: 0.25 % is 10 g at 4 kg) reads its own training loads off by that scale, and
@@ -282,9 +282,10 @@ class NeuralEstimator(PayloadEstimator):
         self.dof_ = recordings[0].dof
         self.channels_ = int(x_tr.shape[1])
         self.history_ = history
-        self.output_fit_ = (0.0, 1.0)
+        self.output_fit_ = (0.0, 1.0)  # a refit reads its new outputs as they are, not through the old line
         # the windows predict reads, every predict_hop samples (the training windows at the same
-        # start): all runs share the trajectory, so a subset of windows has a bias of its own
+        # start; all of them where the hops do not divide): all runs share the trajectory, so a
+        # subset of windows has a bias of its own
         seen = [x[::self.predict_hop // self.hop] if self.predict_hop % self.hop == 0 else x for x in xs]
         # the output's line on every example run, the held-out loads too
         self.output_fit_ = output_fit([self._predict_windows(x)[0] for x in seen], masses)
@@ -572,8 +573,8 @@ class NeuralEstimator(PayloadEstimator):
               "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
-              "std_scale": self.std_scale_, "output_fit": list(self.output_fit_), "summary": self.summary_, "history": self.history_, "robot": self.robot_,
-              "channels": self.channels_, "model_extra": self.model_extra_,
+              "std_scale": self.std_scale_, "output_fit": list(self.output_fit_), "summary": self.summary_,
+              "history": self.history_, "robot": self.robot_, "channels": self.channels_, "model_extra": self.model_extra_,
               "drive_reference": None if getattr(self, "drive_reference_", None) is None else
               {k: np.asarray(v).tolist() for k, v in self.drive_reference_.items()}, **self._extra_state()}
 

@@ -141,7 +141,7 @@ class PhysicsFNO(nn.Module):
         """least_squares_mass with each joint's offset eliminated by the columns' sums (C C' -
         s s' / time) instead of a row of ones: the same mass to the ridge's 1e-9 (the ridge
         taken on the uncentred diagonal, as there), with a seventh fewer columns and no pass
-        over the samples in float64 but the product: 1.2x faster in an exported graph."""
+        over the samples in float64 but the product and the sums: faster in an exported graph."""
         n, t = self.dof, int(x.shape[-1])
         cols = x[:, self.index_centred].double()  # (batch, 6 dof, time): [Coulomb, 3 first moments, mass | dtau]
         s = cols.sum(-1).reshape(-1, n, 6)  # (batch, dof, 6)
@@ -177,12 +177,16 @@ class PhysicsFNO(nn.Module):
         (FNOTrunk.forward_time_major), the offsets out of the least squares by the columns'
         sums (least_squares_mass_centred). The same outputs to float rounding (test); training
         keeps forward, so a trained network reads the same either way."""
+        return self._output(self.least_squares_mass_centred(x), self.head(self.trunk.forward_time_major(
+            self.export_channels(x))))
+
+    def export_channels(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
+        """prepare's scaled, averaged channels, time-major (batch, time // pool, channels), as
+        forward_export computes them: averaged first, then divided by their spread."""
         xs = x
-        if self.pool > 1:  # avg_pool2d: ONNX Runtime's 1-D average pool is 4x slower
+        if self.pool > 1:  # avg_pool2d: ONNX Runtime runs its 1-D average pool slower
             xs = nn.functional.avg_pool2d(x[:, :, None], (1, self.pool))[:, :, 0]  # (batch, channels, time // pool)
-        xs = (xs / (x.std(dim=-1, keepdim=True) + 1e-6)).transpose(1, 2)  # (batch, time // pool, channels)
-        m_ls = self.least_squares_mass_centred(x)
-        return self._output(m_ls, self.head(self.trunk.forward_time_major(xs)))
+        return (xs / (x.std(dim=-1, keepdim=True) + 1e-6)).transpose(1, 2)
 
     def forward_prepared(self, m_ls: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:  # -> (batch, 2)
         return self._output(m_ls, self.head(self.trunk(xs)))

@@ -53,7 +53,7 @@ class SpectralConv1d(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # x: (batch, channels_in, time)
         n = int(x.shape[-1])
-        k = max(0, min(self.modes, n // 2 + 1 - self.first))
+        k = self._kept(n)
         ci, co = self.channels_in, self.channels_out
         if k == 0:  # the band lies above the window's Nyquist mode
             return x[:, :1] * torch.zeros(co, 1, device=x.device, dtype=x.dtype)
@@ -66,10 +66,11 @@ class SpectralConv1d(nn.Module):
 
     def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, channels_in)
         """forward on time-major input, (batch, time, channels_out) out: no transposes, and
-        each mode's product one small matrix product a window, which ONNX Runtime runs 1.3x
-        (one window) to 2.5x (in batches) faster than forward's layout (docs/BENCHMARKS.md)."""
+        each mode's product one small matrix product a window, which ONNX Runtime runs faster
+        than forward's layout, above all in batches (docs/BENCHMARKS.md, physics_fno's exported
+        form)."""
         n = int(h.shape[1])
-        k = max(0, min(self.modes, n // 2 + 1 - self.first))
+        k = self._kept(n)
         ci, co = self.channels_in, self.channels_out
         if k == 0:
             return h[:, :, :1] * torch.zeros(co, device=h.device, dtype=h.dtype)
@@ -77,6 +78,10 @@ class SpectralConv1d(nn.Module):
         spec = (fwd @ h).reshape(-1, k, 1, 2 * ci)  # (batch, k, 1, (Re | Im, in))
         y = (spec @ self._mode_weights(k)).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
         return inv @ y  # (batch, time, channels_out)
+
+    def _kept(self, n: int) -> int:
+        """Modes of a window of n samples this layer keeps (0: its band lies above Nyquist)."""
+        return max(0, min(self.modes, n // 2 + 1 - self.first))
 
     def _mode_weights(self, k: int) -> torch.Tensor:
         """(k, 2 in, 2 out): each mode's complex weight as the real block [[w_re, w_im], [-w_im, w_re]]."""
