@@ -26,22 +26,11 @@ import torch
 
 from payloadid.neural import ESTIMATORS, MODELS, build_model
 from payloadid.neural.data import Normaliser
-from payloadid.neural.estimator import deployed_forward
+from payloadid.neural.estimator import ExportedNetwork
 
 # channels a window has: physics channels (12 a joint) or seed 2's nine signals on six joints
 CHANNELS = {"physics_fno": 72, "pinn": 72}
 DEFAULT_CHANNELS = 54
-
-
-class Exported(torch.nn.Module):
-    """The network as export_onnx exports it (its forward_export where it has one)."""
-
-    def __init__(self, net):
-        super().__init__()
-        self.net = net
-
-    def forward(self, x):
-        return deployed_forward(self.net, x)
 
 
 class Plain(torch.nn.Module):
@@ -81,7 +70,7 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
     # the settings training gives a new network besides its size (physics_fno: the FNO's pooling)
     extra = ESTIMATORS[name](window=window)._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
     net = build_model(name, channels=channels, length=window, **extra).eval()
-    forms = {"export": Exported(net).eval()}  # eval: export puts back the mode it found, recursively
+    forms = {"export": ExportedNetwork(net).eval()}  # eval: export puts back the mode it found, recursively
     if hasattr(net, "forward_export"):
         forms["forward"] = Plain(net).eval()
     x = torch.randn(1, channels, window)

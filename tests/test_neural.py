@@ -318,7 +318,7 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
 
     import onnxruntime as ort
 
-    from payloadid.neural.estimator import deployed_forward
+    from payloadid.neural.estimator import ExportedNetwork, deployed_forward
 
     rng = np.random.default_rng(3)
     n = 6
@@ -346,17 +346,9 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
             torch.testing.assert_close(net.forward_export(x), want, rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(deployed_forward(net, x), want, rtol=1e-5, atol=1e-6)
 
-    class Deployed(torch.nn.Module):
-        def __init__(self, net):
-            super().__init__()
-            self.net = net
-
-        def forward(self, x):
-            return deployed_forward(self.net, x)
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(Deployed(net).eval(), (x,), str(tmp_path / "e.onnx"), input_names=["x"],
+        torch.onnx.export(ExportedNetwork(net).eval(), (x,), str(tmp_path / "e.onnx"), input_names=["x"],
                           dynamic_axes={"x": {0: "batch"}}, dynamo=False)
     got = ort.InferenceSession(str(tmp_path / "e.onnx"), providers=["CPUExecutionProvider"]).run(
         None, {"x": x.numpy()})[0]

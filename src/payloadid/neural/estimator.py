@@ -656,6 +656,17 @@ def deployed_forward(net: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
     return net.forward_export(x) if hasattr(net, "forward_export") else net(x)
 
 
+class ExportedNetwork(torch.nn.Module):
+    """A bare network as its export computes it (deployed_forward), to export or time alone."""
+
+    def __init__(self, net: torch.nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return deployed_forward(self.net, x)
+
+
 class _Deployed(torch.nn.Module):
     """The network with its normalisers and std calibration, for one window a row."""
 
