@@ -430,6 +430,10 @@ def test_the_output_line_is_fitted_on_the_windows_predict_reads_and_travels_with
         np.testing.assert_array_equal(xs[k][::step], trained._run_windows(recs[k]))
     a, b = trained.output_fit_
     assert (a, b) != (0.0, 1.0)
+    # what predict reads on the example runs lies on the line of slope 1 through 0: the line was
+    # fitted on exactly those means
+    np.testing.assert_allclose(np.polyfit(masses, [r["mass_kg"] for r in trained.predict(recs)], 1), [1.0, 0.0],
+                               atol=1e-6)
     run = labelled_run(0.7, seed=42)
     w = trained._run_windows(run)
     with torch.no_grad():
@@ -889,6 +893,6 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     run = recs[4]  # a 1 kg run
     with torch.no_grad():
         ls = float(est.net_.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
-    a, b = est.output_fit_  # the output's line on the training runs, on top of what the network kept
+    a, b = est.output_fit_  # the output's line on its example runs, on top of what the network kept
     assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * ls, abs=1e-5)
     assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
