@@ -564,6 +564,8 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     assert "held out: 1 kg" in " ".join(out.split())  # both runs of the inner load, named
     best = NeuralEstimator.load(ck).summary_["best_epoch"]
     assert best >= 1 and f"(normalised) at epoch {best}," in " ".join(out.split())  # a random start is no candidate
+    a, b = NeuralEstimator.load(ck).output_fit_  # the output's line, said
+    assert f"mass read as {a * 1e3:+.1f} g + {b:.4f} x the output" in " ".join(out.split())
     assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
     code, _, err = call(*args, "--validation", "half")
     assert code == 2 and "validation must be loads or recordings" in err and len(err.strip().splitlines()) == 1

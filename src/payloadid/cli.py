@@ -933,7 +933,9 @@ def train(
     console.print(f"{model}: {s['recordings']} runs ({s['train_recordings']} training, {s['validation_recordings']} "
                   f"held out{_held(s)}), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
-                  f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.2f}")
+                  f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.2f}"
+                  + ("" if "output_fit" not in s else
+                     f"; mass read as {s['output_fit'][0] * 1e3:+.1f} g + {s['output_fit'][1]:.4f} x the output"))
     if "best_k" in s:  # variable K: the sweep's choice
         parts = [f"{lo}-{hi} kg: K {k}" for lo, hi, k in zip(["min", *s["edges_kg"]], [*s["edges_kg"], "max"],
                                                                s["best_k"])]

@@ -305,6 +305,7 @@ class NeuralEstimator(PayloadEstimator):
             "validation_masses_kg": sorted({float(masses[k]) for k in va}),
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_epoch": best_epoch, "best_val_mse": float(best), "std_scale": self.std_scale_,
+            "output_fit": list(self.output_fit_),
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
         }
         self.summary_["drive_scales"], self.summary_["drive_scale_std"] = training_drive_scales(
