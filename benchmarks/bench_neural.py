@@ -186,7 +186,7 @@ def main(argv=None):
     for name, seed in ((n, sd) for n in a.models.split(",") for sd in seeds):
         t1 = time.perf_counter()
         net = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation).fit(train, m_train)
-        lines[(name, seed)] = getattr(net, "output_fit_", None)  # the output's line training ended with
+        lines[(name, seed)] = net.output_fit_  # the output's line training ended with
         if name == "physics_fno" and seed == seeds[0]:  # on the first seed only
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
         train_s = time.perf_counter() - t1
@@ -239,9 +239,8 @@ def main(argv=None):
                 mean = np.mean([r["rmse_g"] for r in mine])
                 print(f"{name} {label}, seeds {a.seeds}: RMSE {rmse} g (mean {mean:.1f}); coverage {cover}")
     for (name, seed), line in lines.items():
-        if line is not None:
-            print(f"{name} seed {seed}: mass read as {line[0] * 1e3:+.1f} g + {line[1]:.4f} x the network's output "
-                  "(its line on its training runs)")
+        print(f"{name} seed {seed}: mass read as {line[0] * 1e3:+.1f} g + {line[1]:.4f} x the network's output "
+              "(its line on its training runs)")
     for robot, r in transfer.items():
         print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
               f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "

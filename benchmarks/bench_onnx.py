@@ -33,15 +33,15 @@ CHANNELS = {"physics_fno": 72, "pinn": 72}
 DEFAULT_CHANNELS = 54
 
 
-class Plain(torch.nn.Module):
-    """The network's own forward, as training runs it."""
+class Part(torch.nn.Module):
+    """fn(x) of the network's parts, as a module to export."""
 
-    def __init__(self, net):
+    def __init__(self, net, fn):
         super().__init__()
-        self.net = net
+        self.net, self.fn = net, fn
 
     def forward(self, x):
-        return self.net(x)
+        return self.fn(x)
 
 
 def per_call(fn, reps: int) -> float:
@@ -72,7 +72,7 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
     net = build_model(name, channels=channels, length=window, **extra).eval()
     forms = {"export": ExportedNetwork(net).eval()}  # eval: export puts back the mode it found, recursively
     if hasattr(net, "forward_export"):
-        forms["forward"] = Plain(net).eval()
+        forms["forward"] = Part(net, net.forward).eval()  # its own forward, as training runs it
     x = torch.randn(1, channels, window)
     xi = x.numpy()
     big = np.repeat(xi, batch, axis=0)
@@ -104,15 +104,6 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
                     "onnx_ms": float(np.median(r["one"])) * 1e3, "torch_ms": float(np.median(r["torch"])) * 1e3,
                     "onnx_per_s_2": batch / float(np.median(r["two"]))})
     return out
-
-
-class Part(torch.nn.Module):
-    def __init__(self, net, fn):
-        super().__init__()
-        self.net, self.fn = net, fn
-
-    def forward(self, x):
-        return self.fn(x)
 
 
 def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:

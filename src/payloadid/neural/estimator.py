@@ -386,7 +386,7 @@ class NeuralEstimator(PayloadEstimator):
         with torch.no_grad():
             out = self.net_(torch.from_numpy(xn.astype(np.float32))).numpy()
         res = []
-        a, b = getattr(self, "output_fit_", (0.0, 1.0))
+        a, b = self.output_fit_
         for part in np.split(out, np.cumsum([len(v) for v in xs])[:-1]):
             mean = a + b * (part[:, 0] * self.y_norm_.std + self.y_norm_.mean)
             var = np.exp(np.clip(part[:, 1], -12, 8)) * (b * self.y_norm_.std) ** 2
