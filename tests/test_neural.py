@@ -271,39 +271,48 @@ def test_training_inputs_prepared_once_give_what_forward_gives():
 
 def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mode(tmp_path):
     """The correction's FNO reads each channel, scaled by its spread, averaged over `pool`
-    samples (the least squares keeps every sample); the estimator picks pool so the FNO sees
-    4 samples a kept mode, and a network built without it (a checkpoint from before) reads
-    every sample."""
-    from payloadid.neural.physics import trunk_pool
+    samples; with pool_all (what the estimator builds now) the least squares and the spread
+    read that averaged window too, without it (a checkpoint from before) every sample. The
+    estimator picks pool so the FNO sees 4 samples a kept mode, and a network built without
+    it (an older checkpoint still) reads every sample."""
+    from payloadid.neural.physics import joint_residual_variance, trunk_pool
 
     assert trunk_pool(512, 16) == 8 and trunk_pool(512, 32) == 4 and trunk_pool(48, 16) == 1
-    assert ESTIMATORS["physics_fno"](window=256, modes=8)._model_extra(Normaliser(0.0, 1.0))["pool"] == 8
-    assert "pool" not in ESTIMATORS["pinn"]()._model_extra(Normaliser(0.0, 1.0))
-    torch.manual_seed(0)
-    net = build_model("physics_fno", channels=72, length=64, modes=4, pool=4)
-    with torch.no_grad():
-        net.head.net[-1].weight.normal_()
-    x = torch.randn(3, 72, 64)
-    xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)
-    by_hand = xs.reshape(3, 72, 16, 4).mean(-1)  # (batch, channels, time / 4)
-    m_ls, got = net.prepare(x)
-    torch.testing.assert_close(got, by_hand)
-    torch.testing.assert_close(m_ls, net.least_squares_mass(x))  # on every sample
-    with torch.no_grad():
-        torch.testing.assert_close(net(x), net.forward_prepared(m_ls, by_hand))
+    extra = ESTIMATORS["physics_fno"](window=256, modes=8)._model_extra(Normaliser(0.0, 1.0))
+    assert extra["pool"] == 8 and extra["pool_all"] is True
+    assert not {"pool", "pool_all"} & set(ESTIMATORS["pinn"]()._model_extra(Normaliser(0.0, 1.0)))
     import warnings
 
     import onnxruntime as ort
 
-    with warnings.catch_warnings():  # the pooled graph exports and ONNX Runtime gives the same answer
-        warnings.simplefilter("ignore")
-        torch.onnx.export(net.eval(), (x,), str(tmp_path / "p.onnx"), input_names=["x"],
-                          dynamic_axes={"x": {0: "batch"}}, dynamo=False)
-    got_onnx = ort.InferenceSession(str(tmp_path / "p.onnx"), providers=["CPUExecutionProvider"]).run(
-        None, {"x": x.numpy()})[0]
-    with torch.no_grad():
-        np.testing.assert_allclose(got_onnx, net(x).numpy(), atol=1e-5)
-    assert build_model("physics_fno", channels=72, length=64).pool == 1
+    x = torch.randn(3, 72, 64)
+    for pool_all in (False, True):
+        torch.manual_seed(0)
+        net = build_model("physics_fno", channels=72, length=64, modes=4, pool=4, pool_all=pool_all)
+        with torch.no_grad():
+            net.head.net[-1].weight.normal_()
+        rows = x.reshape(3, 72, 16, 4).mean(-1) if pool_all else x  # (batch, channels, time / 4) or every sample
+        by_hand = rows / (rows.std(dim=-1, keepdim=True) + 1e-6)
+        if not pool_all:
+            by_hand = by_hand.reshape(3, 72, 16, 4).mean(-1)
+        m_ls, got = net.prepare(x)
+        torch.testing.assert_close(got, by_hand)
+        torch.testing.assert_close(net.rows(x), rows)
+        torch.testing.assert_close(m_ls, net.least_squares_mass(rows))
+        torch.testing.assert_close(joint_residual_variance(net, x),  # the weights are those of the rows it fits
+                                   joint_residual_variance(build_model("physics_fno", channels=72, length=64), rows))
+        with torch.no_grad():
+            torch.testing.assert_close(net(x), net.forward_prepared(m_ls, by_hand))
+        with warnings.catch_warnings():  # the pooled graph exports and ONNX Runtime gives the same answer
+            warnings.simplefilter("ignore")
+            torch.onnx.export(net.eval(), (x,), str(tmp_path / "p.onnx"), input_names=["x"],
+                              dynamic_axes={"x": {0: "batch"}}, dynamo=False)
+        got_onnx = ort.InferenceSession(str(tmp_path / "p.onnx"), providers=["CPUExecutionProvider"]).run(
+            None, {"x": x.numpy()})[0]
+        with torch.no_grad():
+            np.testing.assert_allclose(got_onnx, net(x).numpy(), atol=1e-5)
+    plain = build_model("physics_fno", channels=72, length=64)
+    assert plain.pool == 1 and not plain.pool_all
     with pytest.raises(PayloadIDError, match="cannot average 64 samples"):
         build_model("physics_fno", channels=72, length=64, pool=64)
 
@@ -322,10 +331,11 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
 
     rng = np.random.default_rng(3)
     n = 6
-    for length, modes, pool in ((128, 8, 4), (100, 4, 6)):
+    for length, modes, pool, pool_all in ((128, 8, 4, False), (100, 4, 6, False), (128, 8, 4, True),
+                                          (100, 4, 6, True)):
         torch.manual_seed(0)
         net = build_model("physics_fno", channels=12 * n, length=length, modes=modes, width=8, layers=2,
-                          pool=pool).eval()
+                          pool=pool, pool_all=pool_all).eval()
         with torch.no_grad():
             net.head.net[-1].weight.normal_()  # untrained, the correction is zero: make it count
             net.ls_scale.fill_(1.1)
@@ -341,8 +351,8 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
             torch.testing.assert_close(net.least_squares_mass_centred(x), net.least_squares_mass(x),
                                        rtol=1e-6, atol=1e-7)
             want = net(x)
-            torch.testing.assert_close(net.export_channels(x), net.prepare(x)[1].transpose(1, 2), rtol=1e-5,
-                                       atol=1e-6)
+            torch.testing.assert_close(net.export_channels(net.rows(x)), net.prepare(x)[1].transpose(1, 2),
+                                       rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(net.forward_export(x), want, rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(deployed_forward(net, x), want, rtol=1e-5, atol=1e-6)
 

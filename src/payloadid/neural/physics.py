@@ -33,8 +33,9 @@ from payloadid.signal.prepare import SignalConfig, prepare_pair
 PAIR_SIGNAL = SignalConfig(decimate_to=None)  # every sample: the network wants the whole sequence
 SIGNALS = UNLOADED_SIGNALS  # the pair's signals, what its unloaded run is kept with
 CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the training masses
-# the correction's FNO reads the window averaged down to this many samples per kept mode: its
-# spectral layers keep K modes, and 4 K samples hold twice those; more only costs (docs/NEURAL.md)
+# the correction's FNO (and, in a network trained now, the least squares) reads the window averaged
+# down to this many samples per kept mode: its spectral layers keep K modes, and 4 K samples hold
+# twice those; more only costs (docs/NEURAL.md)
 SAMPLES_PER_MODE = 4
 # added to each pivot of the least squares: a column of zeros (a joint at rest all window) has a
 # zero row too, which then drops out. Not smaller: ONNX Runtime removes an Add of a constant
@@ -45,6 +46,14 @@ PIVOT_FLOOR = 1e-30
 def trunk_pool(window: int, modes: int) -> int:
     """Samples averaged into one for the correction's FNO: window // (SAMPLES_PER_MODE modes), at least 1."""
     return max(1, int(window) // (SAMPLES_PER_MODE * int(modes)))
+
+
+def _spread(x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, 1)
+    """x.std(-1) + 1e-6 with the window's length a constant: an exported graph then reads it
+    without computing the length from the input's shape (five operations fewer)."""
+    t = int(x.shape[-1])
+    d = x - x.mean(dim=-1, keepdim=True)
+    return torch.sqrt((d * d).sum(dim=-1, keepdim=True) * (1.0 / (t - 1))) + 1e-6
 
 
 def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
@@ -91,12 +100,14 @@ class PhysicsFNO(nn.Module):
     start_is_an_estimate = True
 
     def __init__(self, channels: int, length: int, width: int = 32, modes: int = 16, layers: int = 4,
-                 y_mean: float = 0.0, y_std: float = 1.0, pool: int = 1):
+                 y_mean: float = 0.0, y_std: float = 1.0, pool: int = 1, pool_all: bool = False):
         super().__init__()
         self.dof = channels // 12
         # pool: samples the FNO's input averages into one (trunk_pool; 1, every sample, in a checkpoint
-        # from before it)
+        # from before it). pool_all: the least squares and the spread read that averaged window too
+        # (False in a checkpoint from before: they read every sample)
         self.pool = int(pool)
+        self.pool_all = bool(pool_all)
         if self.pool < 1 or length // self.pool < 2:
             raise PayloadIDError(f"physics_fno cannot average {pool} samples into one in a window of {length}.")
         if channels != 12 * self.dof:
@@ -135,36 +146,43 @@ class PhysicsFNO(nn.Module):
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
         # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
         # never reverses: its sign is its offset) drops out instead of dividing by zero
-        return self._mass(self.joint_normal_equations(x) * self.ridge, own=2)
+        return self._mass(self.joint_normal_equations(x) * (self.ridge * self.joint_w[:, None, None]), own=2)
 
     def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
-        """least_squares_mass with each joint's offset eliminated by the columns' sums (C C' -
-        s s' / time) instead of a row of ones: the same mass to the ridge's 1e-9 (the ridge
-        taken on the uncentred diagonal, as there), with a seventh fewer columns and no pass
-        over the samples in float64 but the product and the sums: faster in an exported graph."""
+        """least_squares_mass with each joint's offset eliminated by centring its columns on
+        their means instead of a row of ones: the same mass to the ridge's 1e-9 (here on the
+        centred diagonal), with a seventh fewer columns, one pivot fewer and no pass over the
+        samples in float64 but the centring and the product: faster in an exported graph."""
         n, t = self.dof, int(x.shape[-1])
         cols = x[:, self.index_centred].double()  # (batch, 6 dof, time): [Coulomb, 3 first moments, mass | dtau]
-        s = cols.sum(-1).reshape(-1, n, 6)  # (batch, dof, 6)
-        cols = cols.reshape(-1, n, 6, t)
-        g = (cols @ cols.transpose(-1, -2)) * self.ridge[1:, 1:] - s[..., :, None] * (s[..., None, :] / t)
+        cols = (cols - cols.mean(-1, keepdim=True)).reshape(-1, n, 6, t)
+        # ridge and joint weights are constants: one product in a graph
+        g = (cols @ cols.transpose(-1, -2)) * (self.ridge[1:, 1:] * self.joint_w[:, None, None])
         return self._mass(g, own=1)
 
     def _mass(self, g: torch.Tensor, own: int) -> torch.Tensor:  # (batch, dof, m, m) -> (batch,)
-        """The mass from each joint's normal equations whose first `own` unknowns are its own
-        (offset and Coulomb, or Coulomb alone once the offset is out), then 3 first moments,
-        the mass, the torque difference."""
-        g = g * self.joint_w[:, None, None]
+        """The mass from each joint's weighted normal equations whose first `own` unknowns are
+        its own (offset and Coulomb, or Coulomb alone once the offset is out), then 3 first
+        moments, the mass, the torque difference."""
         g = eliminate(g, range(own)).sum(1)  # (batch, m, m): each joint's own unknowns out
         g = eliminate(g, range(own, own + 3))  # the first moments out
         return (g[:, -2, -1] / (g[:, -2, -2] + PIVOT_FLOOR)).float()  # the mass
+
+    def rows(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, rows)
+        """The rows the least squares reads: the window averaged over `pool` samples with
+        pool_all (the regression averaged row by row, which keeps it linear in the payload),
+        else every sample."""
+        return nn.functional.avg_pool1d(x, self.pool) if self.pool_all and self.pool > 1 else x
 
     def prepare(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The parts of forward without weights: the least-squares mass (batch,) and the
         channels each by its own spread in the window (batch, channels, time). Training
         computes them once, not every epoch (a third of a training step). The channels are
-        averaged over `pool` samples (batch, channels, time // pool)."""
+        averaged over `pool` samples (batch, channels, time // pool): with pool_all before
+        the least squares and the spread, else after."""
+        x = self.rows(x)
         xs = x / (x.std(dim=-1, keepdim=True) + 1e-6)
-        if self.pool > 1:
+        if self.pool > 1 and not self.pool_all:
             xs = nn.functional.avg_pool1d(xs, self.pool)
         return self.least_squares_mass(x), xs
 
@@ -172,21 +190,34 @@ class PhysicsFNO(nn.Module):
         return self.forward_prepared(*self.prepare(x))
 
     def forward_export(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, 2)
-        """forward, computed the way an exported graph runs fastest: the channels averaged
-        before they are divided by their spread (8x fewer divisions), the FNO time-major
-        (FNOTrunk.forward_time_major), the offsets out of the least squares by the columns'
-        sums (least_squares_mass_centred). The same outputs to float rounding (test); training
+        """forward, computed the way an exported graph runs fastest: the window averaged by a
+        sum over a reshaped axis (with pool_all, once, before everything; else the channels
+        averaged before they are divided by their spread), the FNO time-major
+        (FNOTrunk.forward_time_major), the offsets out of the least squares by centring
+        (least_squares_mass_centred). The same outputs to float rounding (test); training
         keeps forward, so a trained network reads the same either way."""
+        if self.pool_all and self.pool > 1:
+            x = self._average(x)  # the one pass over every sample
         return self._output(self.least_squares_mass_centred(x), self.head(self.trunk.forward_time_major(
             self.export_channels(x))))
 
+    def _average(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, time // pool)
+        """avg_pool1d as an exported graph runs it fastest: a sum over a reshaped last axis
+        (ONNX Runtime's average pools reorder the window's layout first, which costs more
+        than the pool)."""
+        b, c, t = x.shape[0], x.shape[1], int(x.shape[-1]) // self.pool
+        if t * self.pool != int(x.shape[-1]):  # the tail avg_pool1d drops (a slice copies the window: only then)
+            x = x[..., :t * self.pool]
+        return x.reshape(b, c, t, self.pool).sum(-1) * (1.0 / self.pool)
+
     def export_channels(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
         """prepare's scaled, averaged channels, time-major (batch, time // pool, channels), as
-        forward_export computes them: averaged first, then divided by their spread."""
+        forward_export computes them from the rows the least squares reads: averaged first
+        (without pool_all), then divided by their spread."""
         xs = x
-        if self.pool > 1:  # avg_pool2d: ONNX Runtime runs its 1-D average pool slower
-            xs = nn.functional.avg_pool2d(x[:, :, None], (1, self.pool))[:, :, 0]  # (batch, channels, time // pool)
-        return (xs / (x.std(dim=-1, keepdim=True) + 1e-6)).transpose(1, 2)
+        if self.pool > 1 and not self.pool_all:
+            xs = self._average(x)
+        return (xs / _spread(x)).transpose(1, 2)
 
     def forward_prepared(self, m_ls: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:  # -> (batch, 2)
         return self._output(m_ls, self.head(self.trunk(xs)))
@@ -211,13 +242,16 @@ def joint_weights(residual_var: torch.Tensor) -> torch.Tensor:
 def joint_residual_variance(net: PhysicsFNO, x: torch.Tensor, chunk: int = 256) -> torch.Tensor:
     """(dof,) each joint's residual variance (N.m^2), averaged over the windows x (batch,
     channels, time), of each window's own unweighted least squares (the fit
-    least_squares_mass makes with equal weights: every joint's offset and Coulomb, the
-    payload's first moments and mass)."""
+    least_squares_mass makes with equal weights, on its rows: every joint's offset and Coulomb,
+    the payload's first moments and mass)."""
     n = net.dof
     own = [torch.tensor([2 * j, 2 * j + 1, *range(2 * n, 2 * n + 4)]) for j in range(n)]  # joint j's 6 unknowns
     total = torch.zeros(n, dtype=torch.float64)
+    rows = 0
     for c in range(0, x.shape[0], chunk):
-        g = net.joint_normal_equations(x[c:c + chunk])  # (batch, dof, 7, 7)
+        xr = net.rows(x[c:c + chunk])
+        rows += xr.shape[0] * xr.shape[-1]
+        g = net.joint_normal_equations(xr)  # (batch, dof, 7, 7)
         a = torch.zeros(g.shape[0], 2 * n + 4, 2 * n + 4, dtype=torch.float64)
         r = torch.zeros(g.shape[0], 2 * n + 4, dtype=torch.float64)
         for j, ix in enumerate(own):
@@ -227,7 +261,7 @@ def joint_residual_variance(net: PhysicsFNO, x: torch.Tensor, chunk: int = 256) 
         for j, ix in enumerate(own):
             v = torch.cat([sol[:, ix], -torch.ones(sol.shape[0], 1, dtype=torch.float64)], dim=1)  # (batch, 7)
             total[j] += torch.einsum("bi,bij,bj->", v, g[:, j], v)  # the residual sum of squares
-    return total / (x.shape[0] * x.shape[-1])
+    return total / rows
 
 
 def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
@@ -327,7 +361,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
                                  f"model's physics is {mine!r} (use_robot to predict for another robot).")
 
     def _model_extra(self, ynorm) -> dict:
-        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std), "pool": trunk_pool(self.window, self.modes)}
+        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std), "pool": trunk_pool(self.window, self.modes),
+                "pool_all": True}
 
     def _start_model(self, net, x_tr: np.ndarray) -> None:
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
@@ -355,7 +390,7 @@ class PINNEstimator(PhysicsFNOEstimator):
 
     def _model_extra(self, ynorm) -> dict:
         extra = super()._model_extra(ynorm)
-        del extra["pool"]  # the PINN's own pooling is a setting of its own
+        del extra["pool"], extra["pool_all"]  # the PINN's own pooling is a setting of its own
         return extra
 
     def _start_model(self, net, x_tr):

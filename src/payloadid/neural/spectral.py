@@ -65,18 +65,18 @@ class SpectralConv1d(nn.Module):
         return y @ inv  # (batch, channels_out, time)
 
     def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, channels_in)
-        """forward on time-major input, (batch, time, channels_out) out: no transposes, and
-        each mode's product one small matrix product a window, which ONNX Runtime runs faster
-        than forward's layout, above all in batches (docs/BENCHMARKS.md, physics_fno's exported
-        form)."""
+        """forward on time-major input, (batch, time, channels_out) out: the transforms without
+        transposes, and each mode's product one matrix product over the batch (mode-major: a
+        product a window and mode was 1.15x slower in batches of 256), which ONNX Runtime runs
+        faster than forward's layout (docs/BENCHMARKS.md, physics_fno's exported form)."""
         n = int(h.shape[1])
         k = self._kept(n)
         ci, co = self.channels_in, self.channels_out
         if k == 0:
             return h[:, :, :1] * torch.zeros(co, device=h.device, dtype=h.dtype)
         fwd, inv = _time_major_transforms(n, k, self.first, str(h.device), h.dtype)
-        spec = (fwd @ h).reshape(-1, k, 1, 2 * ci)  # (batch, k, 1, (Re | Im, in))
-        y = (spec @ self._mode_weights(k)).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
+        spec = (fwd @ h).reshape(-1, k, 2 * ci).transpose(0, 1)  # (k, batch, (Re | Im, in))
+        y = (spec @ self._mode_weights(k)).transpose(0, 1).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
         return inv @ y  # (batch, time, channels_out)
 
     def _kept(self, n: int) -> int:
