@@ -367,10 +367,14 @@ class NeuralEstimator(PayloadEstimator):
         pass
 
     def _val_mse(self, net, pv, ys, ynorm) -> float:
-        """pv: each held-out run's inputs as prepared()."""
+        """The mean squared error of the held-out runs' masses (normalised), each the mean over
+        its windows, as predict reads a run. pv: each held-out run's inputs as prepared(). Not
+        the windows' own error: a network that steadies each window (less spread than the
+        least squares') while it moves the run's mean scored better on windows and read the
+        runs worse (physics_fno, docs/BENCHMARKS.md)."""
         net.eval()
         with torch.no_grad():
-            errs = [float(torch.mean((run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std) ** 2)) for p, y in zip(pv, ys)]
+            errs = [float((run(net, p)[:, 0].mean() - (y - ynorm.mean) / ynorm.std) ** 2) for p, y in zip(pv, ys)]
         return float(np.mean(errs))
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
