@@ -5,7 +5,8 @@ The networks are untrained (their speed does not depend on their weights), so th
 a minute and can be run on two versions of the code one after the other; the trained
 models' latencies, with their accuracy and their ratio to TS, are bench_neural.py's. A
 network with a forward_export (the graph export_onnx writes) is also timed as its plain
-forward, the two in turns within the run, and the ratio printed.
+forward, the forms in turns within the run, and the ratio printed; physics_fno also as a
+checkpoint from before `pool_all` builds it (its least squares on every sample).
 
     .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512] [--batch 256]
     .venv/bin/python benchmarks/bench_onnx.py --parts   # physics_fno's exported graph part by part
@@ -73,6 +74,9 @@ def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
     forms = {"export": ExportedNetwork(net).eval()}  # eval: export puts back the mode it found, recursively
     if hasattr(net, "forward_export"):
         forms["forward"] = Part(net, net.forward).eval()  # its own forward, as training runs it
+    if extra.get("pool_all"):  # the exported graph of a checkpoint from before pool_all
+        forms["every"] = ExportedNetwork(build_model(name, channels=channels, length=window,
+                                                     **{**extra, "pool_all": False})).eval()
     x = torch.randn(1, channels, window)
     xi = x.numpy()
     big = np.repeat(xi, batch, axis=0)
@@ -114,10 +118,13 @@ def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:
     extra = ESTIMATORS["physics_fno"](window=window)._model_extra(Normaliser(0.0, 1.0))
     net = build_model("physics_fno", channels=72, length=window, **extra).eval()
     x = torch.randn(1, 72, window)
-    xs = net.export_channels(x).detach()
+    xa = net._average(x).detach() if net.pool_all else x  # what the least squares and the spread read
+    xs = net.export_channels(xa).detach()
+    rows = "averaged window" if net.pool_all else "every sample"
     todo = [("a graph that does nothing", lambda v: v[:, :1, :1] * 2, x),
-            ("spread and average pool", net.export_channels, x),
-            ("least squares (float64, every sample)", net.least_squares_mass_centred, x),
+            *([("average pool (every sample, once)", net._average, x)] if net.pool_all else []),
+            (f"spread (on {rows})", net.export_channels, xa),
+            (f"least squares (float64, {rows})", net.least_squares_mass_centred, xa),
             ("FNO and head (on the averaged window)", lambda v: net.head(net.trunk.forward_time_major(v)), xs)]
     times = [[] for _ in todo]
     with tempfile.TemporaryDirectory() as d:
@@ -157,11 +164,15 @@ def main(argv=None):
         for r in rows:
             print(f"{r['model']:12s} {r['form']:8s} {r['channels']:8d} {r['nodes']:6d} {r['onnx_ms']:8.3f} "
                   f"{r['torch_ms']:9.3f} {r['onnx_per_s_2']:15.0f} {r['parity']:15.1e}", flush=True)
-        if len(rows) == 2:
-            e, f = rows
-            print(f"{name}: forward_export against forward, in turns in this run: one window "
-                  f"{f['onnx_ms'] / e['onnx_ms']:.2f}x faster, windows a second {e['onnx_per_s_2'] / f['onnx_per_s_2']:.2f}x, "
-                  f"PyTorch {f['torch_ms'] / e['torch_ms']:.2f}x", flush=True)
+        by_form = {r["form"]: r for r in rows}
+        e = by_form["export"]
+        for form, label in (("forward", "forward_export against forward"),
+                            ("every", "the export against a checkpoint's from before pool_all")):
+            if form in by_form:
+                f = by_form[form]
+                print(f"{name}: {label}, in turns in this run: one window {f['onnx_ms'] / e['onnx_ms']:.2f}x faster, "
+                      f"windows a second {e['onnx_per_s_2'] / f['onnx_per_s_2']:.2f}x, "
+                      f"PyTorch {f['torch_ms'] / e['torch_ms']:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

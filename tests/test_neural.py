@@ -891,21 +891,28 @@ def test_physics_fno_reads_a_run_of_another_log_rate_on_its_training_clock(twin_
     assert abs(slow["mass_kg"] - plain["mass_kg"]) < 0.05 * plain["mass_kg"]
 
 
-def test_the_held_out_score_is_the_runs_error_as_predict_reads_them():
-    """Early stopping scores each held-out run by the mean of its windows, as predict reads a
-    run: windows that scatter around the right mass score zero, windows that all agree on a
-    wrong one score its square (on windows the first scored worse)."""
+def test_the_held_out_score_of_a_network_that_starts_as_an_estimate_is_the_runs_error():
+    """Early stopping scores each held-out run of physics_fno (its start is its least squares)
+    by the mean of its windows, as predict reads a run: windows that scatter around the right
+    mass score zero, windows that all agree on a wrong one score its square. A network from
+    random weights is scored on its windows one by one."""
 
     class Windows(torch.nn.Module):  # its output is its input: (batch, 1) -> (batch, 2)
         def forward(self, x):
             return torch.cat([x, torch.zeros_like(x)], dim=1)
 
-    est, net, ynorm = NeuralEstimator(), Windows(), Normaliser(np.float32(1.0), np.float32(2.0))
+    class Estimate(Windows):
+        start_is_an_estimate = True
+
+    assert build_model("physics_fno", channels=72, length=64, modes=4).start_is_an_estimate
+    est, ynorm = NeuralEstimator(), Normaliser(np.float32(1.0), np.float32(2.0))
     scatter = torch.tensor([[-1.0], [1.0], [-1.0], [1.0]])  # normalised: the mean 0 is the 1 kg run's truth
     steady = torch.full((4, 1), 0.1)
-    assert est._val_mse(net, [(scatter,)], [1.0], ynorm) == pytest.approx(0.0, abs=1e-12)
-    assert est._val_mse(net, [(steady,)], [1.0], ynorm) == pytest.approx(0.01)
-    assert est._val_mse(net, [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx(0.005)
+    assert est._val_mse(Estimate(), [(scatter,)], [1.0], ynorm) == pytest.approx(0.0, abs=1e-12)
+    assert est._val_mse(Estimate(), [(steady,)], [1.0], ynorm) == pytest.approx(0.01)
+    assert est._val_mse(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx(0.005)
+    assert est._val_mse(Windows(), [(scatter,)], [1.0], ynorm) == pytest.approx(1.0)
+    assert est._val_mse(Windows(), [(steady,)], [1.0], ynorm) == pytest.approx(0.01)
 
 
 def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held_out_loads(twin_runs):

@@ -367,14 +367,21 @@ class NeuralEstimator(PayloadEstimator):
         pass
 
     def _val_mse(self, net, pv, ys, ynorm) -> float:
-        """The mean squared error of the held-out runs' masses (normalised), each the mean over
-        its windows, as predict reads a run. pv: each held-out run's inputs as prepared(). Not
-        the windows' own error: a network that steadies each window (less spread than the
-        least squares') while it moves the run's mean scored better on windows and read the
-        runs worse (physics_fno, docs/BENCHMARKS.md)."""
+        """The held-out loss (normalised mass). pv: each held-out run's inputs as prepared().
+        A network whose start is an estimate (physics_fno: its least squares) is scored by
+        each held-out run's mass, the mean of its windows, as predict reads a run: on the
+        windows one by one, a correction that steadied each window while it moved the run's
+        mean scored better than the start and read the runs worse. A network from random
+        weights is scored on its windows one by one: the runs' score, six numbers, stopped
+        fno_ffnn and ffnn early and they read about twice as badly (docs/BENCHMARKS.md,
+        "held-out runs scored as predict reads them")."""
+        whole = getattr(net, "start_is_an_estimate", False)
         net.eval()
         with torch.no_grad():
-            errs = [float((run(net, p)[:, 0].mean() - (y - ynorm.mean) / ynorm.std) ** 2) for p, y in zip(pv, ys)]
+            errs = []
+            for p, y in zip(pv, ys):
+                e = run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std  # (windows,)
+                errs.append(float(e.mean() ** 2 if whole else torch.mean(e ** 2)))
         return float(np.mean(errs))
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
