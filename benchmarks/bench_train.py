@@ -4,7 +4,7 @@ its defaults on a 27-run folder (9 loads 0-4 kg x 3 runs of the seed-2 trajector
 `seed2-ur5-unseen` (the same twin and seed, as in bench_neural.py: a protocol's seed
 also draws its trajectory); TS calibrated on the folder's unloaded and 2 kg runs on the same runs.
 
-    .venv/bin/python benchmarks/bench_train.py [--reps 3] [--model physics_fno] [--seed S] [--keep DIR]
+    .venv/bin/python benchmarks/bench_train.py [--reps 3] [--model physics_fno] [--seed S] [--keep DIR] [--train-arg=--lr=1e-12 ...]
 
 Prints the wall time of `train` (the target: <= 10 min on 2 cores) and, for the network and
 TS, RMSE, MAE, largest relative error (loads >= 0.5 kg) and the coverage of the stated 2 std.
@@ -39,6 +39,8 @@ def main(argv=None):
     ap.add_argument("--model", default=None, help="train --model (default: train's own default)")
     ap.add_argument("--keep", default=None, help="folder to keep the data and the checkpoint in")
     ap.add_argument("--seed", type=int, default=None, help="train --seed (default: train's own default)")
+    ap.add_argument("--train-arg", action="append", default=[],
+                    help="one more argument for train, as --train-arg=--lr=1e-12 (repeatable)")
     a = ap.parse_args(argv)
     root = Path(a.keep) if a.keep else Path(tempfile.mkdtemp())
     train_dir, test_dir, model = root / "train", root / "test", root / "model.pt"
@@ -53,6 +55,7 @@ def main(argv=None):
         cmd += ["--model", a.model]
     if a.seed is not None:
         cmd += ["--seed", str(a.seed)]
+    cmd += a.train_arg
     t1 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True)
     train_s = time.perf_counter() - t1

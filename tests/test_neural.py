@@ -15,6 +15,7 @@ from payloadid.errors import PayloadIDError
 from payloadid.identification import REGISTRY, NotFittedError
 from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
 from payloadid.neural.data import Normaliser, WindowConfig, make_reference, split_by_recording, windows
+from payloadid.neural.estimator import clearly_better
 from payloadid.neural.spectral import SpectralConv1d
 from payloadid.recording.record import Recording
 
@@ -908,11 +909,18 @@ def test_the_held_out_score_of_a_network_that_starts_as_an_estimate_is_the_runs_
     est, ynorm = NeuralEstimator(), Normaliser(np.float32(1.0), np.float32(2.0))
     scatter = torch.tensor([[-1.0], [1.0], [-1.0], [1.0]])  # normalised: the mean 0 is the 1 kg run's truth
     steady = torch.full((4, 1), 0.1)
-    assert est._val_mse(Estimate(), [(scatter,)], [1.0], ynorm) == pytest.approx(0.0, abs=1e-12)
-    assert est._val_mse(Estimate(), [(steady,)], [1.0], ynorm) == pytest.approx(0.01)
-    assert est._val_mse(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx(0.005)
-    assert est._val_mse(Windows(), [(scatter,)], [1.0], ynorm) == pytest.approx(1.0)
-    assert est._val_mse(Windows(), [(steady,)], [1.0], ynorm) == pytest.approx(0.01)
+    assert est._val_errors(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx([0.0, 0.01])
+    assert est._val_errors(Windows(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx([1.0, 0.01])
+
+
+def test_an_epoch_replaces_a_start_that_is_an_estimate_only_when_clearly_better():
+    """By more than twice the standard error of the paired difference of the held-out runs'
+    losses: a lower mean alone is not enough."""
+    start = np.array([1.0, 2.0, 1.5, 1.2])
+    assert clearly_better(start - 0.5, start)  # every run better by the same: no spread
+    assert not clearly_better(start * np.array([0.2, 1.6, 0.5, 1.1]), start)  # lower on average, by chance
+    assert not clearly_better(start + 0.1, start)
+    assert clearly_better(np.array([0.5]), np.array([1.0])) and not clearly_better(np.array([1.5]), np.array([1.0]))
 
 
 def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held_out_loads(twin_runs):

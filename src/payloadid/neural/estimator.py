@@ -149,6 +149,18 @@ def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     return float(-c / d), float(1.0 / d)
 
 
+def clearly_better(errs: np.ndarray, start: np.ndarray) -> bool:
+    """Whether a trained epoch's held-out losses (one a run) beat the start's by more than
+    twice the standard error of their paired difference. The start that is an estimate
+    (physics_fno's least squares) is replaced only so: on four held-out runs an epoch that
+    scored 0.6 of the start read the unseen loads 7x worse (the demo's data, docs/NEURAL.md);
+    the lowest of many noisy scores is low by chance."""
+    d = np.asarray(errs, float) - np.asarray(start, float)
+    if d.size < 2:
+        return bool(d.mean() < 0)
+    return bool(d.mean() + 2.0 * d.std(ddof=1) / np.sqrt(d.size) < 0)
+
+
 def prepared(net, x: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
     """A network's inputs for every row of x: its prepare(x) (what forward computes without
     weights, once instead of every epoch) where it has one, else (x,)."""
@@ -242,9 +254,10 @@ class NeuralEstimator(PayloadEstimator):
         pt, pv = prepared(net, xt, self.batch), [prepared(net, x, self.batch) for x in xv]
         opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
-        history, best, best_state, stale, best_epoch = [], np.inf, None, 0, 0
+        history, best, best_state, stale, best_epoch, start = [], np.inf, None, 0, 0, None
         if len(va) and getattr(net, "start_is_an_estimate", False):  # physics_fno: its least squares
-            best = self._val_mse(net, pv, [masses[k] for k in va], ynorm)
+            start = self._val_errors(net, pv, [masses[k] for k in va], ynorm)
+            best = float(start.mean())
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for epoch in range(int(self.epochs)):
             net.train()
@@ -263,11 +276,12 @@ class NeuralEstimator(PayloadEstimator):
                 opt.step()
                 total += float(mse.detach()) * idx.shape[0]
             train_mse = total / xt.shape[0]
-            val = self._val_mse(net, pv, [masses[k] for k in va], ynorm) if len(va) else train_mse
+            errs = self._val_errors(net, pv, [masses[k] for k in va], ynorm) if len(va) else None
+            val = float(errs.mean()) if len(va) else train_mse
             history.append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
             if progress:
                 progress(epoch + 1, train_mse, val)
-            if val < best - 1e-9:
+            if val < best - 1e-9 and (start is None or best_epoch > 0 or clearly_better(errs, start)):
                 best, stale, best_epoch = val, 0, epoch + 1
                 best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             else:
@@ -366,14 +380,14 @@ class NeuralEstimator(PayloadEstimator):
     def _load_extra(self, ck: dict) -> None:
         pass
 
-    def _val_mse(self, net, pv, ys, ynorm) -> float:
-        """The held-out loss (normalised mass). pv: each held-out run's inputs as prepared().
-        A network whose start is an estimate (physics_fno: its least squares) is scored by
-        each held-out run's mass, the mean of its windows, as predict reads a run: on the
-        windows one by one, a correction that steadied each window while it moved the run's
-        mean scored better than the start and read the runs worse. A network from random
-        weights is scored on its windows one by one: the runs' score, six numbers, stopped
-        fno_ffnn and ffnn early and they read about twice as badly (docs/BENCHMARKS.md,
+    def _val_errors(self, net, pv, ys, ynorm) -> np.ndarray:
+        """(held-out runs,) each run's held-out loss (normalised mass). pv: each held-out run's
+        inputs as prepared(). A network whose start is an estimate (physics_fno: its least
+        squares) is scored by each run's mass, the mean of its windows, as predict reads a
+        run: on the windows one by one, a correction that steadied each window while it moved
+        the run's mean scored better than the start and read the runs worse. A network from
+        random weights is scored on its windows one by one: the runs' score, six numbers,
+        stopped fno_ffnn and ffnn early and they read about twice as badly (docs/BENCHMARKS.md,
         "held-out runs scored as predict reads them")."""
         whole = getattr(net, "start_is_an_estimate", False)
         net.eval()
@@ -382,7 +396,7 @@ class NeuralEstimator(PayloadEstimator):
             for p, y in zip(pv, ys):
                 e = run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std  # (windows,)
                 errs.append(float(e.mean() ** 2 if whole else torch.mean(e ** 2)))
-        return float(np.mean(errs))
+        return np.asarray(errs)
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
         """Mass and its (uncalibrated) std from one run's windows (n, channels, time)."""
