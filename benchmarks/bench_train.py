@@ -92,7 +92,8 @@ def main(argv=None):
     ts = load_metrics(np.array(ts_est), np.array(ts_std), truth)
     print(f"predict of 81 runs: {predict_s:.0f} s wall (one process, start-up included)")
     print(f"{'method':28s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'cover':>6s}")
-    for label, m in ((f"{rows[0]['model']} (train defaults)", net), ("TS (calibrated)", ts)):
+    how = " ".join(a.train_arg) or "train defaults"
+    for label, m in ((f"{rows[0]['model']} ({how})", net), ("TS (calibrated)", ts)):
         print(f"{label:28s} {m['rmse_g']:7.1f} {m['mae_g']:7.1f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%}")
 
 
