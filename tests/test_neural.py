@@ -753,6 +753,9 @@ def test_a_joint_either_calibration_leaves_undetermined_keeps_its_currents(twin_
     net.use_calibration(cal)
     rel = np.hypot(0.01 / np.array([1.1, 1.2, 1.3, 1.4, 1.5, 1.6]), [0.02, 0.02, 0.01, 0.0, 0.01, 0.0])
     np.testing.assert_allclose(net.current_scale_std_, np.where([1, 1, 0, 1, 1, 0], rel, 0.0))
+    # the same errors as independent terms, which the drive part adds through the network's slopes
+    diag = sum(v * f**2 for f, v in net.current_scale_terms_)
+    np.testing.assert_allclose(np.sqrt(diag), net.current_scale_std_, atol=1e-12)
     del net.summary_["drive_scale_std"]  # a checkpoint from before it was kept: the calibration's alone
     net.use_calibration(cal)
     np.testing.assert_allclose(net.current_scale_std_, np.where([1, 1, 0, 1, 1, 0], 0.01 / np.array(cal.scales), 0.0))

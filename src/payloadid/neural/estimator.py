@@ -431,7 +431,7 @@ class NeuralEstimator(PayloadEstimator):
         self._check_fitted()
         cal = load_calibration(calibration)
         if cal is None:
-            self.current_scale_ = self.current_scale_std_ = None
+            self.current_scale_ = self.current_scale_std_ = self.current_scale_terms_ = None
             return self
         robot = getattr(self, "_feature_robot", None) or self.robot_
         if robot:
@@ -453,6 +453,12 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_ = np.where(own, c / t, 1.0)
         # the ratio of two estimates: its relative variance is the sum of theirs (what the drive part adds)
         self.current_scale_std_ = np.where(own, np.hypot(c_std / c, t_std / t), 0.0)
+        # the same errors as independent terms (relative change of each joint's ratio, variance):
+        # the calibration's own (its scale covariance, as TS carries it: joints one reference fixes
+        # together err together), then each training scale's
+        n = len(train)
+        self.current_scale_terms_ = [(np.where(own, f, 0.0), v) for f, v in cal.scale_terms()] + [
+            (np.eye(n)[j], float((t_std[j] / t[j]) ** 2)) for j in range(n) if own[j] and t_std[j] > 0]
         return self
 
     @one_torch_thread
@@ -529,15 +535,22 @@ class NeuralEstimator(PayloadEstimator):
         except PayloadIDError:
             rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
         cal_std = getattr(self, "current_scale_std_", None)
+        terms = getattr(self, "current_scale_terms_", None) or []
+        seen_err = err
         if cal_std is not None:  # a calibration moved the currents: its own error per joint is a drive error too
             err = np.where(err < 0, -1.0, 1.0) * np.hypot(err, cal_std)
         step = 0.01
-        parts = np.zeros(n)
+        slope = np.zeros(n)  # d mass / d (relative scale of joint j's currents)
         joints = np.flatnonzero(err != 0)
         scaled = [self._scaled_windows(x, np.where(np.arange(n) == j, 1 + step, 1.0)) for j in joints]
         for j, (m, _) in zip(joints, self._predict_many(scaled)):
-            parts[j] = (m - mass) / step * err[j]
-        std = float(np.sqrt(np.sum(parts**2)))
+            slope[j] = (m - mass) / step
+        parts = slope * err  # each joint's, its calibration's error taken alone
+        if terms:  # the unloaded run's differences joint by joint, the calibration's errors as they come together
+            var = np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)
+        else:
+            var = np.sum(parts**2)
+        std = float(np.sqrt(var))
         warn = []
         if rho is None:
             warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
