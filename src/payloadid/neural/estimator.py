@@ -153,7 +153,7 @@ def clearly_better(errs: np.ndarray, start: np.ndarray) -> bool:
     """Whether a trained epoch's held-out losses (one a run) beat the start's by more than
     twice the standard error of their paired difference. The start that is an estimate
     (physics_fno's least squares) is replaced only so: on the demo's four held-out runs an
-    epoch that scored 0.6 of the start read the unseen loads at 13.5 g against 5.3 g, its
+    epoch that beat the start on their mean read the unseen loads at 13.5 g against 5.3 g, its
     std covering 47 % (docs/NEURAL.md); the lowest of many noisy scores is low by chance."""
     d = np.asarray(errs, float) - np.asarray(start, float)
     if d.size < 2:
