@@ -935,7 +935,8 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     assert est.summary_["best_epoch"] == 0 and est.summary_["epochs_run"] == 3
     from payloadid.cli import _best_epoch
 
-    assert _best_epoch(est.summary_) == " before any epoch (the untrained least squares)"  # what train prints
+    assert _best_epoch(est.summary_) == (" before any epoch (the untrained least squares; no epoch beat it clearly "
+                                         "on the held-out runs)")  # what train prints
     assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
     run = recs[4]  # a 1 kg run
     with torch.no_grad():

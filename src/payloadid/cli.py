@@ -865,7 +865,9 @@ def _best_epoch(s: dict) -> str:
     k = s.get("best_epoch")
     if k is None:
         return ""
-    return " before any epoch (the untrained least squares)" if k == 0 else f" at epoch {k}"
+    if k == 0:  # an epoch may have scored lower on average, but not on the held-out runs by more than their spread
+        return " before any epoch (the untrained least squares; no epoch beat it clearly on the held-out runs)"
+    return f" at epoch {k}"
 
 
 def _held(summary: dict) -> str:
