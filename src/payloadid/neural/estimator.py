@@ -546,11 +546,8 @@ class NeuralEstimator(PayloadEstimator):
         for j, (m, _) in zip(joints, self._predict_many(scaled)):
             slope[j] = (m - mass) / step
         parts = slope * err  # each joint's, its calibration's error taken alone
-        if terms:  # the unloaded run's differences joint by joint, the calibration's errors as they come together
-            var = np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)
-        else:
-            var = np.sum(parts**2)
-        std = float(np.sqrt(var))
+        # the unloaded run's differences joint by joint, a calibration's errors as they come together
+        std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
         warn = []
         if rho is None:
             warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
