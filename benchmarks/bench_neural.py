@@ -8,7 +8,7 @@ excitation, loads 0.25-4 kg, their own unloaded run given).
 
     .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
         [--seeds 0,1,2] [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
-        [--cache DIR] [--json rows.json]
+        [--cache DIR] [--json rows.json] [--size 16x8x3]
 
 Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
 correlation r (seed 1 Table 3), coverage of the stated 2 std, training time, and latency of
@@ -137,7 +137,9 @@ def main(argv=None):
     ap.add_argument("--validation", default="loads", help="what training holds out: loads | recordings")
     ap.add_argument("--cache", default=None, help="folder that keeps the simulated datasets between runs")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--size", default=None, help="the networks' width x modes x layers (default: train's)")
     a = ap.parse_args(argv)
+    size = dict(zip(("width", "modes", "layers"), map(int, a.size.split("x")))) if a.size else {}
     spec = get_robot("ur5")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -185,7 +187,7 @@ def main(argv=None):
     seeds = [int(x) for x in str(a.seeds).split(",")]
     for name, seed in ((n, sd) for n in a.models.split(",") for sd in seeds):
         t1 = time.perf_counter()
-        net = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation).fit(train, m_train)
+        net = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation, **size).fit(train, m_train)
         lines[(name, seed)] = net.output_fit_  # the output's line training ended with
         if name == "physics_fno" and seed == seeds[0]:  # on the first seed only
             transfer = transfer_rows(net, a.transfer.split(",") if a.transfer else [])
@@ -212,7 +214,7 @@ def main(argv=None):
         net.use_calibration(None)
         if a.own:  # trained and tested on the same member: what the model can do on that twin
             t1 = time.perf_counter()
-            own = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation).fit(own_train, m_own)
+            own = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation, **size).fit(own_train, m_own)
             own_s = time.perf_counter() - t1
             out = own.predict(mis, unloaded=mis[int(np.argmin(m_mis))])
             est = np.array([o["mass_kg"] for o in out])

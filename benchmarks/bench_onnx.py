@@ -10,6 +10,8 @@ checkpoint from before `pool_all` builds it (its least squares on every sample).
 
     .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512] [--batch 256]
     .venv/bin/python benchmarks/bench_onnx.py --parts   # physics_fno's exported graph part by part
+    .venv/bin/python benchmarks/bench_onnx.py --models physics_fno --sizes 32x16x4,16x16x4   # width x modes x layers
+    .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt,b.pt --run RUN   # trained models, in turns
 """
 
 from __future__ import annotations
@@ -25,9 +27,11 @@ import onnx
 import onnxruntime as ort
 import torch
 
+from payloadid.identification import TorqueSolution
 from payloadid.neural import ESTIMATORS, MODELS, build_model
 from payloadid.neural.data import Normaliser
 from payloadid.neural.estimator import ExportedNetwork
+from payloadid.robots import get_robot
 
 # channels a window has: physics channels (12 a joint) or seed 2's nine signals on six joints
 CHANNELS = {"physics_fno": 72, "pinn": 72}
@@ -63,20 +67,32 @@ def session(path, threads: int) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
 
 
-def measure(name: str, window: int, batch: int, rounds: int = 7) -> list[dict]:
+def network(name: str, window: int, size: dict | None = None, **override):
+    """An untrained network as training builds it: its size (width, modes, layers; None: the
+    defaults) and the settings training gives it besides (physics_fno: the FNO's pooling)."""
+    channels = CHANNELS.get(name, DEFAULT_CHANNELS)
+    est = ESTIMATORS[name if name in ESTIMATORS else "fno"](model=None if name in ESTIMATORS else name,
+                                                              window=window, **(size or {}))
+    extra = est._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
+    return build_model(name, channels=channels, length=window, **est._model_settings(),
+                       **{**extra, **override}).eval(), extra
+
+
+def measure(name: str, window: int, batch: int, rounds: int = 7, sizes=(None,)) -> list[dict]:
     """One row a form of the network (the exported one, and its plain forward where they
-    differ), timed in turns: each figure the median over `rounds` rounds."""
+    differ; with several sizes, the exported one of each), timed in turns: each figure the
+    median over `rounds` rounds."""
     torch.manual_seed(0)
     channels = CHANNELS.get(name, DEFAULT_CHANNELS)
-    # the settings training gives a new network besides its size (physics_fno: the FNO's pooling)
-    extra = ESTIMATORS[name](window=window)._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
-    net = build_model(name, channels=channels, length=window, **extra).eval()
-    forms = {"export": ExportedNetwork(net).eval()}  # eval: export puts back the mode it found, recursively
-    if hasattr(net, "forward_export"):
+    forms = {}
+    for size in sizes:
+        net, extra = network(name, window, size)
+        key = "export" if size is None else "x".join(str(size[k]) for k in ("width", "modes", "layers"))
+        forms[key] = ExportedNetwork(net).eval()  # eval: export puts back the mode it found, recursively
+    if sizes == (None,) and hasattr(net, "forward_export"):
         forms["forward"] = Part(net, net.forward).eval()  # its own forward, as training runs it
-    if extra.get("pool_all"):  # the exported graph of a checkpoint from before pool_all
-        forms["every"] = ExportedNetwork(build_model(name, channels=channels, length=window,
-                                                     **{**extra, "pool_all": False})).eval()
+    if sizes == (None,) and extra.get("pool_all"):  # the exported graph of a checkpoint from before pool_all
+        forms["every"] = ExportedNetwork(network(name, window, pool_all=False)[0]).eval()
     x = torch.randn(1, channels, window)
     xi = x.numpy()
     big = np.repeat(xi, batch, axis=0)
@@ -115,8 +131,7 @@ def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:
     thread, the parts in turns, a fresh session each round (median of `rounds`), less a graph
     that does nothing (a run's own cost)."""
     torch.manual_seed(0)
-    extra = ESTIMATORS["physics_fno"](window=window)._model_extra(Normaliser(0.0, 1.0))
-    net = build_model("physics_fno", channels=72, length=window, **extra).eval()
+    net = network("physics_fno", window)[0]
     x = torch.randn(1, 72, window)
     xa = net._average(x).detach() if net.pool_all else x  # what the least squares and the spread read
     xs = net.export_channels(xa).detach()
@@ -142,16 +157,67 @@ def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:
     return [(label, m if k == 0 else m - med[0]) for k, ((label, _, _), m) in enumerate(zip(todo, med))]
 
 
+def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list[dict]:
+    """Trained models (payloadid train), each exported as `payloadid export` writes it and
+    timed on the first window of `run` (a recording of their trajectory), in turns, a fresh
+    session each round: one window on one thread and windows a second on two."""
+    import importlib
+
+    from payloadid.neural.estimator import NeuralEstimator
+    from payloadid.recording import read_recording
+
+    importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
+    rec = read_recording(run)
+    xs, onnx_paths, d = [], [], tempfile.mkdtemp()
+    for k, p in enumerate(paths):
+        est = NeuralEstimator.load(p)
+        onnx_paths.append(Path(d) / f"m{k}.onnx")
+        est.export_onnx(onnx_paths[-1])
+        xs.append(np.ascontiguousarray(est._run_windows(rec)[:1], dtype=np.float32))
+    # TS on the same recording against the first model's unloaded run (the training set's,
+    # where it keeps one), as bench_neural.py times it, in the same turns
+    unloaded = est.unloaded_recording() if hasattr(est, "unloaded_recording") else None
+    ts = (lambda: TorqueSolution(get_robot(est.robot_)).fit(rec, unloaded)) if unloaded is not None else None
+    one_t, two_t, ts_t = [[] for _ in paths], [[] for _ in paths], []
+    for _ in range(rounds):
+        for k, (p, x) in enumerate(zip(onnx_paths, xs)):
+            one, two, big = session(p, 1), session(p, 2), np.repeat(x, batch, axis=0)
+            one_t[k].append(per_call(lambda: one.run(None, {"x": x}), 200))
+            two_t[k].append(per_call(lambda: two.run(None, {"x": big}), 3))
+        if ts is not None:
+            ts_t.append(per_call(ts, 3))
+    ts_ms = float(np.median(ts_t)) * 1e3 if ts_t else float("nan")
+    return [{"file": p, "nodes": sum(n.op_type != "Constant" for n in onnx.load(str(o)).graph.node),
+             "onnx_ms": float(np.median(a)) * 1e3, "onnx_per_s_2": batch / float(np.median(b)), "ts_ms": ts_ms}
+            for p, o, a, b in zip(paths, onnx_paths, one_t, two_t)]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
     ap.add_argument("--window", type=int, default=512)
     ap.add_argument("--batch", type=int, default=256, help="windows a batch for the two-core throughput")
     ap.add_argument("--parts", action="store_true", help="only physics_fno's exported form, part by part")
+    ap.add_argument("--checkpoints", default="", help="trained models to time in turns (comma-separated)")
+    ap.add_argument("--run", default=None, help="with --checkpoints: a recording of their trajectory")
+    ap.add_argument("--sizes", default="", help="sizes to time in turns, as width x modes x layers: 32x16x4,16x16x4")
     a = ap.parse_args(argv)
     if a.parts:
         for label, t in parts(a.window):
             print(f"{label:40s} {t * 1e6:7.1f} us", flush=True)
+        return
+    if a.checkpoints:
+        if not a.run:
+            raise SystemExit("--checkpoints needs --run, a recording of the models' trajectory")
+        rows = checkpoints([p for p in a.checkpoints.split(",") if p], a.run, a.batch)
+        print(f"{'checkpoint':40s} {'nodes':>6s} {'onnx ms':>8s} {'onnx/s 2 cores':>15s} {'TS ms':>7s} {'TS/onnx':>8s}")
+        for r in rows:
+            print(f"{r['file']:40s} {r['nodes']:6d} {r['onnx_ms']:8.3f} {r['onnx_per_s_2']:15.0f} {r['ts_ms']:7.1f} "
+                  f"{r['ts_ms'] / r['onnx_ms']:8.0f}")
+        for r in rows[1:]:
+            print(f"{r['file']} against {rows[0]['file']}, in turns in this run: one window "
+                  f"{rows[0]['onnx_ms'] / r['onnx_ms']:.2f}x faster, windows a second "
+                  f"{r['onnx_per_s_2'] / rows[0]['onnx_per_s_2']:.2f}x")
         return
     names = [m for m in a.models.split(",") if m]
     unknown = [m for m in names if m not in MODELS]
@@ -160,11 +226,15 @@ def main(argv=None):
     print(f"{'model':12s} {'form':8s} {'channels':>8s} {'nodes':>6s} {'onnx ms':>8s} {'torch ms':>9s} "
           f"{'onnx/s 2 cores':>15s} {'|onnx - torch|':>15s}")
     for name in names:
-        rows = measure(name, a.window, a.batch)
+        sizes = tuple(dict(zip(("width", "modes", "layers"), map(int, z.split("x"))))
+                      for z in a.sizes.split(",") if z) or (None,)
+        rows = measure(name, a.window, a.batch, sizes=sizes)
         for r in rows:
             print(f"{r['model']:12s} {r['form']:8s} {r['channels']:8d} {r['nodes']:6d} {r['onnx_ms']:8.3f} "
                   f"{r['torch_ms']:9.3f} {r['onnx_per_s_2']:15.0f} {r['parity']:15.1e}", flush=True)
         by_form = {r["form"]: r for r in rows}
+        if "export" not in by_form:
+            continue
         e = by_form["export"]
         for form, label in (("forward", "forward_export against forward"),
                             ("every", "the export against a checkpoint's from before pool_all")):

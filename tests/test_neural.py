@@ -617,6 +617,20 @@ def test_train_config_is_what_the_estimator_and_cli_default_to():
             assert cli[k].default.default == v, k
 
 
+def test_a_network_without_a_size_is_built_at_its_models_own():
+    from payloadid.neural.config import MODEL_SIZES, SIZE
+
+    phys = ESTIMATORS["physics_fno"]()
+    assert phys.size() == MODEL_SIZES["physics_fno"] and ESTIMATORS["fno"]().size() == SIZE
+    assert ESTIMATORS["physics_fno"](width=24).size() == {**MODEL_SIZES["physics_fno"], "width": 24}
+    # the FNO's pooling follows the modes the network is built with
+    extra = phys._model_extra(Normaliser(0.0, 1.0))
+    assert extra["pool"] == TrainConfig().window // (4 * MODEL_SIZES["physics_fno"]["modes"])
+    assert TrainConfig(model="fno", modes=8).size() == {**SIZE, "modes": 8}
+    with pytest.raises(PayloadIDError, match="width must be at least 1"):
+        TrainConfig(width=0)
+
+
 def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tmp_path):
     """Seed 2's variable K: one network per K, the load range cut at the training masses'
     quantiles, per part the K with the smallest held-out error, routed by a coarse estimate."""

@@ -835,7 +835,7 @@ def validate_twin(
     console.print(table)
 
 
-from payloadid.neural.config import SIM2REAL_COM_SPREAD, TrainConfig as _T  # noqa: E402  (no torch: options' defaults)
+from payloadid.neural.config import SIM2REAL_COM_SPREAD, TrainConfig as _T, size_help  # noqa: E402  (no torch: options' defaults)
 
 
 def _labelled_runs(spec, data: Path, format, mapping):
@@ -891,9 +891,9 @@ def train(
     signals: str = typer.Option(_T.signals, help="auto | 3 | 6 | 9 signals per joint (seed 2 Table 5)"),
     epochs: int = typer.Option(_T.epochs),
     seed: int = typer.Option(_T.seed),
-    width: int = typer.Option(_T.width, help="channels inside the network"),
-    modes: int = typer.Option(_T.modes, help="Fourier modes kept, K"),
-    layers: int = typer.Option(_T.layers, help="Fourier layers"),
+    width: Optional[int] = typer.Option(_T.width, help=f"channels inside the network [default: {size_help('width')}]"),
+    modes: Optional[int] = typer.Option(_T.modes, help=f"Fourier modes kept, K [default: {size_help('modes')}]"),
+    layers: Optional[int] = typer.Option(_T.layers, help=f"Fourier layers [default: {size_help('layers')}]"),
     window: int = typer.Option(_T.window, help="samples per window"),
     hop: int = typer.Option(_T.hop, help="samples between training windows"),
     lr: float = typer.Option(_T.lr, help="Adam learning rate"),

@@ -28,7 +28,7 @@ from payloadid.identification.calibration import drive_prior
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
 from payloadid.identification.solve import one_blas_thread
-from payloadid.neural.config import TrainConfig
+from payloadid.neural.config import TrainConfig, model_size
 from payloadid.neural.data import (
     Normaliser, Reference, WindowConfig, channel_names, make_reference, signal_set, split_by_recording, windows,
 )
@@ -185,8 +185,9 @@ class NeuralEstimator(PayloadEstimator):
     normalise_inputs = True
     _d = TrainConfig  # the defaults live in one place (the CLI reads them too)
 
-    def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals, width: int = _d.width,
-                 modes: int = _d.modes, layers: int = _d.layers, window: int = _d.window, hop: int = _d.hop,
+    def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals,
+                 width: int | None = _d.width, modes: int | None = _d.modes, layers: int | None = _d.layers,
+                 window: int = _d.window, hop: int = _d.hop,
                  predict_hop: int = _d.predict_hop, rate: float | None = _d.rate, epochs: int = _d.epochs,
                  lr: float = _d.lr, batch: int = _d.batch, patience: int = _d.patience, seed: int = _d.seed,
                  threads: int | None = None, validation: str = _d.validation):
@@ -208,8 +209,11 @@ class NeuralEstimator(PayloadEstimator):
         import inspect
 
         accepted = inspect.signature(MODELS[name].__init__).parameters
-        pick = {"width": self.width, "modes": self.modes, "layers": self.layers}
-        return {k: v for k, v in pick.items() if k in accepted}
+        return {k: v for k, v in self.size().items() if k in accepted}
+
+    def size(self) -> dict:
+        """The network's width, modes and layers: those set, else its model's own (model_size)."""
+        return model_size(self.model_name, self.width, self.modes, self.layers)
 
     def _check(self):
         if self.model_name in PHYSICS_MODELS and type(self).default_model != self.model_name:

@@ -361,8 +361,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
                                  f"model's physics is {mine!r} (use_robot to predict for another robot).")
 
     def _model_extra(self, ynorm) -> dict:
-        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std), "pool": trunk_pool(self.window, self.modes),
-                "pool_all": True}
+        return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std),
+                "pool": trunk_pool(self.window, self.size()["modes"]), "pool_all": True}
 
     def _start_model(self, net, x_tr: np.ndarray) -> None:
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))

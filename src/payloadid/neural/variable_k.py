@@ -39,8 +39,9 @@ class VariableKEstimator(NeuralEstimator):
     default_model = "fno_ffnn"
     _d = TrainConfig
 
-    def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals, width: int = _d.width,
-                 modes: int = _d.modes, layers: int = _d.layers, window: int = _d.window, hop: int = _d.hop,
+    def __init__(self, model: str | None = None, robot: str | None = None, signals=_d.signals,
+                 width: int | None = _d.width, modes: int | None = _d.modes, layers: int | None = _d.layers,
+                 window: int = _d.window, hop: int = _d.hop,
                  predict_hop: int = _d.predict_hop, rate: float | None = _d.rate, epochs: int = _d.epochs,
                  lr: float = _d.lr, batch: int = _d.batch, patience: int = _d.patience, seed: int = _d.seed,
                  threads: int | None = None, validation: str = _d.validation, ks: tuple = KS, ranges: int = 3):
@@ -53,7 +54,7 @@ class VariableKEstimator(NeuralEstimator):
         return {**own, "model": self.model_name, "modes": int(k)}
 
     def _ks(self) -> list[int]:
-        ks = sorted({int(k) for k in self.ks} | {int(self.modes)})
+        ks = sorted({int(k) for k in self.ks} | {self.size()["modes"]})
         if not ks or ks[0] < 1 or int(self.ranges) < 1:
             raise PayloadIDError("variable K needs positive numbers of modes (ks) and at least one load range.")
         return ks
@@ -80,15 +81,19 @@ class VariableKEstimator(NeuralEstimator):
             table.append({"part": b, "validation_recordings": int(here.sum()),
                           "mean_abs_error_kg": {str(k): v for k, v in row.items()}, "k": best[-1]})
         self.members_, self.edges_, self.best_k_, self.sweep_ = members, edges, best, table
-        coarse = self._take_coarse()
-        self.summary_ = {**coarse.summary_, "model": self.method, "ks": ks, "coarse_k": int(self.modes),
+        coarse = self._take_coarse(self.size()["modes"])
+        self.summary_ = {**coarse.summary_, "model": self.method, "ks": ks, "coarse_k": self.size()["modes"],
                          "edges_kg": [float(x) for x in edges], "best_k": [int(k) for k in best], "sweep": table,
                          "train_time_s": float(sum(m.summary_["train_time_s"] for m in members.values()))}
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
-    def _take_coarse(self) -> NeuralEstimator:
-        coarse = self.members_[int(self.modes)]
+    def _coarse_k(self) -> int:
+        """The coarse network's K, as fit took it (a checkpoint from before it was kept: the setting's)."""
+        return int(self.summary_.get("coarse_k") or self.modes)
+
+    def _take_coarse(self, k: int) -> NeuralEstimator:
+        coarse = self.members_[int(k)]
         for a in FROM_COARSE:
             setattr(self, a, getattr(coarse, a))
         return coarse
@@ -102,7 +107,7 @@ class VariableKEstimator(NeuralEstimator):
         self._check_fitted()
         for m in self.members_.values():
             m.use_calibration(calibration)
-        self.current_scale_ = self.members_[int(self.modes)].current_scale_
+        self.current_scale_ = self.members_[self._coarse_k()].current_scale_
         return self
 
     def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,
@@ -112,7 +117,7 @@ class VariableKEstimator(NeuralEstimator):
         out = []
         kw = {"unloaded": unloaded, "unloaded_is_training": unloaded_is_training}
         for i, r in enumerate(recordings):
-            coarse = self.members_[int(self.modes)].predict([r], **kw)[0]
+            coarse = self.members_[self._coarse_k()].predict([r], **kw)[0]
             k = int(self.best_k_[int(np.searchsorted(self.edges_, coarse["mass_kg"], side="right"))])
             p = dict(self.members_[k].predict([r], **kw)[0])
             p.update(file=None if names is None else str(names[i]), model=self.method, k=k,
@@ -140,8 +145,8 @@ class VariableKEstimator(NeuralEstimator):
         members = [NeuralEstimator.from_checkpoint(m) for m in ck["members"]]
         est.members_ = {int(m.modes): m for m in members}
         est.edges_, est.best_k_, est.sweep_ = np.asarray(ck["edges"], float), list(ck["best_k"]), ck["sweep"]
-        est._take_coarse()
         est.summary_ = ck["summary"]
+        est._take_coarse(est._coarse_k())
         return est
 
     exports_onnx = False  # the routing between networks is not one graph
