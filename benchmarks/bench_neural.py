@@ -8,7 +8,7 @@ excitation, loads 0.25-4 kg, their own unloaded run given).
 
     .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
         [--seeds 0,1,2] [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
-        [--cache DIR] [--json rows.json] [--size 16x8x3]
+        [--cache DIR] [--json rows.json] [--size 16x8x3] [--references 1,1.5,2,2.5,3]
 
 Prints per method: RMSE, MAE, largest relative error (loads >= 0.5 kg), error-load
 correlation r (seed 1 Table 3), coverage of the stated 2 std, training time, and latency of
@@ -95,6 +95,33 @@ def _one_window(est):
     return _Deployed(est).eval()
 
 
+def reference_ensemble(spec, net, runs, truth, masses) -> list[dict]:
+    """One calibration of the mismatched twin a reference run (the run nearest each mass, with
+    the twin's unloaded run), then the network and TS read every other loaded run through
+    it. Runs of one calibration share its error, so their coverage is one draw of it; over
+    several references the calibration's own error is drawn again (its noise; the twin's
+    form stays)."""
+    k0 = int(np.argmin(truth))
+    unl = runs[k0]
+    out = []
+    for m in masses:
+        k = int(np.argmin(np.abs(truth - m)))
+        cal = calibrate(spec, unl, runs[k], float(truth[k]))
+        keep = [i for i in range(len(runs)) if i not in (k, k0)]
+        net.use_calibration(cal)
+        res = net.predict([runs[i] for i in keep], unloaded=unl)
+        est, std = np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res])
+        ts = [TorqueSolution(spec, calibration=cal).fit(runs[i], unl) for i in keep]
+        ts_est, ts_std = np.array([e.mass_ for e in ts]), np.array([e.mass_std_ for e in ts])
+        t = truth[keep]
+        out.append({"reference_kg": float(truth[k]), "net": load_metrics(est, std, t),
+                    "ts": load_metrics(ts_est, ts_std, t),
+                    "net_mean_err_g": float(np.mean(est - t)) * 1e3, "ts_mean_err_g": float(np.mean(ts_est - t)) * 1e3,
+                    "net_z": (est - t) / std, "ts_z": (ts_est - t) / ts_std})
+    net.use_calibration(None)
+    return out
+
+
 def transfer_rows(net, robots) -> dict:
     """physics_fno on other robots: each with its own designed excitation and loads."""
     from dataclasses import replace
@@ -138,6 +165,9 @@ def main(argv=None):
     ap.add_argument("--cache", default=None, help="folder that keeps the simulated datasets between runs")
     ap.add_argument("--json", default=None)
     ap.add_argument("--size", default=None, help="the networks' width x modes x layers (default: train's)")
+    ap.add_argument("--references", default="", help="masses (kg) of the mismatched twin's runs to calibrate on, "
+                                                     "one calibration each: the first seed's networks and TS read "
+                                                     "the other runs through each (an ensemble of references)")
     a = ap.parse_args(argv)
     size = dict(zip(("width", "modes", "layers"), map(int, a.size.split("x")))) if a.size else {}
     spec = get_robot("ur5")
@@ -183,7 +213,7 @@ def main(argv=None):
     cr = [np.sqrt(crlb_difference(spec, r, noise, spec.torque_per_amp(), cols=[0, 1, 2, 3], unloaded=u,
                                   ar1=rho)[0, 0]) for r in test[::10]]
     print(f"Cramer-Rao bound on the mass (TS's protocol, mass and COM): median {np.median(cr) * 1e3:.2f} g")
-    transfer, lines = {}, {}
+    transfer, lines, references = {}, {}, {}
     seeds = [int(x) for x in str(a.seeds).split(",")]
     for name, seed in ((n, sd) for n in a.models.split(",") for sd in seeds):
         t1 = time.perf_counter()
@@ -212,6 +242,8 @@ def main(argv=None):
                          "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
         net.use_calibration(None)
+        if a.references and seed == seeds[0]:
+            references[name] = reference_ensemble(spec, net, mis, m_mis, [float(x) for x in a.references.split(",")])
         if a.own:  # trained and tested on the same member: what the model can do on that twin
             t1 = time.perf_counter()
             own = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation, **size).fit(own_train, m_own)
@@ -243,6 +275,19 @@ def main(argv=None):
     for (name, seed), line in lines.items():
         print(f"{name} seed {seed}: mass read as {line[0] * 1e3:+.1f} g + {line[1]:.4f} x the network's output "
               "(its line on its training runs)")
+    for name, rows_r in references.items():
+        print(f"{name} (seed {seeds[0]}) and TS on the mismatched twin, one calibration a reference run "
+              "(its own unloaded run; the reference itself left out):")
+        for r in rows_r:
+            print(f"  reference {r['reference_kg']:.2f} kg: {name} RMSE {r['net']['rmse_g']:.1f} g, cover "
+                  f"{r['net']['coverage_2std']:.0%}, median std {r['net']['median_std_g']:.1f} g, mean error "
+                  f"{r['net_mean_err_g']:+.1f} g; TS RMSE {r['ts']['rmse_g']:.1f} g, cover {r['ts']['coverage_2std']:.0%}, "
+                  f"median std {r['ts']['median_std_g']:.1f} g, mean error {r['ts_mean_err_g']:+.1f} g")
+        for who in ("net", "ts"):
+            z = np.concatenate([r[f"{who}_z"] for r in rows_r])
+            print(f"  {name if who == 'net' else 'TS'} over the {len(rows_r)} references: coverage "
+                  f"{np.mean(np.abs(z) <= 2):.0%} of {z.size}; the references' mean error in std units "
+                  + ", ".join(f"{np.mean(r[f'{who}_z']):+.2f}" for r in rows_r))
     for robot, r in transfer.items():
         print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
               f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "
