@@ -168,28 +168,29 @@ def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list
 
     importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
     rec = read_recording(run)
-    xs, onnx_paths, d = [], [], tempfile.mkdtemp()
-    for k, p in enumerate(paths):
-        est = NeuralEstimator.load(p)
-        onnx_paths.append(Path(d) / f"m{k}.onnx")
-        est.export_onnx(onnx_paths[-1])
-        xs.append(np.ascontiguousarray(est._run_windows(rec)[:1], dtype=np.float32))
-    # TS on the same recording against the first model's unloaded run (the training set's,
-    # where it keeps one), as bench_neural.py times it, in the same turns
-    unloaded = est.unloaded_recording() if hasattr(est, "unloaded_recording") else None
-    ts = (lambda: TorqueSolution(get_robot(est.robot_)).fit(rec, unloaded)) if unloaded is not None else None
-    one_t, two_t, ts_t = [[] for _ in paths], [[] for _ in paths], []
-    for _ in range(rounds):
-        for k, (p, x) in enumerate(zip(onnx_paths, xs)):
-            one, two, big = session(p, 1), session(p, 2), np.repeat(x, batch, axis=0)
-            one_t[k].append(per_call(lambda: one.run(None, {"x": x}), 200))
-            two_t[k].append(per_call(lambda: two.run(None, {"x": big}), 3))
-        if ts is not None:
-            ts_t.append(per_call(ts, 3))
+    ests = [NeuralEstimator.load(p) for p in paths]
+    with tempfile.TemporaryDirectory() as d:
+        onnx_paths = [Path(d) / f"m{k}.onnx" for k in range(len(paths))]
+        for est, o in zip(ests, onnx_paths):
+            est.export_onnx(o)
+        xs = [np.ascontiguousarray(est._run_windows(rec)[:1], dtype=np.float32) for est in ests]
+        nodes = [sum(n.op_type != "Constant" for n in onnx.load(str(o)).graph.node) for o in onnx_paths]
+        # TS (nominal gains) on the same recording against the first model's unloaded run (the
+        # training set's, where it keeps one), in the same turns
+        first = ests[0]
+        unloaded = first.unloaded_recording() if hasattr(first, "unloaded_recording") else None
+        ts = (lambda: TorqueSolution(get_robot(first.robot_)).fit(rec, unloaded)) if unloaded is not None else None
+        one_t, two_t, ts_t = [[] for _ in paths], [[] for _ in paths], []
+        for _ in range(rounds):
+            for k, (o, x) in enumerate(zip(onnx_paths, xs)):
+                one, two, big = session(o, 1), session(o, 2), np.repeat(x, batch, axis=0)
+                one_t[k].append(per_call(lambda: one.run(None, {"x": x}), 200))
+                two_t[k].append(per_call(lambda: two.run(None, {"x": big}), 3))
+            if ts is not None:
+                ts_t.append(per_call(ts, 3))
     ts_ms = float(np.median(ts_t)) * 1e3 if ts_t else float("nan")
-    return [{"file": p, "nodes": sum(n.op_type != "Constant" for n in onnx.load(str(o)).graph.node),
-             "onnx_ms": float(np.median(a)) * 1e3, "onnx_per_s_2": batch / float(np.median(b)), "ts_ms": ts_ms}
-            for p, o, a, b in zip(paths, onnx_paths, one_t, two_t)]
+    return [{"file": p, "nodes": m, "onnx_ms": float(np.median(a)) * 1e3, "onnx_per_s_2": batch / float(np.median(b)),
+             "ts_ms": ts_ms} for p, m, a, b in zip(paths, nodes, one_t, two_t)]
 
 
 def main(argv=None):
