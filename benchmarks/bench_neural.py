@@ -95,30 +95,40 @@ def _one_window(est):
     return _Deployed(est).eval()
 
 
-def reference_ensemble(spec, net, runs, truth, masses) -> list[dict]:
-    """One calibration of the mismatched twin a reference run (the run nearest each mass, with
-    the twin's unloaded run), then the network and TS read every other loaded run through
-    it. Runs of one calibration share its error, so their coverage is one draw of it; over
-    several references the calibration's own error is drawn again (its noise; the twin's
+def reference_ensemble(spec, net, runs, truth, masses, unloaded_runs) -> list[dict]:
+    """One calibration of the mismatched twin a reference run (the run nearest each mass) and
+    unloaded run (each of unloaded_runs, runs of the same trajectory at 0 kg), then the
+    network and TS read every other loaded run through it, against that unloaded run. Runs of
+    one calibration share its error, so their coverage is one draw of it; over references
+    and unloaded runs the calibration's own error is drawn again (its noise; the twin's
     form stays)."""
-    k0 = int(np.argmin(truth))
-    unl = runs[k0]
     out = []
-    for m in masses:
-        k = int(np.argmin(np.abs(truth - m)))
-        cal = calibrate(spec, unl, runs[k], float(truth[k]))
-        keep = [i for i in range(len(runs)) if i not in (k, k0)]
-        net.use_calibration(cal)
-        res = net.predict([runs[i] for i in keep], unloaded=unl)
-        est, std = np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res])
-        ts = [TorqueSolution(spec, calibration=cal).fit(runs[i], unl) for i in keep]
-        ts_est, ts_std = np.array([e.mass_ for e in ts]), np.array([e.mass_std_ for e in ts])
-        t = truth[keep]
-        out.append({"reference_kg": float(truth[k]), "net": load_metrics(est, std, t),
-                    "ts": load_metrics(ts_est, ts_std, t),
-                    "net_mean_err_g": float(np.mean(est - t)) * 1e3, "ts_mean_err_g": float(np.mean(ts_est - t)) * 1e3,
-                    "net_z": (est - t) / std, "ts_z": (ts_est - t) / ts_std})
+    for u, unl in enumerate(unloaded_runs):
+        for m in masses:
+            k = int(np.argmin(np.abs(truth - m)))
+            cal = calibrate(spec, unl, runs[k], float(truth[k]))
+            keep = [i for i in range(len(runs)) if i != k and truth[i] > 0]
+            net.use_calibration(cal)
+            res = net.predict([runs[i] for i in keep], unloaded=unl)
+            est, std = np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res])
+            ts = [TorqueSolution(spec, calibration=cal).fit(runs[i], unl) for i in keep]
+            ts_est, ts_std = np.array([e.mass_ for e in ts]), np.array([e.mass_std_ for e in ts])
+            t = truth[keep]
+            out.append({"unloaded": u, "reference_kg": float(truth[k]), "net": load_metrics(est, std, t),
+                        "ts": load_metrics(ts_est, ts_std, t),
+                        "net_mean_err_g": float(np.mean(est - t)) * 1e3,
+                        "ts_mean_err_g": float(np.mean(ts_est - t)) * 1e3,
+                        "net_z": (est - t) / std, "ts_z": (ts_est - t) / ts_std})
     net.use_calibration(None)
+    return out
+
+
+def distinct_runs(runs) -> list:
+    """The runs with different currents (two datasets of one twin and seed share their first runs)."""
+    out = []
+    for r in runs:
+        if not any(np.array_equal(r.signals["current"], o.signals["current"]) for o in out):
+            out.append(r)
     return out
 
 
@@ -166,8 +176,9 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--size", default=None, help="the networks' width x modes x layers (default: train's)")
     ap.add_argument("--references", default="", help="masses (kg) of the mismatched twin's runs to calibrate on, "
-                                                     "one calibration each: the first seed's networks and TS read "
-                                                     "the other runs through each (an ensemble of references)")
+                                                     "one calibration each (and each unloaded run: the twin's, with "
+                                                     "--own its training set's too): the first seed's networks and "
+                                                     "TS read the other runs through each")
     a = ap.parse_args(argv)
     size = dict(zip(("width", "modes", "layers"), map(int, a.size.split("x")))) if a.size else {}
     spec = get_robot("ur5")
@@ -242,8 +253,11 @@ def main(argv=None):
                          "ratio_to_ts_onnx": ts_time / lat["onnx_window_s"],
                          "ratio_to_ts_run": ts_time / lat["predict_run_s"]})
         net.use_calibration(None)
-        if a.references and seed == seeds[0]:
-            references[name] = reference_ensemble(spec, net, mis, m_mis, [float(x) for x in a.references.split(",")])
+        if a.references and seed == seeds[0]:  # the twin's unloaded run, and with --own its training set's others
+            unloaded = distinct_runs([mis[int(np.argmin(m_mis))]] + (
+                [own_train[i] for i in np.flatnonzero(np.asarray(m_own) == 0)] if a.own else []))
+            references[name] = reference_ensemble(spec, net, mis, m_mis, [float(x) for x in a.references.split(",")],
+                                                  unloaded)
         if a.own:  # trained and tested on the same member: what the model can do on that twin
             t1 = time.perf_counter()
             own = ESTIMATORS[name](epochs=a.epochs, seed=seed, validation=a.validation, **size).fit(own_train, m_own)
@@ -276,16 +290,16 @@ def main(argv=None):
         print(f"{name} seed {seed}: mass read as {line[0] * 1e3:+.1f} g + {line[1]:.4f} x the network's output "
               "(its line on its training runs)")
     for name, rows_r in references.items():
-        print(f"{name} (seed {seeds[0]}) and TS on the mismatched twin, one calibration a reference run "
-              "(its own unloaded run; the reference itself left out):")
+        print(f"{name} (seed {seeds[0]}) and TS on the mismatched twin, one calibration a reference run and unloaded "
+              "run (unloaded 0: the unseen-load set's, 1 on: the --own training set's; the reference left out):")
         for r in rows_r:
-            print(f"  reference {r['reference_kg']:.2f} kg: {name} RMSE {r['net']['rmse_g']:.1f} g, cover "
-                  f"{r['net']['coverage_2std']:.0%}, median std {r['net']['median_std_g']:.1f} g, mean error "
+            print(f"  unloaded {r['unloaded']}, reference {r['reference_kg']:.2f} kg: {name} RMSE "
+                  f"{r['net']['rmse_g']:.1f} g, cover {r['net']['coverage_2std']:.0%}, median std {r['net']['median_std_g']:.1f} g, mean error "
                   f"{r['net_mean_err_g']:+.1f} g; TS RMSE {r['ts']['rmse_g']:.1f} g, cover {r['ts']['coverage_2std']:.0%}, "
                   f"median std {r['ts']['median_std_g']:.1f} g, mean error {r['ts_mean_err_g']:+.1f} g")
         for who in ("net", "ts"):
             z = np.concatenate([r[f"{who}_z"] for r in rows_r])
-            print(f"  {name if who == 'net' else 'TS'} over the {len(rows_r)} references: coverage "
+            print(f"  {name if who == 'net' else 'TS'} over the {len(rows_r)} calibrations: coverage "
                   f"{np.mean(np.abs(z) <= 2):.0%} of {z.size}; the references' mean error in std units "
                   + ", ".join(f"{np.mean(r[f'{who}_z']):+.2f}" for r in rows_r))
     for robot, r in transfer.items():
