@@ -70,11 +70,9 @@ def session(path, threads: int) -> ort.InferenceSession:
 def network(name: str, window: int, size: dict | None = None, **override):
     """An untrained network as training builds it: its size (width, modes, layers; None: the
     defaults) and the settings training gives it besides (physics_fno: the FNO's pooling)."""
-    channels = CHANNELS.get(name, DEFAULT_CHANNELS)
-    est = ESTIMATORS[name if name in ESTIMATORS else "fno"](model=None if name in ESTIMATORS else name,
-                                                              window=window, **(size or {}))
-    extra = est._model_extra(Normaliser(0.0, 1.0)) if name in ESTIMATORS else {}
-    return build_model(name, channels=channels, length=window, **est._model_settings(),
+    est = ESTIMATORS[name](window=window, **(size or {}))  # every model has its estimator
+    extra = est._model_extra(Normaliser(0.0, 1.0))
+    return build_model(name, channels=CHANNELS.get(name, DEFAULT_CHANNELS), length=window, **est._model_settings(),
                        **{**extra, **override}).eval(), extra
 
 

@@ -618,7 +618,7 @@ def test_train_config_is_what_the_estimator_and_cli_default_to():
 
 
 def test_a_network_without_a_size_is_built_at_its_models_own():
-    from payloadid.neural.config import MODEL_SIZES, SIZE
+    from payloadid.neural.config import MODEL_SIZES, SIZE, model_size
 
     phys = ESTIMATORS["physics_fno"]()
     assert phys.size() == MODEL_SIZES["physics_fno"] and ESTIMATORS["fno"]().size() == SIZE
@@ -626,7 +626,7 @@ def test_a_network_without_a_size_is_built_at_its_models_own():
     # the FNO's pooling follows the modes the network is built with
     extra = phys._model_extra(Normaliser(0.0, 1.0))
     assert extra["pool"] == TrainConfig().window // (4 * MODEL_SIZES["physics_fno"]["modes"])
-    assert TrainConfig(model="fno", modes=8).size() == {**SIZE, "modes": 8}
+    assert model_size("fno", modes=8) == {**SIZE, "modes": 8}
     with pytest.raises(PayloadIDError, match="width must be at least 1"):
         TrainConfig(width=0)
 

@@ -68,9 +68,5 @@ class TrainConfig:
         if not self.lr > 0 or (self.rate is not None and not self.rate > 0):
             raise PayloadIDError("lr and rate must be positive.")
 
-    def size(self) -> dict:
-        """The network's width, modes and layers: those given, else its model's own."""
-        return model_size(self.model, self.width, self.modes, self.layers)
-
     def to_dict(self) -> dict:
         return asdict(self)

@@ -81,8 +81,9 @@ class VariableKEstimator(NeuralEstimator):
             table.append({"part": b, "validation_recordings": int(here.sum()),
                           "mean_abs_error_kg": {str(k): v for k, v in row.items()}, "k": best[-1]})
         self.members_, self.edges_, self.best_k_, self.sweep_ = members, edges, best, table
-        coarse = self._take_coarse(self.size()["modes"])
-        self.summary_ = {**coarse.summary_, "model": self.method, "ks": ks, "coarse_k": self.size()["modes"],
+        k0 = self.size()["modes"]
+        coarse = self._take_coarse(k0)
+        self.summary_ = {**coarse.summary_, "model": self.method, "ks": ks, "coarse_k": k0,
                          "edges_kg": [float(x) for x in edges], "best_k": [int(k) for k in best], "sweep": table,
                          "train_time_s": float(sum(m.summary_["train_time_s"] for m in members.values()))}
         self.train_time_s_ = self.summary_["train_time_s"]
