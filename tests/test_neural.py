@@ -220,8 +220,9 @@ def test_physics_operator_weighs_each_joint_by_its_residual_variance():
     """The weights physics_fno's least squares takes from its training windows: each joint's
     residual variance of each window's own fit, against numpy's lstsq residuals, for joints
     of different noise (one of them at rest all of one window); the weights are their
-    inverses."""
-    from payloadid.neural.physics import PhysicsFNO, joint_residual_variance, joint_weights
+    inverses. The residual sample by sample (what predict moves through the network for an
+    unloaded run's noise) is numpy's too."""
+    from payloadid.neural.physics import PhysicsFNO, joint_residual_variance, joint_weights, least_squares_residual
 
     rng = np.random.default_rng(1)
     n, t, b = 6, 128, 5
@@ -232,7 +233,9 @@ def test_physics_operator_weighs_each_joint_by_its_residual_variance():
     clean = np.einsum("bjct,c->bjt", y[:, :, :4], np.array([1.7, 0.05, -0.02, 0.1])) + 0.3 * sg + 0.1
     dtau = clean + noise[None, :, None] * rng.standard_normal(clean.shape)
     x = torch.from_numpy(np.concatenate([y.reshape(b, 10 * n, t), dtau, sg], axis=1))
-    got = joint_residual_variance(PhysicsFNO(channels=12 * n, length=t), x, chunk=2).numpy()
+    net = PhysicsFNO(channels=12 * n, length=t)
+    got = joint_residual_variance(net, x, chunk=2).numpy()
+    residual = least_squares_residual(x)  # (windows, joints, time)
     total = np.zeros(n)
     for k in range(b):
         rows = []
@@ -241,7 +244,9 @@ def test_physics_operator_weighs_each_joint_by_its_residual_variance():
             nuisance[:, j], nuisance[:, n + j] = sg[k, j], 1.0
             rows.append(np.hstack([y[k, j, :4].T, nuisance]))
         a, rhs = np.vstack(rows), dtau[k].reshape(-1)
-        total += ((rhs - a @ np.linalg.lstsq(a, rhs, rcond=None)[0]).reshape(n, t) ** 2).sum(1)
+        want = (rhs - a @ np.linalg.lstsq(a, rhs, rcond=None)[0]).reshape(n, t)
+        np.testing.assert_allclose(residual[k], want, atol=1e-9)
+        total += (want ** 2).sum(1)
     np.testing.assert_allclose(got, total / (b * t), rtol=1e-9)
     w = joint_weights(torch.from_numpy(got)).numpy()
     np.testing.assert_allclose(w / w[0], got[0] / got, rtol=1e-9)  # weighted least squares
@@ -811,6 +816,33 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
         net.use_calibration(cal)
 
 
+@pytest.mark.parametrize("name", ["physics_fno", "pinn"])
+def test_the_unloaded_runs_noise_part_is_the_spread_of_readings_over_its_noise(twin_runs, name):
+    """physics_fno and the PINN read the torque difference against the unloaded run they are
+    given, so every reading against that run shares the run's noise. The std's unloaded_run
+    part says how far that noise moves the mass: with white noise (drawn here) on both runs'
+    currents, it is about the spread of one loaded run's readings over draws of the unloaded
+    run's noise."""
+    recs, masses = twin_runs
+    net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 3, "window": 512, "hop": 64,
+                                           "predict_hop": 64}).fit(recs, masses)
+    rng = np.random.default_rng(3)
+
+    def noisy(rec, std):
+        sig = dict(rec.signals)
+        sig["current"] = sig["current"] + std * rng.standard_normal(sig["current"].shape)
+        return Recording(rec.t, sig, dict(rec.meta), [])
+
+    loaded = noisy(recs[4], 0.1)
+    reads = [net.predict([loaded], unloaded=noisy(recs[3], 0.1))[0] for _ in range(16)]
+    spread = np.std([r["mass_kg"] for r in reads], ddof=1)
+    stated = np.mean([r["mass_std_parts_kg"]["unloaded_run"] for r in reads])
+    assert 0.5 < stated / spread < 2.0, (stated, spread)
+    # the twin's own noise (0.02 A) moves it less
+    quiet = net.predict([recs[4]], unloaded=recs[3])[0]["mass_std_parts_kg"]["unloaded_run"]
+    assert quiet < 0.5 * stated
+
+
 @pytest.mark.parametrize("name", ["physics_fno", "ffnn"])
 def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_path):
     """A network given an unloaded run that is not the training set's: along the training
@@ -837,7 +869,9 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     err = np.array(other["drive"]["scale_error"])
     assert abs(err[1] - 0.1) < 0.01 and abs(err[2] + 0.07) < 0.01
     parts = other["mass_std_parts_kg"]
-    assert other["mass_std_kg"] == pytest.approx(np.hypot(parts["network"], parts["drive"]))
+    assert other["mass_std_kg"] == pytest.approx(np.sqrt(sum(v * v for v in parts.values())))
+    # a model that reads the torque difference carries the unloaded run's noise too
+    assert ("unloaded_run" in parts) == (name == "physics_fno")
     # the joints of the drive error carry it: their parts of the mass grow with it (the same
     # drive's wrist ratios, friction, stay as they were; a network three epochs in on short
     # windows can be very sensitive there, so the total is not compared)

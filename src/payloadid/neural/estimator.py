@@ -496,10 +496,13 @@ class NeuralEstimator(PayloadEstimator):
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
             if unloaded is not None and not unloaded_is_training:
-                drive = self._drive_part(x, unloaded, m)
+                drive = self._drive_part(r, x, unloaded, m)
                 if drive is not None:
-                    row["mass_std_kg"] = float(np.hypot(std, drive["mass_std_kg"]))
-                    row["mass_std_parts_kg"] = {"network": std, "drive": drive["mass_std_kg"]}
+                    parts = {"network": std, "drive": drive["mass_std_kg"]}
+                    if drive["unloaded_noise_kg"] is not None:
+                        parts["unloaded_run"] = drive["unloaded_noise_kg"]
+                    row["mass_std_kg"] = float(np.sqrt(sum(v * v for v in parts.values())))
+                    row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
             out.append(row)
@@ -507,7 +510,7 @@ class NeuralEstimator(PayloadEstimator):
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
 
-    def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
+    def _drive_part(self, rec: Recording, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
         """An unloaded run that is not the training set's may come from another drive, whose torque
         per ampere the network cannot know: it reads currents (or a torque difference)
         scaled by the drive's ratio to the training one. Along the training trajectory,
@@ -521,8 +524,15 @@ class NeuralEstimator(PayloadEstimator):
         for TS without a calibration. Where a calibration moved the currents
         (use_calibration), the relative std of each joint's ratio it applied (the
         calibration's and the training scale's, current_scale_std_) is added to its error in
-        quadrature, as TS's std carries a calibration's. None without a training unloaded run or a robot
-        to take the catalog from."""
+        quadrature, as TS's std carries a calibration's. For a model that reads the torque
+        difference (needs_unloaded), unloaded_noise_kg: the given unloaded run's own noise and
+        drift through the network. Every reading against that run shares them (and so does a
+        calibration made on it), and the network's std, calibrated on readings against the
+        training run, does not hold them. What the model leaves in the torque difference
+        (_residual_blocks) is added over one time block at a time, as TS's std reads its time
+        blocks; the changes' squares sum to the reading's variance from both runs' noise, half
+        of it the unloaded run's. None without a training unloaded run or a robot to take the
+        catalog from."""
         ref = self._reference_unloaded()
         name = getattr(self, "_feature_robot", None) or self.robot_
         if ref is None or name is None:
@@ -547,8 +557,13 @@ class NeuralEstimator(PayloadEstimator):
         slope = np.zeros(n)  # d mass / d (relative scale of joint j's currents)
         joints = np.flatnonzero(err != 0)
         scaled = [self._scaled_windows(x, np.where(np.arange(n) == j, 1 + step, 1.0)) for j in joints]
-        for j, (m, _) in zip(joints, self._predict_many(scaled)):
+        noisy = self._residual_blocks(x) if self.needs_unloaded else []
+        read = self._predict_many(scaled + noisy)
+        for j, (m, _) in zip(joints, read):
             slope[j] = (m - mass) / step
+        noise = None
+        if noisy:  # the unloaded run's share: half the residual's (one arm, one trajectory: their noise alike)
+            noise = float(np.sqrt(0.5 * sum((m - mass) ** 2 for m, _ in read[len(joints):])))
         parts = slope * err  # each joint's, its calibration's error taken alone
         # the unloaded run's differences joint by joint, a calibration's errors as they come together
         std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
@@ -564,7 +579,13 @@ class NeuralEstimator(PayloadEstimator):
                         f"({std:.3g} kg); {CALIBRATE}")
         return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
                 "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
-                "mass_std_kg": std, "warnings": warn}
+                "mass_std_kg": std, "unloaded_noise_kg": noise, "warnings": warn}
+
+    def _residual_blocks(self, x: np.ndarray) -> list[np.ndarray]:
+        """A run's windows x with what the model leaves in its torque difference added over one
+        time block each: one entry a block. Only the models that read an unloaded run's
+        currents (needs_unloaded) have it."""
+        raise NotImplementedError(f"{type(self).__name__} does not read an unloaded run's currents.")
 
     def _drive_reference(self, recordings, masses) -> dict | None:
         """The first 0 kg training run's positions, velocities and current, kept to compare the

@@ -20,6 +20,7 @@ from torch import nn
 from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
+from payloadid.identification.solve import N_BLOCKS, time_blocks
 from payloadid.neural.data import Reference
 from payloadid.neural.estimator import (
     ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, unloaded_recording_of, unloaded_signals,
@@ -239,29 +240,47 @@ def joint_weights(residual_var: torch.Tensor) -> torch.Tensor:
     return w / w.mean()
 
 
+def joint_solutions(g: torch.Tensor) -> torch.Tensor:  # (batch, dof, 7, 7) -> (batch, dof, 7)
+    """Each joint's coefficients v of the unweighted least squares of the normal equations g
+    (joint_normal_equations: every joint's offset and Coulomb, the payload's first moments and
+    mass), with -1 on the torque difference: v . columns is minus the residual."""
+    n = int(g.shape[1])
+    own = [torch.tensor([2 * j, 2 * j + 1, *range(2 * n, 2 * n + 4)]) for j in range(n)]  # joint j's 6 unknowns
+    a = torch.zeros(g.shape[0], 2 * n + 4, 2 * n + 4, dtype=torch.float64)
+    r = torch.zeros(g.shape[0], 2 * n + 4, dtype=torch.float64)
+    for j, ix in enumerate(own):
+        a[:, ix[:, None], ix[None, :]] += g[:, j, :6, :6]
+        r[:, ix] += g[:, j, :6, 6]
+    sol = torch.linalg.lstsq(a, r[..., None], driver="gelsd").solution[..., 0]  # a joint at rest: rank-deficient
+    minus = -torch.ones(sol.shape[0], 1, dtype=torch.float64)
+    return torch.stack([torch.cat([sol[:, ix], minus], dim=1) for ix in own], dim=1)
+
+
 def joint_residual_variance(net: PhysicsFNO, x: torch.Tensor, chunk: int = 256) -> torch.Tensor:
     """(dof,) each joint's residual variance (N.m^2), averaged over the windows x (batch,
-    channels, time), of each window's own unweighted least squares (the fit
-    least_squares_mass makes with equal weights, on its rows: every joint's offset and Coulomb,
-    the payload's first moments and mass)."""
+    channels, time), of each window's own unweighted least squares (joint_solutions, on the
+    rows least_squares_mass reads)."""
     n = net.dof
-    own = [torch.tensor([2 * j, 2 * j + 1, *range(2 * n, 2 * n + 4)]) for j in range(n)]  # joint j's 6 unknowns
     total = torch.zeros(n, dtype=torch.float64)
     rows = 0
     for c in range(0, x.shape[0], chunk):
         xr = net.rows(x[c:c + chunk])
         rows += xr.shape[0] * xr.shape[-1]
         g = net.joint_normal_equations(xr)  # (batch, dof, 7, 7)
-        a = torch.zeros(g.shape[0], 2 * n + 4, 2 * n + 4, dtype=torch.float64)
-        r = torch.zeros(g.shape[0], 2 * n + 4, dtype=torch.float64)
-        for j, ix in enumerate(own):
-            a[:, ix[:, None], ix[None, :]] += g[:, j, :6, :6]
-            r[:, ix] += g[:, j, :6, 6]
-        sol = torch.linalg.lstsq(a, r[..., None], driver="gelsd").solution[..., 0]  # a joint at rest: rank-deficient
-        for j, ix in enumerate(own):
-            v = torch.cat([sol[:, ix], -torch.ones(sol.shape[0], 1, dtype=torch.float64)], dim=1)  # (batch, 7)
-            total[j] += torch.einsum("bi,bij,bj->", v, g[:, j], v)  # the residual sum of squares
+        v = joint_solutions(g)
+        total += torch.einsum("bji,bjik,bjk->j", v, g, v)  # the residual sums of squares
     return total / rows
+
+
+def least_squares_residual(x: torch.Tensor) -> np.ndarray:
+    """(batch, dof, time) the torque difference less its unweighted least-squares fit
+    (joint_solutions) over each of x's (batch, channels, time) every sample: physics_fno's
+    channels, whichever network reads them."""
+    n, t = int(x.shape[1]) // 12, int(x.shape[-1])
+    index, keep, ones = _ls_columns(n)
+    cols = (x[:, index].double() * keep + ones).reshape(-1, n, 7, t)  # (batch, dof, 7, time)
+    v = joint_solutions(cols @ cols.transpose(-1, -2))  # (batch, dof, 7)
+    return (-(v[..., None] * cols).sum(2)).numpy()
 
 
 def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
@@ -334,6 +353,26 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def _channel_names(self) -> list[str]:
         return channel_labels(self.dof_)
+
+    def _residual_blocks(self, x: np.ndarray) -> list[np.ndarray]:
+        """The run's windows x (pair_windows' every predict_hop samples) with the residual of
+        the run's least squares (least_squares_residual, over all its samples) added to the
+        torque difference over one time block (time_blocks) each."""
+        n = self.dof_
+        at = (np.arange(x.shape[0]) * self.window_.predict_hop)[:, None] + np.arange(x.shape[-1])  # (windows, time)
+        samples = int(at.max()) + 1
+        run = np.zeros((x.shape[1], samples), x.dtype)  # the run's channels, sample by sample
+        for w in range(x.shape[0]):
+            run[:, at[w]] = x[w]
+        r = least_squares_residual(torch.from_numpy(run[None]))[0]  # (dof, samples)
+        block = time_blocks(samples, 1, N_BLOCKS)
+        dtau = slice(10 * n, 11 * n)
+        out = []
+        for b in np.unique(block):
+            xb = x.copy()
+            xb[:, dtau] += np.where(block == b, r, 0.0)[:, at].transpose(1, 0, 2)  # (windows, dof, time)
+            out.append(xb)
+        return out
 
     def _drive_reference(self, recordings, masses) -> None:
         return None  # unloaded_ is the reference, kept with the model
