@@ -4,7 +4,9 @@ both from the default twin; then the same trained models on the unseen loads fro
 twin (`--mismatch`: TwinConfig fields as JSON, e.g. a suite member's), and (`--own`) each
 model trained on that twin's own `seed2-ur5` runs and tested on its unseen loads; and physics_fno,
 trained on the UR5, on other robots without retraining (`--transfer`: their own
-excitation, loads 0.25-4 kg, their own unloaded run given).
+excitation, loads 0.25-4 kg, their own unloaded run given). The mismatched twin is read as
+recorded, through TS's calibration on its 2 kg run ("cal."), and through that calibration
+with the network calibrated on the same run too ("+known", read_known).
 
     .venv/bin/python benchmarks/bench_neural.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--epochs 150]
         [--seeds 0,1,2] [--reps 2] [--mismatch '{"noise_ar1": 0.9, "gain_error": 0.1}'] [--own] [--validation loads]
@@ -101,7 +103,7 @@ def reference_ensemble(spec, net, runs, truth, masses, unloaded_runs) -> list[di
     network and TS read every other loaded run through it, against that unloaded run. Runs of
     one calibration share its error, so their coverage is one draw of it; over references
     and unloaded runs the calibration's own error is drawn again (its noise; the twin's
-    form stays)."""
+    form stays). The network also as read_known calibrates it on that reference run."""
     out = []
     for u, unl in enumerate(unloaded_runs):
         for m in masses:
@@ -111,11 +113,15 @@ def reference_ensemble(spec, net, runs, truth, masses, unloaded_runs) -> list[di
             net.use_calibration(cal)
             res = net.predict([runs[i] for i in keep], unloaded=unl)
             est, std = np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res])
+            # and the network calibrated itself on the same reference run (read_known)
+            res = net.read_known(runs[k], float(truth[k]), unloaded=unl).predict([runs[i] for i in keep], unloaded=unl)
+            kn_est, kn_std = np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res])
             ts = [TorqueSolution(spec, calibration=cal).fit(runs[i], unl) for i in keep]
             ts_est, ts_std = np.array([e.mass_ for e in ts]), np.array([e.mass_std_ for e in ts])
             t = truth[keep]
             out.append({"unloaded": u, "reference_kg": float(truth[k]), "net": load_metrics(est, std, t),
-                        "ts": load_metrics(ts_est, ts_std, t),
+                        "ts": load_metrics(ts_est, ts_std, t), "known": load_metrics(kn_est, kn_std, t),
+                        "known_mean_err_g": float(np.mean(kn_est - t)) * 1e3, "known_z": (kn_est - t) / kn_std,
                         "net_mean_err_g": float(np.mean(est - t)) * 1e3,
                         "ts_mean_err_g": float(np.mean(ts_est - t)) * 1e3,
                         "net_z": (est - t) / std, "ts_z": (ts_est - t) / ts_std})
@@ -236,7 +242,8 @@ def main(argv=None):
         lat = latency(net, test[0])
         # the mismatched twin once as recorded and once read through the calibration TS has
         # there (predict --calibration: its currents on the training runs' drive scale)
-        tests = [("default twin", test, m_test), ("mismatched twin", mis, m_mis), ("mismatched, cal.", mis, m_mis)]
+        tests = [("default twin", test, m_test), ("mismatched twin", mis, m_mis), ("mismatched, cal.", mis, m_mis),
+                 ("mismatched, +known", mis, m_mis)]
         zeros = np.flatnonzero(np.asarray(m_train) == 0)
         if net.needs_unloaded and len(zeros) > 1:  # the training drive, another of its unloaded runs than the model's
             tests.insert(1, ("default, other 0 kg", test, m_test))
@@ -244,7 +251,15 @@ def main(argv=None):
             # physics_fno takes the torque difference: against that twin's own unloaded run
             own = {"default twin": None, "default, other 0 kg": train[zeros[-1]] if len(zeros) > 1 else None}.get(
                 label, runs[int(np.argmin(truth))])
-            net.use_calibration(cals["mismatched twin"] if label == "mismatched, cal." else None)
+            net.use_calibration(cals["mismatched twin"] if label in ("mismatched, cal.", "mismatched, +known")
+                                else None)
+            if label == "mismatched, +known":  # and the network calibrated itself on the calibration's 2 kg run
+                ref = int(np.argmin(np.abs(truth - 2.0)))
+                try:
+                    net.read_known(runs[ref], float(truth[ref]), unloaded=own)
+                except PayloadIDError as e:  # it reads that run too far off to take a gain from
+                    print(f"{name}: no {label} row: {e}")
+                    continue
             out = net.predict(runs, unloaded=own)
             est = np.array([o["mass_kg"] for o in out])
             std = np.array([o["mass_std_kg"] for o in out])
@@ -297,9 +312,15 @@ def main(argv=None):
                   f"{r['net']['rmse_g']:.1f} g, cover {r['net']['coverage_2std']:.0%}, median std {r['net']['median_std_g']:.1f} g, mean error "
                   f"{r['net_mean_err_g']:+.1f} g; TS RMSE {r['ts']['rmse_g']:.1f} g, cover {r['ts']['coverage_2std']:.0%}, "
                   f"median std {r['ts']['median_std_g']:.1f} g, mean error {r['ts_mean_err_g']:+.1f} g")
-        for who in ("net", "ts"):
+        for r in rows_r:
+            print(f"  unloaded {r['unloaded']}, reference {r['reference_kg']:.2f} kg, {name} calibrated on the reference "
+                  f"run too (read_known): RMSE {r['known']['rmse_g']:.1f} g, cover {r['known']['coverage_2std']:.0%}, "
+                  f"median std {r['known']['median_std_g']:.1f} g, mean error {r['known_mean_err_g']:+.1f} g")
+        for who in ("net", "known", "ts"):
             z = np.concatenate([r[f"{who}_z"] for r in rows_r])
-            print(f"  {name if who == 'net' else 'TS'} over the {len(rows_r)} calibrations: coverage "
+            rmse = np.sqrt(np.mean([r[who]["rmse_g"] ** 2 for r in rows_r]))
+            print(f"  {dict(net=name, known=name + ' + known run', ts='TS')[who]} over the {len(rows_r)} calibrations: "
+                  f"RMSE {rmse:.1f} g, coverage "
                   f"{np.mean(np.abs(z) <= 2):.0%} of {z.size}; the references' mean error in std units "
                   + ", ".join(f"{np.mean(r[f'{who}_z']):+.2f}" for r in rows_r))
     for robot, r in transfer.items():

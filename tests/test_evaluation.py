@@ -95,6 +95,28 @@ def test_every_method_the_tables_name_is_run_when_asked_for():
     assert all(np.isfinite(r["tests"]["test"]["estimate"])) and np.isfinite(r["tests"]["test"]["metrics"]["rmse_g"])
 
 
+def test_a_network_reads_a_split_of_its_own_drive_through_its_reference(twin_runs):
+    """evaluate(..., calibrate_on='own'), as the mismatch suite calls it: a network reads each
+    test split through that split's calibration and calibrates itself on the split's reference
+    run (read_known), so that run reads as its mass; with 'train', as recorded."""
+    from payloadid.evaluation.methods import Split, evaluate
+    from tests.test_neural import FAST
+
+    recs, masses = twin_runs
+    masses = np.asarray(masses, float)
+    k = np.array([1.0, 1.08, 0.95, 1.0, 1.0, 1.0])  # another drive: its currents are the twin's over k
+    other = [type(r)(r.t, {s: v / k if s == "current" else v for s, v in r.signals.items()}, dict(r.meta), [])
+             for r in recs]
+    train = Split("train", "ur5", recs[:3], masses[:3], recs[3])
+    test = Split("test", "ur5", other[4:], masses[4:], other[3], other[5], 2.0)
+    settings = {**FAST, "epochs": 3, "window": 512, "hop": 64, "predict_hop": 64}
+    own = evaluate("physics_fno", train, [test], settings, calibrate_on="own")["tests"]["test"]
+    plain = evaluate("physics_fno", train, [test], settings)["tests"]["test"]
+    assert own["calibration_refused"] is None and plain["calibration_refused"] is None
+    assert own["estimate"][1] == pytest.approx(2.0, abs=1e-9)  # the reference run itself
+    assert abs(own["estimate"][0] - 1.0) < abs(plain["estimate"][0] - 1.0)
+
+
 @pytest.mark.parametrize("args,needle", [
     (["benchmark", "nope", "--out", "OUT"], "unknown suite 'nope'"),
     (["benchmark", "seed2", "--out", "OUT", "--methods", "ts,magic"], "unknown method(s) magic"),

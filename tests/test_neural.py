@@ -816,6 +816,50 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
         net.use_calibration(cal)
 
 
+def test_a_run_of_known_mass_calibrates_the_network_itself(twin_runs, tmp_path):
+    """read_known: a run of known mass from another drive (every joint's torque per ampere
+    1.08 x the training one's, so its currents read 8 % low), read as the runs are; every
+    later mass is multiplied by the known mass over that reading. The known run then reads as
+    its mass, another run of that drive about as the training drive's own run does, and the
+    std carries the known reading's own part. A calibration clears it; the command line takes
+    --known with --known-mass, and refuses either alone."""
+    recs, masses = twin_runs
+    net = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "window": 512, "hop": 64,
+                                                     "predict_hop": 64}).fit(recs, masses)
+    k = np.full(6, 1.08)
+    known, run, unloaded = stronger_drive(recs[5], k), stronger_drive(recs[4], k), stronger_drive(recs[3], k)
+    own = net.predict([recs[4]], unloaded=recs[3])[0]["mass_kg"]  # the training drive, another of its runs
+    raw = net.predict([run], unloaded=unloaded)[0]
+    assert abs(raw["mass_kg"] - own) > 0.05  # the other drive reads several % off
+    net.read_known(known, 2.0, unloaded=unloaded)
+    assert net.known_["gain"] == pytest.approx(2.0 / net.known_["reading_kg"])
+    assert net.predict([known], unloaded=unloaded)[0]["mass_kg"] == pytest.approx(2.0, abs=1e-9)
+    got = net.predict([run], unloaded=unloaded)[0]
+    assert got["mass_kg"] == pytest.approx(raw["mass_kg"] * net.known_["gain"], rel=1e-12)
+    assert abs(got["mass_kg"] - own) < 0.25 * abs(raw["mass_kg"] - own)
+    parts = got["mass_std_parts_kg"]
+    assert parts["known_run"] == pytest.approx(got["mass_kg"] * net.known_["relative_std"])
+    assert got["mass_std_kg"] == pytest.approx(np.sqrt(sum(v * v for v in parts.values())))
+    with pytest.raises(PayloadIDError, match="not near its known 20 kg"):
+        net.read_known(known, 20.0, unloaded=unloaded)
+    assert net.known_ is None  # a refused reading leaves no gain
+    net.read_known(known, 2.0, unloaded=unloaded).use_calibration(None)
+    assert net.known_ is None and net.predict([run], unloaded=unloaded)[0]["mass_kg"] == pytest.approx(raw["mass_kg"])
+    ck, files = tmp_path / "m.pt", [tmp_path / f"{n}.parquet" for n in ("known", "run", "unloaded")]
+    net.save(ck)
+    for f, r in zip(files, (known, run, unloaded)):
+        r.write_parquet(f)
+    code, out, err = call("predict", "--model", str(ck), "--reference", str(files[2]), "--known", str(files[0]),
+                          "--known-mass", "2", str(files[1]), "--json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["mass_kg"] == pytest.approx(got["mass_kg"], abs=1e-5) and "known_run" in row["mass_std_parts_kg"]
+    for extra, words in ((["--known", str(files[0])], "go together"), (["--known-mass", "2"], "go together"),
+                         (["--known", str(files[0]), "--known-mass", "-1"], "--known-mass must be above 0")):
+        code, _, err = call("predict", "--model", str(ck), *extra, str(files[1]))
+        assert code == 2 and words in err and "Traceback" not in err, err
+
+
 @pytest.mark.parametrize("name", ["physics_fno", "pinn"])
 def test_the_unloaded_runs_noise_part_is_the_spread_of_readings_over_its_noise(twin_runs, name):
     """physics_fno and the PINN read the torque difference against the unloaded run they are

@@ -957,6 +957,11 @@ def predict(
     calibration: Optional[Path] = typer.Option(None, help="calibration of the robot the runs come from (payloadid "
                                                           "calibrate): its currents are read on the training data's "
                                                           "drive scale"),
+    known: Optional[Path] = typer.Option(None, help="a run of known mass (--known-mass) on the robot the runs come "
+                                                    "from, read as the runs are (through --calibration, against "
+                                                    "--reference): every mass is multiplied by its known mass over "
+                                                    "the network's reading of it"),
+    known_mass: Optional[float] = typer.Option(None, help="kg, the mass the --known run carries"),
     as_json: bool = typer.Option(False, "--json", help="one JSON object a line per file"),
     format: Optional[str] = typer.Option(None, help="reader format (default: detected)"),
     map: Optional[str] = MAP_OPTION,
@@ -975,8 +980,15 @@ def predict(
     ref = None
     if reference is not None:
         ref = _read_run(spec, reference, format, mapping) if spec is not None else read_recording(reference, format=format)
+    if (known is None) != (known_mass is None):
+        raise PayloadIDError("--known and --known-mass go together: the run of a known mass and that mass in kg.")
+    in_range("--known-mass", known_mass, 0, None, "kg", lo_open=True)
     if calibration is not None:
         est.use_calibration(calibration)
+    if known is not None:
+        kr = _read_run(spec, known, format, mapping) if spec is not None else read_recording(known, format=format,
+                                                                                            mapping=mapping)
+        est.read_known(kr, known_mass, unloaded=ref)
     results = est.predict(recs, names=runs, unloaded=ref)
     if as_json:
         for r in results:

@@ -90,7 +90,9 @@ def evaluate(name: str, train: Split, tests: list[Split], settings: dict | None 
              calibrate_on: str = "train") -> dict:
     """One method: estimates, stds and metrics on each test split, with its times.
     calibrate_on: the classical methods calibrate on the 'train' split's reference or on each
-    test split's 'own' (a twin of its own)."""
+    test split's 'own' (a twin of its own). With 'own' a network reads each test split through
+    that split's calibration and calibrates itself on the same reference run (read_known);
+    with 'train' it reads the runs as recorded (the training drive)."""
     spec = get_robot(train.robot)
     out = {"method": name, "label": LABELS.get(name, name), "settings": dict(settings or {}), "tests": {}}
     t0 = time.perf_counter()
@@ -112,11 +114,20 @@ def evaluate(name: str, train: Split, tests: list[Split], settings: dict | None 
     for s in tests:
         if s.robot != train.robot:
             net.use_robot(s.robot)
+        refused = None
+        if calibrate_on == "own" and s.reference is not None:  # the split's drive, as the classical methods read it
+            try:
+                net.use_calibration(calibrate(get_robot(s.robot), s.unloaded, s.reference, s.reference_mass))
+                net.read_known(s.reference, s.reference_mass, unloaded=s.unloaded)
+            except PayloadIDError as e:  # read as recorded, and said
+                net.use_calibration(None)
+                refused = str(e)
         pred = net.predict(s.runs, unloaded=s.unloaded)
+        net.use_calibration(None)
         est = [p["mass_kg"] for p in pred]
         std = [p["mass_std_kg"] for p in pred]
         out["tests"][s.label] = {"estimate": est, "std": std, "truth": s.masses.tolist(),
-                                 "metrics": load_metrics(est, std, s.masses)}
+                                 "metrics": load_metrics(est, std, s.masses), "calibration_refused": refused}
         if s.robot != train.robot:
             net.use_robot(train.robot)
     one = tests[0].runs[0]

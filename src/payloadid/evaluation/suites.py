@@ -528,7 +528,7 @@ def robust(ctx: Context) -> SuiteResult:
         net_res = []
         if ur5 and nets:
             train, _ = _seed2_splits(ctx)
-            net_res = ctx.run([(n, train, ur5, ctx.net_settings(), "train") for n in nets])
+            net_res = ctx.run([(n, train, ur5, ctx.net_settings(), "own") for n in nets])
     methods = [LABELS[n] for n in cl] + [r["label"] for r in net_res]
     cells = {t.label: _cells(results, net_res, t, cl) for t in tests}
     grid, rows = [], []
@@ -540,7 +540,8 @@ def robust(ctx: Context) -> SuiteResult:
                             ["member", "robot"] + methods, rows,
                             "Each member: unloaded, reference (40 % of rated) and four unknown payloads (10-75 % of "
                             "rated). TS / GP / PD calibrate on the member's reference; the networks were trained on "
-                            "the default UR5 twin (seed2-ur5) and see only the UR5 members (blank elsewhere)."))
+                            "the default UR5 twin (seed2-ur5), see only the UR5 members (blank elsewhere), and read "
+                            "each through its calibration, calibrated on its reference run too (read_known)."))
     summ = []
     for k, name in enumerate(methods):
         pool = [cells[t.label][k] for t in tests if cells[t.label][k] is not None]

@@ -431,9 +431,10 @@ class NeuralEstimator(PayloadEstimator):
         current predict is given (the runs, and an unloaded run passed to it) is multiplied
         by the ratio of their torque-per-ampere scales, joint by joint; the training set's
         own unloaded run is not. A joint whose scale either calibration leaves undetermined
-        keeps its currents (ratio 1). None: currents as recorded."""
+        keeps its currents (ratio 1). None: currents as recorded. Clears read_known's gain."""
         self._check_fitted()
         cal = load_calibration(calibration)
+        self.known_ = None  # a known run read through another calibration says nothing of this one
         if cal is None:
             self.current_scale_ = self.current_scale_std_ = self.current_scale_terms_ = None
             return self
@@ -464,6 +465,48 @@ class NeuralEstimator(PayloadEstimator):
         self.current_scale_terms_ = [(np.where(own, f, 0.0), v) for f, v in cal.scale_terms()] + [
             (np.eye(n)[j], float((t_std[j] / t[j]) ** 2)) for j in range(n) if own[j] and t_std[j] > 0]
         return self
+
+    def read_known(self, loaded: Recording | None, mass: float | None = None,
+                   unloaded: Recording | None = None) -> "NeuralEstimator":
+        """A calibration of the network itself on a run of known mass (mass, kg) from the robot
+        the recordings come from: read as predict reads them (through the calibration in use,
+        against `unloaded` as predict is given it), and every later mass is multiplied by mass
+        / that reading, as TS's calibration makes TS read its reference run as its mass. What
+        the network reads otherwise than TS through one calibration (another drive's
+        currents; the unloaded run's noise, shared by a calibration made on it and every
+        reading) then cancels at the known mass. The std is multiplied too, and carries the
+        known reading's own network std in proportion (known_run in mass_std_parts_kg). Call
+        it after use_calibration, which clears it. None: no gain."""
+        self._check_fitted()
+        self.known_ = None
+        if loaded is None:
+            return self
+        src = loaded.meta.get("source", "the known run")
+        if mass is None or not np.isfinite(mass) or not mass > 0:
+            raise PayloadIDError(f"the known mass of {src} must be a positive number of kg, got {mass!r}.")
+        row = self.predict([loaded], unloaded=unloaded)[0]
+        reading = float(row["mass_kg"])
+        if not 0.5 * mass < reading < 2.0 * mass:
+            raise PayloadIDError(f"the network reads {src} as {reading:.3g} kg, not near its known {mass:g} kg: "
+                                 "another robot or trajectory than the recordings', or a drive a calibration "
+                                 "must first bring back (use_calibration); no gain taken.")
+        own = row.get("mass_std_parts_kg", {}).get("network", row["mass_std_kg"])
+        self.known_ = {"file": src, "mass_kg": float(mass), "reading_kg": reading, "gain": float(mass) / reading,
+                       "relative_std": float(own) / reading}
+        return self
+
+    def _with_known(self, row: dict) -> dict:
+        """A predict row times read_known's gain (the row as it is without one)."""
+        k = getattr(self, "known_", None)
+        if k is None:
+            return row
+        g = k["gain"]
+        parts = {n: v * g for n, v in row.get("mass_std_parts_kg", {"network": row["mass_std_kg"]}).items()}
+        mass = row["mass_kg"] * g
+        parts["known_run"] = abs(mass) * k["relative_std"]
+        row.update(mass_kg=float(mass), mass_std_kg=float(np.sqrt(sum(v * v for v in parts.values()))),
+                   mass_std_parts_kg=parts, known_gain=float(g))
+        return row
 
     @one_torch_thread
     def predict(self, recordings: list[Recording], names=None, unloaded: Recording | None = None,
@@ -505,7 +548,7 @@ class NeuralEstimator(PayloadEstimator):
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
-            out.append(row)
+            out.append(self._with_known(row))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out

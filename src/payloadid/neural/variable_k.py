@@ -106,6 +106,7 @@ class VariableKEstimator(NeuralEstimator):
     def use_calibration(self, calibration) -> "VariableKEstimator":
         """Every network reads the currents on the training drive's scale (NeuralEstimator.use_calibration)."""
         self._check_fitted()
+        self.known_ = None
         for m in self.members_.values():
             m.use_calibration(calibration)
         self.current_scale_ = self.members_[self._coarse_k()].current_scale_
@@ -123,7 +124,7 @@ class VariableKEstimator(NeuralEstimator):
             p = dict(self.members_[k].predict([r], **kw)[0])
             p.update(file=None if names is None else str(names[i]), model=self.method, k=k,
                      coarse_kg=coarse["mass_kg"])
-            out.append(p)
+            out.append(self._with_known(p))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
