@@ -154,13 +154,27 @@ def transfer_rows(net, robots) -> dict:
         u = runs[int(np.argmin(truth))]
         keep = truth > 0
         net.use_robot(robot)
-        res = net.predict([r for r, k in zip(runs, keep) if k], unloaded=u)
+        loaded = [r for r, k in zip(runs, keep) if k]
+        res = net.predict(loaded, unloaded=u)
         est = np.array([r["mass_kg"] for r in res])
         std = np.array([r["mass_std_kg"] for r in res])
         spec = get_robot(robot)
-        ts = np.array([TorqueSolution(spec).fit(r, u).mass_ for r, k in zip(runs, keep) if k])
+        ts = np.array([TorqueSolution(spec).fit(r, u).mass_ for r in loaded])
         m = load_metrics(est, std, truth[keep])
         m["ts_rmse_g"] = float(np.sqrt(np.mean((ts - truth[keep]) ** 2)) * 1e3)
+        # with one known mass on that robot (its 2 kg run): TS calibrated on it, the network through
+        # that calibration and calibrated on the same run (read_known)
+        ref = int(np.argmin(np.abs(truth - 2.0)))
+        cal = calibrate(spec, u, runs[ref], float(truth[ref]))
+        ts = np.array([TorqueSolution(spec, calibration=cal).fit(r, u).mass_ for r in loaded])
+        m["ts_known_rmse_g"] = float(np.sqrt(np.mean((ts - truth[keep]) ** 2)) * 1e3)
+        try:
+            res = net.use_calibration(cal).read_known(runs[ref], float(truth[ref]), unloaded=u).predict(loaded, unloaded=u)
+            m["known"] = load_metrics(np.array([r["mass_kg"] for r in res]), np.array([r["mass_std_kg"] for r in res]),
+                                      truth[keep])
+        except PayloadIDError as e:  # it reads that run too far off to take a gain from
+            m["known"] = str(e)
+        net.use_calibration(None)
         out[robot] = m
     net.use_robot("ur5")
     return out
@@ -327,7 +341,14 @@ def main(argv=None):
         print(f"physics_fno trained on ur5, tested on {robot} (no retraining): RMSE {r['rmse_g']:.1f} g, MAE "
               f"{r['mae_g']:.1f} g, max rel {r['max_rel_pct']:.2f} %, cover {r['coverage_2std']:.0%}; TS with nominal "
               f"gains on the same runs: RMSE {r['ts_rmse_g']:.1f} g")
+        k = r.pop("known")
+        said = k if isinstance(k, str) else (f"RMSE {k['rmse_g']:.1f} g, MAE {k['mae_g']:.1f} g, max rel "
+                                            f"{k['max_rel_pct']:.2f} %, cover {k['coverage_2std']:.0%}")
+        print(f"  with one known mass on {robot} (its 2 kg run; TS calibrated on it, the network through that "
+              f"calibration and read_known): physics_fno {said}; TS RMSE {r['ts_known_rmse_g']:.1f} g")
         rows.append({"method": "physics_fno", "test": f"transfer to {robot}", **r})
+        if not isinstance(k, str):
+            rows.append({"method": "physics_fno", "test": f"transfer to {robot}, +known", **k})
     print(f"total {time.perf_counter() - t0:.0f} s")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
