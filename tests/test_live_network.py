@@ -130,6 +130,11 @@ def test_monitor_with_a_model_bad_input(model, tmp_path):
         (["--robot", "ur5", "--model", m, "--calibration", str(cal)], "no drive scales of its training runs"),
         (["--robot", "ur5", "--model", str(tmp_path / "junk.pt")], "not a payloadid model checkpoint"),
         (["--robot", "ur5", "--model", str(tmp_path / "none.pt")], "does not exist"),
+        (["--robot", "ur5", "--model", m, "--known", str(d / "run.parquet")], "go together"),
+        (["--robot", "ur5", "--model", m, "--known", str(d / "run.parquet"), "--known-mass", "0"],
+         "--known-mass must be above 0"),
+        (["--robot", "ur5", "--unloaded", str(d / "run.parquet"), "--known", str(d / "run.parquet"),
+          "--known-mass", "1"], "--known calibrates a --model"),
     ]
     for args, msg in cases:
         code, _, err = call("monitor", "--source", src, *args)
@@ -187,7 +192,8 @@ def test_the_dashboard_takes_a_model(model):
 def test_a_calibrated_model_reads_the_stream_on_its_training_scale(twin_runs):
     """A stream from a drive with k x the training runs' torque per ampere (every current
     divided by k), read through a calibration that says so, gives what the training
-    runs' own stream gives, estimate by estimate."""
+    runs' own stream gives, estimate by estimate; with a run of known mass read too
+    (read_known, monitor --known), every estimate times its gain."""
     recs, masses = twin_runs
     net = ESTIMATORS["ffnn"](**FAST, signals="3").fit(recs, masses)
     found = training_scales(net)
@@ -202,3 +208,8 @@ def test_a_calibrated_model_reads_the_stream_on_its_training_scale(twin_runs):
     b = [r["mass_kg"] for r in got if "excitation" in r]
     assert len(a) == len(b) > 3
     np.testing.assert_allclose(b, a, atol=1e-5)
+    # a run of known mass read through the same calibration: every estimate times its gain
+    reading = net.predict([other])[0]["mass_kg"]
+    net.read_known(other, 1.1 * reading)
+    scaled = [r["mass_kg"] for r in _records({"est": net}, other)[2] if "excitation" in r]
+    np.testing.assert_allclose(scaled, 1.1 * np.array(b), rtol=1e-6)

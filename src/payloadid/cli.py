@@ -1129,6 +1129,10 @@ _LIVE = {  # the options monitor and dashboard share (defaults from MonitorConfi
                                              "on the newest samples while the robot runs the trajectory it was "
                                              "trained on"),
     "calibration": lambda: typer.Option(None, help="calibration file from payloadid calibrate"),
+    "known": lambda: typer.Option(None, help="with --model: a run of known mass (--known-mass) on this robot, read as "
+                                             "the stream is (through --calibration, against --unloaded): every "
+                                             "estimate is multiplied by its known mass over the model's reading of it"),
+    "known_mass": lambda: typer.Option(None, help="kg, the mass the --known run carries"),
     "configured": lambda: typer.Option(None, help="the payload the controller is set to, kg (default: what the "
                                                   "source reports, if it does)"),
     "window": lambda: typer.Option(_MON.window_s, help="seconds of samples per estimate"),
@@ -1143,7 +1147,7 @@ SOURCE_HELP = "rtde://HOST | tcp://HOST:PORT | replay:FILE[?speed=S] (S: x real 
 
 
 def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window, hop, k, hold,
-                min_change, retries, model=None):
+                min_change, retries, model=None, known=None, known_mass=None):
     """Checks, the estimator's inputs, the source and the monitor's settings for monitor and
     dashboard: (source, baseline or None, config, the Monitor's other estimator arguments)."""
     from payloadid.identification import Calibration
@@ -1152,6 +1156,12 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
 
     if method not in ("window", "ts"):
         raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window or ts.")
+    if (known is None) != (known_mass is None):
+        raise PayloadIDError("--known and --known-mass go together: the run of a known mass and that mass in kg.")
+    if known is not None and model is None:
+        raise PayloadIDError("--known calibrates a --model on a run of known mass; the least squares take "
+                             "--calibration.")
+    in_range("--known-mass", known_mass, 0, None, "kg", lo_open=True)
     net = net_unloaded = None
     if model is not None:
         from payloadid.live.network import check_model
@@ -1167,6 +1177,8 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
         if unloaded is not None and not net.needs_unloaded:
             raise PayloadIDError(f"{model} ({net.model_name}) reads the stream alone; it takes no --unloaded.")
         net_unloaded = _read_run(spec, unloaded, None, None) if unloaded is not None else None
+        if known is not None:  # after the calibration, which clears it
+            net.read_known(_read_run(spec, known, None, None), known_mass, unloaded=net_unloaded)
     elif method == "ts":
         for opt, v in (("--baseline", baseline), ("--save-baseline", save_baseline)):
             if v is not None:
@@ -1209,6 +1221,8 @@ def monitor(
     method: str = _LIVE["method"](),
     model: Optional[Path] = _LIVE["model"](),
     calibration: Optional[Path] = _LIVE["calibration"](),
+    known: Optional[Path] = _LIVE["known"](),
+    known_mass: Optional[float] = _LIVE["known_mass"](),
     configured: Optional[float] = _LIVE["configured"](),
     window: float = _LIVE["window"](),
     hop: float = _LIVE["hop"](),
@@ -1228,7 +1242,7 @@ def monitor(
     in_range("--configured", configured, 0, unit="kg")
     writable(out)
     src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
-                                      hop, k, hold, min_change, retries, model)
+                                      hop, k, hold, min_change, retries, model, known, known_mass)
     sink = out.open("a") if out is not None else None
 
     def emit(rec: dict) -> None:
@@ -1267,6 +1281,8 @@ def dashboard(
     method: str = _LIVE["method"](),
     model: Optional[Path] = _LIVE["model"](),
     calibration: Optional[Path] = _LIVE["calibration"](),
+    known: Optional[Path] = _LIVE["known"](),
+    known_mass: Optional[float] = _LIVE["known_mass"](),
     configured: Optional[float] = _LIVE["configured"](),
     window: float = _LIVE["window"](),
     hop: float = _LIVE["hop"](),
@@ -1296,7 +1312,7 @@ def dashboard(
     in_range("--configured", configured, 0, unit="kg")
     source = source or f"replay:{recording}"
     src, base, cfg, how = _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibration, window,
-                                      hop, k, hold, min_change, retries, model)
+                                      hop, k, hold, min_change, retries, model, known, known_mass)
     def windowed(window_s):  # what the page says of the estimator
         return f"{method} ({window_s:g} s, hop {cfg.hop_s:g} s)"
 
