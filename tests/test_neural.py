@@ -419,7 +419,8 @@ def test_windows_are_cut_at_the_same_phase_after_a_rest():
 def test_output_fit_inverts_the_networks_line_on_its_training_loads():
     """The trained network's mass is read through the line of its own outputs against the
     training masses (a calibration line pred = c + d truth, inverted): it recovers a known
-    line, and is the identity with fewer than three loads or a slope off by more than 2x."""
+    line, and is the identity with fewer than three loads, a slope off by more than 2x, or a
+    line within the scatter of the run means."""
     from payloadid.neural.estimator import output_fit
 
     rng = np.random.default_rng(0)
@@ -430,6 +431,14 @@ def test_output_fit_inverts_the_networks_line_on_its_training_loads():
     assert b == pytest.approx(1 / 0.997, abs=1e-3) and a == pytest.approx(-0.004 / 0.997, abs=3e-4)
     assert output_fit(pred[:4], truth[:4]) == (0.0, 1.0)  # loads 0 and 0.5 only
     assert output_fit(0.1 * truth + 1.0, truth) == (0.0, 1.0)  # the network has not learned the mass
+    # the same line under run means that scatter by 0.1 kg: not told from the identity, not taken
+    assert output_fit(0.004 + 0.997 * truth + 0.1 * rng.standard_normal(truth.size), truth) == (0.0, 1.0)
+    # five runs that read 1 kg low with a slope of 0.95 but scatter by 0.65 kg (the seed-1 suite's
+    # polishing runs): not taken either; the same with 1e-3 kg of scatter is
+    few = np.array([0.0, 5.0, 10.0, 15.0, 20.0])
+    off = np.array([0.4, -0.9, 0.7, -0.2, 0.3])
+    assert output_fit(0.97 + 0.95 * few + 0.8 * off, few) == (0.0, 1.0)
+    assert output_fit(0.97 + 0.95 * few + 1e-3 * off, few) != (0.0, 1.0)
 
 
 def test_the_output_line_is_fitted_on_the_windows_predict_reads_and_travels_with_the_model(trained, runs, tmp_path):

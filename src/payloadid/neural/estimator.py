@@ -138,15 +138,37 @@ def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     (a = -c / d, b = 1 / d): a network that ends training with its scale a little off (Adam
     moves a scale of 1 by about its step size, 1e-3, every step, and early stopping keeps one
     such epoch: 0.25 % is 10 g at 4 kg) reads its own training loads off by that scale, and
-    the line takes it out. Identity with fewer than 3 loads (two points would fit exactly)
-    or a slope off by more than 2x (a network that has not learned the mass)."""
+    the line takes it out. Identity with fewer than 3 loads (two points would fit exactly),
+    a slope off by more than 2x (a network that has not learned the mass), or a line the
+    run means do not tell from the identity (line_is_supported): with few runs that each
+    carry an error of their own, the line fits those errors, as on the seed-1 suite's
+    polishing runs (a contact force of its own phase in each; docs/BENCHMARKS.md)."""
     pred, truth = np.asarray(pred, float), np.asarray(truth, float)
     if np.unique(np.round(truth, 9)).size < 3:
         return 0.0, 1.0
     d, c = np.polyfit(truth, pred, 1)
-    if not 0.5 <= d <= 2.0:
+    if not 0.5 <= d <= 2.0 or not line_is_supported(pred, truth, c, d):
         return 0.0, 1.0
     return float(-c / d), float(1.0 / d)
+
+
+LINE_LEVEL = 0.95  # the line is taken where the identity is outside its joint confidence region at this level
+
+
+def line_is_supported(pred: np.ndarray, truth: np.ndarray, c: float, d: float) -> bool:
+    """Whether the fitted line pred = c + d truth differs from pred = truth beyond its
+    scatter: the Wald statistic of (c, d - 1) against their least-squares covariance (the
+    residual variance of the run means) above chi-square with 2 degrees of freedom at
+    LINE_LEVEL (the rule clearly_better applies to an epoch, for a line)."""
+    x = np.column_stack([np.ones_like(truth), truth])
+    r = pred - x @ np.array([c, d])
+    dof = pred.size - 2
+    s2 = float(r @ r) / dof if dof > 0 else 0.0
+    delta = np.array([c, d - 1.0])
+    if s2 <= 0.0:  # the means lie on the line: any departure from the identity is real
+        return bool(np.any(delta != 0))
+    wald = float(delta @ (x.T @ x) @ delta) / s2
+    return wald > chi2.ppf(LINE_LEVEL, 2)
 
 
 def clearly_better(errs: np.ndarray, start: np.ndarray) -> bool:
