@@ -24,6 +24,7 @@ from payloadid.identification import METHODS, calibrate
 from payloadid.identification.crlb import crlb_difference, twin_noise
 from payloadid.neural import DEFAULT_MODEL
 from payloadid.neural.data import read_labels
+from payloadid.neural.estimator import PHYSICS_MODELS
 from payloadid.recording import Recording, read_recording
 from payloadid.recording.dataset import Dataset
 from payloadid.robots import get_robot
@@ -528,7 +529,10 @@ def robust(ctx: Context) -> SuiteResult:
         net_res = []
         if ur5 and nets:
             train, _ = _seed2_splits(ctx)
-            net_res = ctx.run([(n, train, ur5, ctx.net_settings(), "own") for n in nets])
+            # a model on the pair's physics reads another robot through its payload regressor
+            # (use_robot); a raw-signal network knows the UR5's signals only
+            net_res = ctx.run([(n, train, tests if n in PHYSICS_MODELS else ur5, ctx.net_settings(), "own")
+                               for n in nets])
     methods = [LABELS[n] for n in cl] + [r["label"] for r in net_res]
     cells = {t.label: _cells(results, net_res, t, cl) for t in tests}
     grid, rows = [], []
@@ -540,8 +544,10 @@ def robust(ctx: Context) -> SuiteResult:
                             ["member", "robot"] + methods, rows,
                             "Each member: unloaded, reference (40 % of rated) and four unknown payloads (10-75 % of "
                             "rated). TS / GP / PD calibrate on the member's reference; the networks were trained on "
-                            "the default UR5 twin (seed2-ur5), see only the UR5 members (blank elsewhere), and read "
-                            "each through its calibration, calibrated on its reference run too (read_known)."))
+                            "the default UR5 twin (seed2-ur5) and read each member through its calibration, "
+                            "calibrated on its reference run too (read_known); physics_fno and PINN read every "
+                            "member (another robot through its payload regressor), the raw-signal networks the UR5 "
+                            "members only (blank elsewhere)."))
     summ = []
     for k, name in enumerate(methods):
         pool = [cells[t.label][k] for t in tests if cells[t.label][k] is not None]
