@@ -51,6 +51,13 @@ def in_range(option: str, value, lo=None, hi=None, unit: str = "", lo_open: bool
     return value
 
 
+def _check_known(known: Optional[Path], known_mass: Optional[float]) -> None:
+    """--known and --known-mass (predict, monitor, dashboard): both or neither, the mass positive."""
+    if (known is None) != (known_mass is None):
+        raise PayloadIDError("--known and --known-mass go together: the run of a known mass and that mass in kg.")
+    in_range("--known-mass", known_mass, 0, None, "kg", lo_open=True)
+
+
 def writable(path: Optional[Path], what: str = "output") -> Optional[Path]:
     """Check an output path before any long work: its folder exists and can be written."""
     if path is None:
@@ -980,9 +987,7 @@ def predict(
     ref = None
     if reference is not None:
         ref = _read_run(spec, reference, format, mapping) if spec is not None else read_recording(reference, format=format)
-    if (known is None) != (known_mass is None):
-        raise PayloadIDError("--known and --known-mass go together: the run of a known mass and that mass in kg.")
-    in_range("--known-mass", known_mass, 0, None, "kg", lo_open=True)
+    _check_known(known, known_mass)
     if calibration is not None:
         est.use_calibration(calibration)
     if known is not None:
@@ -1156,12 +1161,10 @@ def _live_setup(source, spec, unloaded, baseline, save_baseline, method, calibra
 
     if method not in ("window", "ts"):
         raise PayloadIDError(f"--method {method!r} is not built for the monitor; use window or ts.")
-    if (known is None) != (known_mass is None):
-        raise PayloadIDError("--known and --known-mass go together: the run of a known mass and that mass in kg.")
+    _check_known(known, known_mass)
     if known is not None and model is None:
         raise PayloadIDError("--known calibrates a --model on a run of known mass; the least squares take "
                              "--calibration.")
-    in_range("--known-mass", known_mass, 0, None, "kg", lo_open=True)
     net = net_unloaded = None
     if model is not None:
         from payloadid.live.network import check_model

@@ -114,6 +114,11 @@ def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
     return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
 
 
+def in_quadrature(parts: dict) -> float:
+    """A std from its independent parts (mass_std_parts_kg)."""
+    return float(np.sqrt(sum(v * v for v in parts.values())))
+
+
 def std_scale(z: np.ndarray, groups=None) -> float:
     """Scale of the stated std from the held-out recordings' errors in std units z: the
     upper STD_CONFIDENCE bound on their RMS (chi-square), not the RMS itself. The RMS of four
@@ -526,7 +531,7 @@ class NeuralEstimator(PayloadEstimator):
         parts = {n: v * g for n, v in row.get("mass_std_parts_kg", {"network": row["mass_std_kg"]}).items()}
         mass = row["mass_kg"] * g
         parts["known_run"] = abs(mass) * k["relative_std"]
-        row.update(mass_kg=float(mass), mass_std_kg=float(np.sqrt(sum(v * v for v in parts.values()))),
+        row.update(mass_kg=float(mass), mass_std_kg=in_quadrature(parts),
                    mass_std_parts_kg=parts, known_gain=float(g))
         return row
 
@@ -561,12 +566,12 @@ class NeuralEstimator(PayloadEstimator):
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
             if unloaded is not None and not unloaded_is_training:
-                drive = self._drive_part(r, x, unloaded, m)
+                drive = self._drive_part(x, unloaded, m)
                 if drive is not None:
                     parts = {"network": std, "drive": drive["mass_std_kg"]}
                     if drive["unloaded_noise_kg"] is not None:
                         parts["unloaded_run"] = drive["unloaded_noise_kg"]
-                    row["mass_std_kg"] = float(np.sqrt(sum(v * v for v in parts.values())))
+                    row["mass_std_kg"] = in_quadrature(parts)
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
@@ -575,7 +580,7 @@ class NeuralEstimator(PayloadEstimator):
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
 
-    def _drive_part(self, rec: Recording, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
+    def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
         """An unloaded run that is not the training set's may come from another drive, whose torque
         per ampere the network cannot know: it reads currents (or a torque difference)
         scaled by the drive's ratio to the training one. Along the training trajectory,
