@@ -41,7 +41,7 @@ def main():
           f"plain pin.rnea loop {t_rnea / n * 1e6:.2f} us/sample; ratio {t_pay / t_rnea:.2f}x")
 
     t0 = time.perf_counter()
-    full = design_excitation(dyn, ExcitationConfig())
+    full = design_excitation(dyn, ExcitationConfig(), stored=False)  # the search itself, not the stored design
     secs = time.perf_counter() - t0
     print(f"UR5 excitation design (K=5, 150 SLSQP iterations max, {full.iterations} used): {secs:.1f} s "
           f"on {os.cpu_count()} cores; condition number {full.cond_initial:.1f} -> {full.cond:.2f}")

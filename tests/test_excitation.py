@@ -59,6 +59,42 @@ def test_same_seed_same_trajectory_and_different_seed_differs():
     assert not np.allclose(a.a, c.a)
 
 
+def test_every_protocol_design_is_stored_and_holds_its_limits():
+    """The store must hold each design the protocols use, as the search made it here: a new
+    robot model, protocol or search version needs `scripts/store_designs.py` run again."""
+    from payloadid.excitation.design import design_key, stored_design
+    from payloadid.sim.protocols import stored_design_configs
+
+    dyns = {}
+    for robot, cfg in stored_design_configs():
+        dyn = dyns.setdefault(robot, Dynamics(get_robot(robot)))
+        entry = stored_design(dyn, cfg)
+        assert entry is not None, f"no stored design {design_key(dyn, cfg)} for {robot}: run scripts/store_designs.py"
+        assert entry["robot"] == robot and entry["config"] == repr(cfg)
+        res = design_excitation(dyn, cfg)
+        assert check_limits(dyn.spec, res.trajectory, rate=1000.0) == []
+        assert res.cond == pytest.approx(entry["cond"], rel=1e-9)  # the same regressor it was made on
+        assert res.cond <= res.cond_initial
+
+
+def test_a_stored_design_is_not_searched_again(monkeypatch):
+    """The search turns a change of 1e-13 in its objective into another design (another CPU's
+    arithmetic is such a change); a stored design is handed back as stored."""
+    import payloadid.excitation.design as design
+    from payloadid.sim.protocols import design_config
+
+    dyn, cfg = Dynamics(get_robot("ur5")), design_config(19.2)
+    entry = design.stored_design(dyn, cfg)
+    cond = design._Problem.cond
+    monkeypatch.setattr(design._Problem, "cond", lambda self, traj: cond(self, traj) * (1 + 1e-13))
+    monkeypatch.setattr(design.scipy.optimize, "minimize", None)  # a search would fail
+    res = design_excitation(dyn, cfg)
+    assert np.array_equal(res.trajectory.a, entry["a"]) and np.array_equal(res.trajectory.b, entry["b"])
+    assert np.array_equal(res.trajectory.q0, entry["q0"]) and res.iterations == entry["iterations"]
+    with pytest.raises(TypeError):  # stored=False searches
+        design_excitation(dyn, cfg, stored=False)
+
+
 def test_base_criterion_runs_and_respects_limits():
     dyn = Dynamics(get_robot("fanuc_lrmate200id"))
     res = design_excitation(dyn, ExcitationConfig(criterion="base", maxiter=3, grid=60))

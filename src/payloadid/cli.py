@@ -187,7 +187,8 @@ def excite(
                                    reciprocating, ws)
     problems = check_limits(spec, res.trajectory) + check_workspace(dyn, res.trajectory, ws)
     console.print(f"{spec.title}: condition number {res.cond_initial:.1f} (initial) -> {res.cond:.2f} (optimised), "
-                  f"{res.iterations} iterations, {secs:.1f} s; limits and workspace at 1 kHz: "
+                  + (f"the stored design of these settings ({res.iterations} iterations when made)" if res.stored
+                     else f"{res.iterations} iterations, {secs:.1f} s") + "; limits and workspace at 1 kHz: "
                   f"{'ok' if not problems else problems}")
     if plot:
         from payloadid.excitation.workspace import Capsules

@@ -47,7 +47,7 @@ class Dynamics:
     """Inverse dynamics and regressors of one robot; Pinocchio data is allocated once."""
 
     def __init__(self, spec: RobotSpec, payload: Link | None = None):
-        self.spec = spec
+        self.spec, self.payload = spec, payload
         self.model = build_pinocchio(spec, payload)
         self.data = self.model.createData()
         self.nv = self.model.nv

@@ -8,11 +8,20 @@ imposed exactly by solving for the first harmonic).
 
 `reciprocating=True` keeps only the cosine terms: q(T - t) = q(t), so the arm runs one path
 forward and then back along it (a reciprocating stroke, seed 1's polishing scenario).
+
+The search is chaotic: a change of 1e-13 in its objective gives another design (another
+CPU's BLAS and vector maths are enough). Designs the protocols use are therefore stored
+(`designs.json`, written by scripts/store_designs.py), so that a dataset is the same on
+every machine; any other is optimised where it is asked for.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 import scipy.optimize
@@ -62,6 +71,7 @@ class ExcitationResult:
     cond: float
     cond_initial: float
     iterations: int
+    stored: bool = False  # the stored design of these settings, not searched here
 
 
 class _Problem:
@@ -193,11 +203,45 @@ def _initial(p: _Problem) -> FourierTrajectory:
 WORKSPACE_WEIGHT = 100.0  # penalty per (0.1 m)^2 of summed violation, against log(condition number)
 
 
-def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None) -> ExcitationResult:
-    """Optimise the Fourier coefficients for the condition number under the limits."""
+DESIGN_VERSION = 1  # raise when the search changes: the stored designs are then made again
+STORE = Path(__file__).with_name("designs.json")
+
+
+def design_key(dyn: Dynamics, cfg: ExcitationConfig) -> str:
+    """What a design depends on: the robot's model, the settings and the search's version."""
+    text = f"{DESIGN_VERSION}\n{dyn.spec.to_mjcf(payload=dyn.payload)}\n{cfg!r}"
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+@cache
+def _stored() -> dict:
+    return json.loads(STORE.read_text())["designs"] if STORE.is_file() else {}
+
+
+def stored_design(dyn: Dynamics, cfg: ExcitationConfig) -> dict | None:
+    """The stored design of these settings on this robot, or None."""
+    return _stored().get(design_key(dyn, cfg))
+
+
+def design_entry(dyn: Dynamics, cfg: ExcitationConfig, res: ExcitationResult) -> dict:
+    """A design as the store keeps it (JSON floats round-trip exactly)."""
+    tr = res.trajectory
+    return {"robot": dyn.spec.name, "config": repr(cfg), "q0": tr.q0.tolist(), "a": tr.a.tolist(),
+            "b": tr.b.tolist(), "period": tr.period, "duration": tr.duration, "cond": res.cond,
+            "iterations": res.iterations}
+
+
+def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None, stored: bool = True) -> ExcitationResult:
+    """Optimise the Fourier coefficients for the condition number under the limits (the
+    stored design where there is one, unless stored is False)."""
     cfg = cfg or ExcitationConfig()
     p = _Problem(dyn, cfg)
     init = _initial(p)
+    entry = stored_design(dyn, cfg) if stored else None
+    if entry is not None:
+        best = FourierTrajectory(np.array(entry["q0"]), np.array(entry["a"]), np.array(entry["b"]),
+                                 entry["period"], entry["duration"])
+        return ExcitationResult(best, init, p.cond(best), p.cond(init), int(entry["iterations"]), stored=True)
     x0 = p.pack(init)
 
     def objective(x):

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
+from payloadid.excitation.design import ExcitationConfig, design_excitation
 from payloadid.executors import LocalExecutor
-from payloadid.robots import get_robot
+from payloadid.robots import get_robot, robot_names
 from payloadid.sim.config import TwinConfig
 from payloadid.sim.scenarios import Scenario
 from payloadid.sim.twin import arm_spec
@@ -140,6 +141,27 @@ def run_batches(worker, batches: list, workers: int | None, progress=None, execu
 
 
 _DESIGNED: dict[tuple, object] = {}  # (robot, excitation config) -> trajectory, for this process
+STORED_SEEDS = (0, 1, 2, 3)  # the seeds whose protocol designs are stored
+
+
+def design_config(duration: float, seed: int = 0, reciprocating: bool = False, maxiter: int = 60,
+                  workspace=None) -> ExcitationConfig:
+    """The excitation settings a protocol's runs are designed with."""
+    return ExcitationConfig(duration=duration, maxiter=maxiter, seed=seed, reciprocating=reciprocating,
+                            **({} if workspace is None else {"workspace": workspace}))
+
+
+def stored_design_configs() -> list[tuple[str, ExcitationConfig]]:
+    """(robot, settings) of every design the store keeps: each protocol's settings on every
+    catalog robot at every protocol's duration, seeds STORED_SEEDS, both path forms (the
+    mismatch suite's and the transfer benchmarks' are among them); and `excite`'s defaults."""
+    durations = sorted({p.duration for p in PROTOCOLS.values()})
+    forms = sorted({sc.reciprocating for p in PROTOCOLS.values() for sc in p.scenarios})
+    out = []
+    for robot in robot_names():
+        out += [(robot, design_config(d, s, r)) for d in durations for s in STORED_SEEDS for r in forms]
+        out.append((robot, ExcitationConfig()))
+    return out
 
 
 def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None, full: bool = False,
@@ -150,7 +172,6 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     executor: where the batches run (default: local processes); design_maxiter: the
     excitation optimiser's iterations (fewer: a quicker, less well conditioned design)."""
     from payloadid.dynamics.model import Dynamics
-    from payloadid.excitation.design import ExcitationConfig, design_excitation
     from payloadid.recording.dataset import write_index
     from payloadid.sim.scenarios import scale_to_peak_acceleration
 
@@ -161,8 +182,7 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     designed = {}
     for robot in proto.robots:
         for recip in sorted({sc.reciprocating for sc in proto.scenarios}):
-            ecfg = ExcitationConfig(duration=proto.duration, maxiter=design_maxiter, seed=seed, reciprocating=recip,
-                                    **({} if workspace is None else {"workspace": workspace}))
+            ecfg = design_config(proto.duration, seed, recip, design_maxiter, workspace)
             key = (robot, repr(ecfg))
             if key not in _DESIGNED:  # the design is deterministic and the slow part of a small dataset
                 _DESIGNED[key] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory

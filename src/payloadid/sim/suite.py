@@ -20,11 +20,12 @@ from pathlib import Path
 
 from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
-from payloadid.excitation.design import ExcitationConfig, design_excitation
+from payloadid.excitation.design import design_excitation
 from payloadid.recording.dataset import index_row, write_index
 from payloadid.recording.record import Recording
 from payloadid.robots.catalog import get_robot
 from payloadid.sim.config import TwinConfig
+from payloadid.sim.protocols import design_config
 from payloadid.sim.twin import Twin, payload_link
 
 REFERENCE_FRACTION = 0.4
@@ -138,7 +139,7 @@ def members_around(robot: str, cfg: TwinConfig, label: str = "fitted", seed: int
 
 @lru_cache(maxsize=16)  # deterministic, and the slow part of a member's runs
 def excitation(robot: str, duration: float, maxiter: int):
-    return design_excitation(Dynamics(get_robot(robot)), ExcitationConfig(duration=duration, maxiter=maxiter)).trajectory
+    return design_excitation(Dynamics(get_robot(robot)), design_config(duration, maxiter=maxiter)).trajectory
 
 
 @dataclass
