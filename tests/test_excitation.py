@@ -74,7 +74,7 @@ def test_every_protocol_design_is_stored_and_holds_its_limits():
         res = design_excitation(dyn, cfg)
         assert check_limits(dyn.spec, res.trajectory, rate=1000.0) == []
         assert res.cond == pytest.approx(entry["cond"], rel=1e-9)  # the same regressor it was made on
-        assert res.cond <= res.cond_initial
+        assert res.cond < res.cond_initial  # the search improved on its start (see FALLBACK_CANDIDATES)
 
 
 def test_a_stored_design_is_not_searched_again(monkeypatch):

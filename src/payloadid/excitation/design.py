@@ -203,7 +203,8 @@ def _initial(p: _Problem) -> FourierTrajectory:
 WORKSPACE_WEIGHT = 100.0  # penalty per (0.1 m)^2 of summed violation, against log(condition number)
 
 
-DESIGN_VERSION = 1  # raise when the search changes: the stored designs are then made again
+DESIGN_VERSION = 2  # raise when the search changes: the stored designs are then made again
+FALLBACK_CANDIDATES = 8  # earlier improvements checked at 1 kHz when the search's best fails there
 STORE = Path(__file__).with_name("designs.json")
 
 
@@ -256,7 +257,7 @@ def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None, stored
     bounds = [(lo, hi) for lo, hi in zip(p.lo, p.hi)] + [(None, None)] * (len(x0) - p.n)
     # SLSQP's iterates may sit just outside the constraints: each is made feasible on the grid
     # (amplitudes scaled) and the best of those is kept
-    feasible = {"traj": init, "f": np.log(p.cond(init))}
+    feasible = {"traj": init, "f": np.log(p.cond(init)), "better": []}  # every improvement, the best last
 
     def track(x):
         try:
@@ -266,16 +267,27 @@ def design_excitation(dyn: Dynamics, cfg: ExcitationConfig | None = None, stored
         c = p.cond(traj)
         if np.isfinite(c) and np.log(c) < feasible["f"]:
             feasible.update(traj=traj, f=np.log(c))
+            feasible["better"].append(traj)
 
     res = scipy.optimize.minimize(objective, x0, method="SLSQP", constraints=cons, bounds=bounds,
                                   options={"maxiter": cfg.maxiter, "ftol": 1e-6}, callback=track)
     track(res.x)
-    best = feasible["traj"]
     t_khz = np.arange(0, p.period, 1e-3)  # limits are verified at 1 kHz
-    best = p.make_feasible(best, t_khz)
+    best = p.make_feasible(feasible["traj"], t_khz)
     cond_best, cond_init = p.cond(best), p.cond(init)
     if cond_best > cond_init:  # never hand back something worse than the start
         best, cond_best = init, cond_init
+        # made feasible at 1 kHz, the grid's best can end below the start (a link that dips
+        # under the floor between grid points scales the whole motion down): the earlier
+        # improvements before it (the last few, best first) are checked the same way and the best kept
+        for traj in feasible["better"][-1 - FALLBACK_CANDIDATES:-1][::-1]:
+            try:
+                cand = p.make_feasible(traj, t_khz)
+            except PayloadIDError:
+                continue
+            c = p.cond(cand)
+            if c < cond_best:
+                best, cond_best = cand, c
     return ExcitationResult(best, init, cond_best, cond_init, int(res.nit))
 
 
