@@ -78,6 +78,13 @@ def test_simulate_takes_a_workspace(tmp_path):
                         "-0.7,-0.7,0,0.7,0.7,1.2", "--out", str(tmp_path / "ds"))
     assert rc == 0, err
     assert len(Dataset(tmp_path / "ds")) == 1
+    assert "was designed here, not taken from the stored designs" in " ".join(out.split())  # another workspace
+
+
+def test_simulate_says_nothing_of_a_stored_design(tmp_path):
+    rc, out, err = call("simulate", "seed2-ur5", "--limit", "1", "--workers", "1", "--out", str(tmp_path / "ds"))
+    assert rc == 0, err
+    assert "wrote 1 recordings" in out and "note:" not in out
 
 
 def test_version_and_protocol_list():

@@ -105,6 +105,11 @@ def test_simulate_writes_a_dataset(tmp_path):
     assert len(ds) == 3 == len(rows) and ds.meta["protocol"] == "seed2-ur5"
     rec = ds.load(ds.index.file[0])
     assert rec.meta["robot"] == "ur5" and rec.missing == []
+    # the index says where each excitation came from: 5 iterations are no stored design
+    (e,) = ds.meta["excitations"]
+    assert e["robot"] == "ur5" and e["stored"] is False and not e["reciprocating"]
+    simulate(PROTOCOLS["seed2-ur5"], tmp_path / "stored", seed=0, limit=1, workers=1)
+    assert [x["stored"] for x in Dataset(tmp_path / "stored").meta["excitations"]] == [True]
 
 
 def test_a_lockstep_batch_equals_single_runs(ur5_traj):

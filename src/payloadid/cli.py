@@ -678,6 +678,13 @@ def simulate(
     finally:
         ex.close()
     console.print(f"wrote {len(rows)} recordings and index.parquet to {out}")
+    from payloadid.recording import Dataset
+
+    for e in Dataset(out).meta.get("excitations", []):
+        if not e["stored"]:
+            console.print(f"note: the excitation of {e['robot']} (seed {seed}) was designed here, not taken from the "
+                          "stored designs; the design search can end elsewhere on another kind of machine, so this "
+                          "dataset may not come out the same there.")
 
 
 def _same_robot(twin, twin_robot, robot) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.excitation.design import ExcitationConfig, design_excitation
+from payloadid.excitation.design import ExcitationConfig, design_excitation, design_key
 from payloadid.executors import LocalExecutor
 from payloadid.robots import get_robot, robot_names
 from payloadid.sim.config import TwinConfig
@@ -140,7 +140,7 @@ def run_batches(worker, batches: list, workers: int | None, progress=None, execu
     return rows
 
 
-_DESIGNED: dict[tuple, object] = {}  # (robot, excitation config) -> trajectory, for this process
+_DESIGNED: dict[tuple, tuple] = {}  # (robot, excitation config) -> (trajectory, where it came from), this process
 STORED_SEEDS = (0, 1, 2, 3)  # the seeds whose protocol designs are stored
 
 
@@ -179,14 +179,18 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg or TwinConfig()
     runs = protocol_runs(proto, full)[:limit]
-    designed = {}
+    designed, excitations = {}, []
     for robot in proto.robots:
         for recip in sorted({sc.reciprocating for sc in proto.scenarios}):
             ecfg = design_config(proto.duration, seed, recip, design_maxiter, workspace)
             key = (robot, repr(ecfg))
-            if key not in _DESIGNED:  # the design is deterministic and the slow part of a small dataset
-                _DESIGNED[key] = design_excitation(Dynamics(get_robot(robot)), ecfg).trajectory
-            designed[robot, recip] = _DESIGNED[key]
+            if key not in _DESIGNED:  # the design is the slow part of a small dataset
+                dyn = Dynamics(get_robot(robot))
+                res = design_excitation(dyn, ecfg)
+                _DESIGNED[key] = (res.trajectory, {"robot": robot, "reciprocating": recip,
+                                                   "design_key": design_key(dyn, ecfg), "stored": res.stored})
+            designed[robot, recip] = _DESIGNED[key][0]
+            excitations.append(_DESIGNED[key][1])
     # Runs of one robot are numbered in time order so joints warm up across the dataset.
     counters: dict[str, int] = {}
     groups: dict[tuple, list] = {}
@@ -205,7 +209,8 @@ def simulate(proto: Protocol, out, seed: int = 0, cfg: TwinConfig | None = None,
         for k in range(0, len(jobs), BATCH):
             batches.append((jobs[k:k + BATCH], trajs[key], cfg.to_dict(), seed, str(out), proto))
     rows = run_batches(_worker, batches, workers, progress, executor)
-    write_index(out, rows, {"protocol": proto.name, "seed": seed, "full": full, "twin": cfg.to_dict()})
+    write_index(out, rows, {"protocol": proto.name, "seed": seed, "full": full, "twin": cfg.to_dict(),
+                            "excitations": excitations})
     return rows
 
 
