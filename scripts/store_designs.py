@@ -29,8 +29,8 @@ def _design(args):
     return design.design_key(dyn, cfg), design.design_entry(dyn, cfg, res)
 
 
-def _coefficients(tr) -> np.ndarray:
-    return np.concatenate([tr.q0, tr.a.ravel(), tr.b.ravel()])
+def _coefficients(q0, a, b) -> np.ndarray:
+    return np.concatenate([np.ravel(q0), np.ravel(a), np.ravel(b)])
 
 
 def sensitivity(robot: str = "ur5") -> None:
@@ -44,10 +44,11 @@ def sensitivity(robot: str = "ur5") -> None:
             other = design.design_excitation(dyn, cfg, stored=False)
         finally:
             design._Problem.cond = cond
-        d = np.abs(_coefficients(other.trajectory) - _coefficients(base.trajectory)).max()
+        mine, theirs = (_coefficients(r.trajectory.q0, r.trajectory.a, r.trajectory.b) for r in (base, other))
+        d = np.abs(theirs - mine).max()
         print(f"{robot}, the protocols' settings: condition number {base.cond:.4f}; with the objective times "
               f"(1 + {rel:g}): {other.cond:.4f}, largest coefficient change {d:.3g} rad "
-              f"(largest coefficient {np.abs(_coefficients(base.trajectory)).max():.3g} rad)")
+              f"(largest coefficient {np.abs(mine).max():.3g} rad)")
 
 
 def main():
@@ -68,8 +69,8 @@ def main():
     took = time.perf_counter() - t0
     if a.check:
         stored = design._stored()
-        same = sum(k in stored and np.array_equal(_coefficients_of(stored[k]), _coefficients_of(v))
-                   for k, v in made.items())
+        flat = lambda e: _coefficients(e["q0"], e["a"], e["b"])  # noqa: E731
+        same = sum(k in stored and np.array_equal(flat(stored[k]), flat(v)) for k, v in made.items())
         missing = sum(k not in stored for k in made)
         print(f"{len(made)} designs made here in {took:.0f} s: {same} the same as stored to the bit, "
               f"{len(made) - same - missing} different, {missing} not stored")
@@ -77,10 +78,6 @@ def main():
     lines = ",\n".join(f"{json.dumps(k)}: {json.dumps(v)}" for k, v in sorted(made.items()))  # a design a line
     design.STORE.write_text(f'{{"version": {design.DESIGN_VERSION}, "designs": {{\n{lines}\n}}}}\n')
     print(f"stored {len(made)} designs in {took:.0f} s")
-
-
-def _coefficients_of(entry: dict) -> np.ndarray:
-    return np.concatenate([np.ravel(entry[k]) for k in ("q0", "a", "b")])
 
 
 if __name__ == "__main__":

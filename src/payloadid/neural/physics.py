@@ -84,6 +84,12 @@ def _ls_columns(dof: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return index, keep, ones
 
 
+def _joint_columns(x: torch.Tensor, index, keep, ones, dof: int) -> torch.Tensor:
+    """(batch, dof, 7, time) each joint's least-squares columns and torque difference from
+    channels x (batch, channels, time), in float64 (_ls_columns' gather)."""
+    return (x[:, index].double() * keep + ones).reshape(-1, dof, 7, int(x.shape[-1]))
+
+
 @register_model("physics_fno")
 class PhysicsFNO(nn.Module):
     """Least squares inside, an FNO for what it misses. Channels (raw units, not normalised):
@@ -140,8 +146,7 @@ class PhysicsFNO(nn.Module):
     def joint_normal_equations(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
         """(batch, dof, 7, 7): each joint's normal equations of its columns [offset, Coulomb,
         3 first moments, mass | torque difference], unweighted."""
-        n, t = self.dof, int(x.shape[-1])
-        cols = (x[:, self.index].double() * self.keep + self.ones).reshape(-1, n, 7, t)  # (batch, dof, 7, time)
+        cols = _joint_columns(x, self.index, self.keep, self.ones, self.dof)  # (batch, dof, 7, time)
         return cols @ cols.transpose(-1, -2)
 
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
@@ -276,9 +281,8 @@ def least_squares_residual(x: torch.Tensor) -> np.ndarray:
     """(batch, dof, time) the torque difference less its unweighted least-squares fit
     (joint_solutions) over each of x's (batch, channels, time) every sample: physics_fno's
     channels, whichever network reads them."""
-    n, t = int(x.shape[1]) // 12, int(x.shape[-1])
-    index, keep, ones = _ls_columns(n)
-    cols = (x[:, index].double() * keep + ones).reshape(-1, n, 7, t)  # (batch, dof, 7, time)
+    n = int(x.shape[1]) // 12
+    cols = _joint_columns(x, *_ls_columns(n), n)  # (batch, dof, 7, time)
     v = joint_solutions(cols @ cols.transpose(-1, -2))  # (batch, dof, 7)
     return (-(v[..., None] * cols).sum(2)).numpy()
 
