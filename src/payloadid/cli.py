@@ -990,18 +990,18 @@ def predict(
         raise PayloadIDError(f"{model} was trained on robot {est.robot_!r}, not {robot!r}.")
     spec = _robot(est.robot_ or robot) if (est.robot_ or robot) else None
     mapping = parse_map(map)
-    recs = [_read_run(spec, p, format, mapping) if spec is not None else read_recording(p, format=format,
-                                                                                         mapping=mapping) for p in runs]
-    ref = None
-    if reference is not None:
-        ref = _read_run(spec, reference, format, mapping) if spec is not None else read_recording(reference, format=format)
+
+    def read(p):  # every file predict reads: the runs, --reference and --known alike
+        return _read_run(spec, p, format, mapping) if spec is not None else read_recording(p, format=format,
+                                                                                            mapping=mapping)
+
+    recs = [read(p) for p in runs]
+    ref = read(reference) if reference is not None else None
     _check_known(known, known_mass)
     if calibration is not None:
         est.use_calibration(calibration)
     if known is not None:
-        kr = _read_run(spec, known, format, mapping) if spec is not None else read_recording(known, format=format,
-                                                                                            mapping=mapping)
-        est.read_known(kr, known_mass, unloaded=ref)
+        est.read_known(read(known), known_mass, unloaded=ref)
     results = est.predict(recs, names=runs, unloaded=ref)
     if as_json:
         for r in results:
