@@ -11,13 +11,17 @@ import numpy as np
 import pytest
 import torch
 
+from payloadid.dynamics import Dynamics
 from payloadid.errors import PayloadIDError
+from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification import REGISTRY, NotFittedError
 from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
 from payloadid.neural.data import Normaliser, WindowConfig, make_reference, split_by_recording, windows
 from payloadid.neural.estimator import clearly_better
 from payloadid.neural.spectral import SpectralConv1d
 from payloadid.recording.record import Recording
+from payloadid.robots import get_robot
+from payloadid.sim import Twin, TwinConfig, payload_link
 
 from tests.test_cli_errors import call
 
@@ -517,7 +521,6 @@ def test_predict_refuses_what_it_was_not_trained_on(trained):
 def _classical_pair():
     from payloadid.dynamics import Dynamics
     from payloadid.excitation import ExcitationConfig, design_excitation
-    from payloadid.robots import get_robot
     from payloadid.sim import Twin, TwinConfig, payload_link
 
     spec = get_robot("ur5")
@@ -734,7 +737,6 @@ def stronger_drive(rec, k):
 def ur5_calibration(scales, per_joint=None):
     """A calibration of the UR5 with these gain scales, the rest of its fields plain."""
     from payloadid.identification.calibration import Calibration
-    from payloadid.robots import get_robot
 
     n = len(scales)
     per_joint = [True] * n if per_joint is None else [bool(x) for x in per_joint]
@@ -794,7 +796,6 @@ def test_a_calibration_reads_another_drive_on_the_training_scale(twin_runs, tmp_
     """Training finds its runs' own torque-per-ampere scales; a calibration of a drive whose
     currents are those runs' divided by k (k x the torque per ampere) then gives the same
     prediction as the runs themselves, and without it the prediction moves."""
-    from payloadid.robots import get_robot
 
     recs, masses = twin_runs
     net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)
@@ -941,17 +942,85 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     back = net.use_calibration(cal).predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
     net.use_calibration(None)
-    # through the calibration the drive reads as the training one again, with the error of the
-    # ratio of the two scales added in quadrature, as TS's std carries its calibration's: the
-    # calibration's own (0.01 a joint here) and the training runs' scale's, each relative
+    # through the calibration the drive reads as the training one again; on the joints the
+    # calibration measured, the drive's error is the calibration's, as TS's std carries it: the
+    # relative std of the ratio of the two scales (the calibration's own, 0.01 a joint here, and
+    # the training runs' scale's), not the unloaded-current ratio, which also holds friction
     t_std = np.array([np.nan if x is None else x for x in net.summary_["drive_scale_std"]], float)
     assert np.all(t_std[1:3] > 0)
     ratio_std = np.hypot(0.01 / (found * k), t_std / found)[1:3]
-    np.testing.assert_allclose(np.abs(back["drive"]["scale_error"][1:3]),
-                               np.hypot(same["drive"]["scale_error"][1:3], ratio_std), atol=1e-6)
+    np.testing.assert_allclose(back["drive"]["scale_error"][1:3], ratio_std, rtol=1e-9)
+    bp = np.array(back["drive"]["mass_parts_kg"])
+    assert back["drive"]["mass_std_kg"] == pytest.approx(np.sqrt(np.sum(bp**2)), rel=1e-9)  # one term a joint here
     net.save(tmp_path / "m.pt")
     again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)
+
+
+def test_on_another_robot_the_drive_is_the_catalogs_or_the_calibrations(twin_runs):
+    """physics_fno trained on the UR5 reads a UR10e run (use_robot) through its least squares
+    alone, without the correction it learned on the UR5. The training run's motion is
+    not this robot's, so without a calibration the drive's error is the catalog's 10 % a joint,
+    said in a warning; with a calibration of the UR10e, the joints it measured carry its own
+    error instead; a joint it left open keeps its currents, and its error is how far the
+    calibration's estimate of it is from the training scale, or the catalog's where training
+    found no scale for it."""
+    from payloadid.identification.calibration import Calibration, drive_prior
+
+    recs, masses = twin_runs
+    net = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "window": 512, "hop": 64,
+                                                     "predict_hop": 64}).fit(recs, masses)
+    spec = get_robot("ur10e")
+    traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, duration=8.0)).trajectory
+    twin = Twin(spec, TwinConfig(), seed=6)
+    unloaded, run = twin.run(traj, None, run=0), twin.run(traj, payload_link(3.0, (0.0, 0.0, 0.05)), run=1)
+    # on another robot the least squares alone: a correction forced on (the head's bias) moves the
+    # training robot's reading and not the other robot's, where it equals a copy without one
+    import copy
+
+    with torch.no_grad():
+        net.net_.head.net[-1].bias[0] += 0.5
+    plain = copy.deepcopy(net)
+    with torch.no_grad():
+        plain.net_.head.net[-1].weight[0].zero_()
+        plain.net_.head.net[-1].bias[0].zero_()
+    here = [e.predict([recs[4]], unloaded=recs[3])[0]["mass_kg"] for e in (net, plain)]
+    assert abs(here[0] - here[1]) > 0.01
+    net.use_robot("ur10e")
+    plain.use_robot("ur10e")
+    raw = net.predict([run], unloaded=unloaded)[0]
+    assert raw["mass_kg"] == pytest.approx(plain.predict([run], unloaded=unloaded)[0]["mass_kg"], abs=1e-9)
+    assert any("least squares alone" in w for w in raw["warnings"])
+    assert raw["drive"]["method"] == "catalog prior"
+    assert raw["drive"]["scale_error"] == pytest.approx([drive_prior(spec)] * 6)
+    assert any("not of the training trajectory" in w for w in raw["warnings"])
+    assert any("trained on ur5 and reads ur10e" in w for w in raw["warnings"])
+    found = training_scales(net)
+    assert np.isfinite(found[3]) and not np.isfinite(found[5])
+    per_joint = [True, True, True, False, True, False]  # joint 4 left open by the calibration
+    cal = Calibration(robot="ur10e", scales=[1.0] * 6, scale_std=[0.003] * 6, per_joint=per_joint,
+                      common_scale=1.0, common_scale_std=0.01, reference_mass=3.0,
+                      nominal_torque_per_amp=list(spec.torque_per_amp()))
+    got = net.use_calibration(cal).predict([run], unloaded=unloaded)[0]
+    own = np.array(per_joint) & np.isfinite(found)
+    err = np.array(got["drive"]["scale_error"])
+    np.testing.assert_allclose(err[own], net.current_scale_std_[own], rtol=1e-9)
+    assert np.all(err[own] < 0.02)
+    assert err[3] == pytest.approx(np.hypot(1.0 / found[3] - 1.0, 0.003), rel=1e-9)
+    prior = ~own & ~np.isfinite(found)  # joint 6, and any other whose scale training left open
+    assert prior[5] and not prior[3]
+    np.testing.assert_allclose(err[prior], drive_prior(spec))
+    left = ", ".join(str(j + 1) for j in np.flatnonzero(prior))
+    assert got["drive"]["method"] == f"calibration; catalog prior on joint(s) {left}"
+    parts = np.array(got["drive"]["mass_parts_kg"])
+    assert got["drive"]["mass_std_kg"] == pytest.approx(np.sqrt(np.sum(parts**2)), rel=1e-9)
+    assert got["drive"]["mass_std_kg"] < 0.5 * raw["drive"]["mass_std_kg"]
+    assert not any("not of the training trajectory" in w for w in got["warnings"])
+    net.use_calibration(None)
+    net.use_robot("ur5")
+    back = net.predict([recs[4]], unloaded=recs[3])[0]
+    assert back["mass_kg"] == pytest.approx(here[0], abs=1e-9)  # the correction back on
+    assert not any("reads" in w for w in back["warnings"])
 
 
 @pytest.mark.parametrize("name", ["physics_fno", "ffnn"])

@@ -464,6 +464,7 @@ class NeuralEstimator(PayloadEstimator):
         self.known_ = None  # a known run read through another calibration says nothing of this one
         if cal is None:
             self.current_scale_ = self.current_scale_std_ = self.current_scale_terms_ = None
+            self.current_scale_own_ = self.current_scale_open_ = None
             return self
         robot = getattr(self, "_feature_robot", None) or self.robot_
         if robot:
@@ -483,6 +484,14 @@ class NeuralEstimator(PayloadEstimator):
         t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
         self.current_scale_ = np.where(own, c / t, 1.0)
+        self.current_scale_own_ = own  # the joints whose torque per ampere this calibration measured
+        # a joint it left open keeps its currents: how far they may then be from the training drive's
+        # scale, from the calibration's estimate of that joint where it knows it better than the
+        # catalog (NaN elsewhere: the drive part takes the unloaded-current ratio or the catalog)
+        known_t = np.array([x is not None for x in train])
+        t_all = np.array([x if x is not None else 1.0 for x in train], float)
+        usable = ~own & known_t & (c_std / c < drive_prior(get_robot(robot)) if robot else False)
+        self.current_scale_open_ = np.where(usable, np.hypot(c / t_all - 1.0, c_std / c), np.nan)
         # the ratio of two estimates: its relative variance is the sum of theirs (what the drive part adds)
         self.current_scale_std_ = np.where(own, np.hypot(c_std / c, t_std / t), 0.0)
         # the same errors as independent terms (relative change of each joint's ratio, variance):
@@ -562,6 +571,12 @@ class NeuralEstimator(PayloadEstimator):
             if z.max() > OUT_OF_RANGE:
                 c = self._channel_names()[int(np.argmax(z))]
                 warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
+            other = getattr(self, "_feature_robot", None)
+            if other is not None and other != self.robot_:
+                how = ("its least squares alone (the correction it learned there is left out)"
+                       if getattr(self.net_, "correct", True) is False else "its payload regressor")
+                warn.append(f"the model was trained on {self.robot_} and reads {other} through {how}: its std "
+                            "was validated on the training robot only.")
             std = s * self.std_scale_
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
@@ -591,10 +606,15 @@ class NeuralEstimator(PayloadEstimator):
         that joint's currents in the run's windows x, _scaled_windows; every joint in
         one pass), and the parts added in quadrature. On another trajectory the
         catalog's per-joint uncertainty of the torque per ampere stands in for it, as
-        for TS without a calibration. Where a calibration moved the currents
-        (use_calibration), the relative std of each joint's ratio it applied (the
-        calibration's and the training scale's, current_scale_std_) is added to its error in
-        quadrature, as TS's std carries a calibration's. For a model that reads the torque
+        for TS without a calibration (and on another robot, use_robot, whose run is not the
+        training run's motion). Where a calibration moved the currents (use_calibration), the
+        joints whose torque per ampere it measured take its errors instead (the relative std of
+        each joint's ratio it applied, the calibration's and the training scale's,
+        current_scale_std_, with their correlations, current_scale_terms_), as TS's std carries
+        a calibration's: there the unloaded-current ratio also holds another arm's or day's
+        friction, which is not a drive error. A joint it left open keeps its currents; where
+        the calibration still knows that joint's scale better than the catalog, how far it is
+        from the training one (current_scale_open_) is that joint's error. For a model that reads the torque
         difference (needs_unloaded), unloaded_noise_kg: the given unloaded run's own noise and
         drift through the network. Every reading against that run shares them (and so does a
         calibration made on it), and the network's std, calibrated on readings against the
@@ -609,20 +629,31 @@ class NeuralEstimator(PayloadEstimator):
             return None
         spec = get_robot(name)
         n = self.dof_
-        try:
-            u_ref, u_new, _ = prepare_pair(ref, unloaded, DRIVE_SIGNAL)
-            a, b = u_ref.current, u_new.current
-            den = np.einsum("ij,ij->j", a, a)
-            rho = np.where(den > 0, np.einsum("ij,ij->j", a, b) / np.where(den > 0, den, 1.0), 1.0)
-            err = np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0) - 1.0, drive_prior(spec))
-            how = "unloaded-current ratio"
-        except PayloadIDError:
-            rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
+        rho, err, how = None, np.full(n, drive_prior(spec)), "catalog prior"
+        if name == self.robot_:  # another robot's unloaded run is not the training run's motion
+            try:
+                u_ref, u_new, _ = prepare_pair(ref, unloaded, DRIVE_SIGNAL)
+                a, b = u_ref.current, u_new.current
+                den = np.einsum("ij,ij->j", a, a)
+                rho = np.where(den > 0, np.einsum("ij,ij->j", a, b) / np.where(den > 0, den, 1.0), 1.0)
+                err = np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0) - 1.0, drive_prior(spec))
+                how = "unloaded-current ratio"
+            except PayloadIDError:
+                pass
         cal_std = getattr(self, "current_scale_std_", None)
         terms = getattr(self, "current_scale_terms_", None) or []
         seen_err = err
-        if cal_std is not None:  # a calibration moved the currents: its own error per joint is a drive error too
-            err = np.where(err < 0, -1.0, 1.0) * np.hypot(err, cal_std)
+        if cal_std is not None:
+            # a calibration measured these joints' torque per ampere on the recordings' robot: their drive
+            # error is the calibration's (its terms), not the unloaded-current ratio (which also holds the
+            # friction of another arm or day) nor the catalog; the other joints keep that
+            own = getattr(self, "current_scale_own_", None)
+            own = np.asarray(cal_std > 0 if own is None else own, bool)
+            open_err = getattr(self, "current_scale_open_", None)
+            if open_err is not None:  # an open joint the calibration still knows better than the rest
+                err = np.where(np.isfinite(open_err), np.nan_to_num(open_err), err)
+            seen_err = np.where(own, 0.0, err)
+            err = np.where(own, cal_std, err)
         step = 0.01
         slope = np.zeros(n)  # d mass / d (relative scale of joint j's currents)
         joints = np.flatnonzero(err != 0)
@@ -638,11 +669,23 @@ class NeuralEstimator(PayloadEstimator):
         # the unloaded run's differences joint by joint, a calibration's errors as they come together
         std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
         warn = []
+        prior_only = seen_err != 0  # the joints whose error is the catalog's (or the unloaded ratio's)
+        if cal_std is not None and getattr(self, "current_scale_open_", None) is not None:
+            prior_only &= ~np.isfinite(self.current_scale_open_)
+        open_part = float(np.sqrt(np.sum((slope * seen_err)[prior_only] ** 2)))
+        if cal_std is not None:
+            left = ", ".join(str(j + 1) for j in np.flatnonzero(prior_only))
+            how = "calibration" + (f"; {how} on joint(s) {left}" if left else "")
         if rho is None:
-            warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
-                        f"the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint on the "
-                        f"torque per ampere; {CALIBRATE}")
-        elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
+            if cal_std is None:
+                warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared "
+                            f"with the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint "
+                            f"on the torque per ampere; {CALIBRATE}")
+            elif open_part > 0.01 * max(mass, 1e-9):
+                warn.append(f"the calibration leaves the torque per ampere of joint(s) {left} open and the unloaded "
+                            f"run is not of the training trajectory: the std includes the catalog's "
+                            f"{drive_prior(spec):.0%} on them ({open_part:.3g} kg).")
+        elif cal_std is None and std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
             j = int(np.argmax(np.abs(err)))
             warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
                         f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "

@@ -137,6 +137,9 @@ class PhysicsFNO(nn.Module):
         # each joint's weight in the least squares: 1 / its residual variance over the training
         # windows (the estimator sets it; WLS, as TS weighs its joints); ones: plain least squares
         self.register_buffer("joint_w", torch.ones(self.dof, dtype=torch.float64))
+        # False: the least squares alone, without the learned correction (another robot than the
+        # training one, PhysicsFNOEstimator.use_robot); not state, a checkpoint loads with it on
+        self.correct = True
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # a checkpoint from before the joint weights: its least squares weighed the joints alike
@@ -231,6 +234,8 @@ class PhysicsFNO(nn.Module):
     def _output(self, m_ls: torch.Tensor, out: torch.Tensor) -> torch.Tensor:  # (batch,), (batch, 2) -> (batch, 2)
         """out: the FNO's (correction, log variance) in normalised mass units."""
         base = (self.ls_scale * m_ls - self.y[0]) / self.y[1]
+        if not self.correct:
+            return torch.stack([base, out[:, 1]], dim=1)
         # the network corrects the least squares, it does not replace them: its part is bounded
         # (a quarter of the training masses' std), so an input unlike the training set cannot
         # move the mass further than that
@@ -390,11 +395,18 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def use_robot(self, robot: str) -> "PhysicsFNOEstimator":
         """Predict for another robot (its payload regressor and nominal gains; give the unloaded
-        run of its trajectory to predict): whether the operator transfers without retraining."""
+        run of its trajectory to predict): whether the operator transfers without retraining.
+        On another robot than the training one, physics_fno reads its least squares alone: the
+        correction was learned on the training robot's drive, friction and signals, and on the
+        mismatch suite's UR10e members it moved the lightest payload by several std
+        (docs/BENCHMARKS.md, "Another robot: the least squares alone"); use_robot(training
+        robot) puts it back."""
         spec = get_robot(robot)
         if spec.dof != self.dof_:
             raise PayloadIDError(f"robot {robot} has {spec.dof} joints; the model was trained on {self.dof_}.")
         self._dyn, self.gains_, self._feature_robot = Dynamics(spec), spec.torque_per_amp(), robot
+        if isinstance(getattr(self, "net_", None), PhysicsFNO):
+            self.net_.correct = robot == self.robot_
         return self
 
     def _check_robot(self, r: Recording) -> None:
