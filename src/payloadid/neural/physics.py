@@ -399,8 +399,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
         On another robot than the training one, physics_fno reads its least squares alone: the
         correction was learned on the training robot's drive, friction and signals, and on the
         mismatch suite's UR10e members it moved the lightest payload by several std
-        (docs/BENCHMARKS.md, "Another robot: the least squares alone"); use_robot(training
-        robot) puts it back."""
+        (docs/BENCHMARKS.md, "The drive part through a calibration; another robot through the
+        least squares alone"); use_robot(training robot) puts it back."""
         spec = get_robot(robot)
         if spec.dof != self.dof_:
             raise PayloadIDError(f"robot {robot} has {spec.dof} joints; the model was trained on {self.dof_}.")
