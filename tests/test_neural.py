@@ -942,16 +942,17 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))
     back = net.use_calibration(cal).predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
     net.use_calibration(None)
-    # through the calibration the drive reads as the training one again; on the joints the
-    # calibration measured, the drive's error is the calibration's, as TS's std carries it: the
-    # relative std of the ratio of the two scales (the calibration's own, 0.01 a joint here, and
-    # the training runs' scale's), not the unloaded-current ratio, which also holds friction
+    # through the calibration the drive reads as the training one again, with the error of the
+    # ratio of the two scales added in quadrature, as TS's std carries its calibration's: the
+    # calibration's own (0.01 a joint here) and the training runs' scale's, each relative. Along
+    # the training trajectory the ratio stays: through the calibration it reads what else the arm
+    # does otherwise (friction, noise), which the network reads as it reads a drive
     t_std = np.array([np.nan if x is None else x for x in net.summary_["drive_scale_std"]], float)
     assert np.all(t_std[1:3] > 0)
     ratio_std = np.hypot(0.01 / (found * k), t_std / found)[1:3]
-    np.testing.assert_allclose(back["drive"]["scale_error"][1:3], ratio_std, rtol=1e-9)
-    bp = np.array(back["drive"]["mass_parts_kg"])
-    assert back["drive"]["mass_std_kg"] == pytest.approx(np.sqrt(np.sum(bp**2)), rel=1e-9)  # one term a joint here
+    np.testing.assert_allclose(np.abs(back["drive"]["scale_error"][1:3]),
+                               np.hypot(same["drive"]["scale_error"][1:3], ratio_std), atol=1e-6)
+    assert back["drive"]["method"] == "unloaded-current ratio and the calibration"
     net.save(tmp_path / "m.pt")
     again = NeuralEstimator.load(tmp_path / "m.pt").predict([run], unloaded=recs[3])[0]
     np.testing.assert_allclose(again["drive"]["mass_parts_kg"], same["drive"]["mass_parts_kg"], atol=1e-6)

@@ -607,14 +607,16 @@ class NeuralEstimator(PayloadEstimator):
         one pass), and the parts added in quadrature. On another trajectory the
         catalog's per-joint uncertainty of the torque per ampere stands in for it, as
         for TS without a calibration (and on another robot, use_robot, whose run is not the
-        training run's motion). Where a calibration moved the currents (use_calibration), the
-        joints whose torque per ampere it measured take its errors instead (the relative std of
-        each joint's ratio it applied, the calibration's and the training scale's,
-        current_scale_std_, with their correlations, current_scale_terms_), as TS's std carries
-        a calibration's: there the unloaded-current ratio also holds another arm's or day's
-        friction, which is not a drive error. A joint it left open keeps its currents; where
-        the calibration still knows that joint's scale better than the catalog, how far it is
-        from the training one (current_scale_open_) is that joint's error. For a model that reads the torque
+        training run's motion). Where a calibration moved the currents (use_calibration), each
+        joint it moved carries its error (the relative std of the ratio it applied, the
+        calibration's and the training scale's, current_scale_std_, with their correlations,
+        current_scale_terms_), as TS's std carries a calibration's: along the training
+        trajectory in quadrature with the ratio, which through the calibration reads what else
+        the arm does otherwise than the training one (friction, noise); elsewhere instead of
+        the catalog's figure, which is the drive's and which the calibration measured. There a
+        joint it left open keeps its currents, and where the calibration still knows that
+        joint's scale better than the catalog, how far it is from the training one
+        (current_scale_open_) is that joint's error. For a model that reads the torque
         difference (needs_unloaded), unloaded_noise_kg: the given unloaded run's own noise and
         drift through the network. Every reading against that run shares them (and so does a
         calibration made on it), and the network's std, calibrated on readings against the
@@ -643,14 +645,19 @@ class NeuralEstimator(PayloadEstimator):
         cal_std = getattr(self, "current_scale_std_", None)
         terms = getattr(self, "current_scale_terms_", None) or []
         seen_err = err
-        if cal_std is not None:
-            # a calibration measured these joints' torque per ampere on the recordings' robot: their drive
-            # error is the calibration's (its terms), not the unloaded-current ratio (which also holds the
-            # friction of another arm or day) nor the catalog; the other joints keep that
+        if cal_std is not None and rho is not None:
+            # along the training trajectory the ratio, through the calibration, reads what else this arm
+            # does otherwise than the training one (friction, noise), which the network reads as it reads
+            # a drive: it stays, and each joint the calibration moved adds the calibration's error
+            err = np.where(err < 0, -1.0, 1.0) * np.hypot(err, cal_std)
+        elif cal_std is not None:
+            # no ratio (another trajectory or robot): the catalog's figure is the drive's, which the
+            # calibration measured on the joints it determined; their error is the calibration's (its
+            # terms), and a joint it left open takes its estimate of it where better known than the catalog
             own = getattr(self, "current_scale_own_", None)
             own = np.asarray(cal_std > 0 if own is None else own, bool)
             open_err = getattr(self, "current_scale_open_", None)
-            if open_err is not None:  # an open joint the calibration still knows better than the rest
+            if open_err is not None:
                 err = np.where(np.isfinite(open_err), np.nan_to_num(open_err), err)
             seen_err = np.where(own, 0.0, err)
             err = np.where(own, cal_std, err)
@@ -669,13 +676,14 @@ class NeuralEstimator(PayloadEstimator):
         # the unloaded run's differences joint by joint, a calibration's errors as they come together
         std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
         warn = []
-        prior_only = seen_err != 0  # the joints whose error is the catalog's (or the unloaded ratio's)
+        prior_only = seen_err != 0  # the joints whose error is the catalog's
         if cal_std is not None and getattr(self, "current_scale_open_", None) is not None:
             prior_only &= ~np.isfinite(self.current_scale_open_)
         open_part = float(np.sqrt(np.sum((slope * seen_err)[prior_only] ** 2)))
+        left = ", ".join(str(j + 1) for j in np.flatnonzero(prior_only))
         if cal_std is not None:
-            left = ", ".join(str(j + 1) for j in np.flatnonzero(prior_only))
-            how = "calibration" + (f"; {how} on joint(s) {left}" if left else "")
+            how = (f"{how} and the calibration" if rho is not None else
+                   "calibration" + (f"; {how} on joint(s) {left}" if left else ""))
         if rho is None:
             if cal_std is None:
                 warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared "
