@@ -574,7 +574,7 @@ class NeuralEstimator(PayloadEstimator):
             other = getattr(self, "_feature_robot", None)
             if other is not None and other != self.robot_:
                 how = ("its least squares alone (the correction it learned there is left out)"
-                       if getattr(self.net_, "correct", True) is False else "its payload regressor")
+                       if getattr(getattr(self, "net_", None), "correct", True) is False else "its payload regressor")
                 warn.append(f"the model was trained on {self.robot_} and reads {other} through {how}: its std "
                             "was validated on the training robot only.")
             std = s * self.std_scale_
