@@ -519,10 +519,6 @@ def test_predict_refuses_what_it_was_not_trained_on(trained):
 
 
 def _classical_pair():
-    from payloadid.dynamics import Dynamics
-    from payloadid.excitation import ExcitationConfig, design_excitation
-    from payloadid.sim import Twin, TwinConfig, payload_link
-
     spec = get_robot("ur5")
     traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=10)).trajectory
     twin = Twin(spec, TwinConfig.ideal(), seed=0)

@@ -654,13 +654,11 @@ class NeuralEstimator(PayloadEstimator):
             # no ratio (another trajectory or robot): the catalog's figure is the drive's, which the
             # calibration measured on the joints it determined; their error is the calibration's (its
             # terms), and a joint it left open takes its estimate of it where better known than the catalog
-            own = getattr(self, "current_scale_own_", None)
-            own = np.asarray(cal_std > 0 if own is None else own, bool)
-            open_err = getattr(self, "current_scale_open_", None)
-            if open_err is not None:
-                err = np.where(np.isfinite(open_err), np.nan_to_num(open_err), err)
+            own, known = self.current_scale_own_, np.isfinite(self.current_scale_open_)
+            err = np.where(known, np.nan_to_num(self.current_scale_open_), err)
             seen_err = np.where(own, 0.0, err)
             err = np.where(own, cal_std, err)
+            catalog = ~own & ~known  # the joints left with the catalog's figure
         step = 0.01
         slope = np.zeros(n)  # d mass / d (relative scale of joint j's currents)
         joints = np.flatnonzero(err != 0)
@@ -676,24 +674,21 @@ class NeuralEstimator(PayloadEstimator):
         # the unloaded run's differences joint by joint, a calibration's errors as they come together
         std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
         warn = []
-        prior_only = seen_err != 0  # the joints whose error is the catalog's
-        if cal_std is not None and getattr(self, "current_scale_open_", None) is not None:
-            prior_only &= ~np.isfinite(self.current_scale_open_)
-        open_part = float(np.sqrt(np.sum((slope * seen_err)[prior_only] ** 2)))
-        left = ", ".join(str(j + 1) for j in np.flatnonzero(prior_only))
-        if cal_std is not None:
-            how = (f"{how} and the calibration" if rho is not None else
-                   "calibration" + (f"; {how} on joint(s) {left}" if left else ""))
-        if rho is None:
-            if cal_std is None:
-                warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared "
-                            f"with the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint "
-                            f"on the torque per ampere; {CALIBRATE}")
-            elif open_part > 0.01 * max(mass, 1e-9):
+        if rho is None and cal_std is None:
+            warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
+                        f"the training one: the std includes the catalog's {drive_prior(spec):.0%} per joint on the "
+                        f"torque per ampere; {CALIBRATE}")
+        elif rho is None:
+            left = ", ".join(str(j + 1) for j in np.flatnonzero(catalog))
+            how = "calibration" + (f"; {how} on joint(s) {left}" if left else "")
+            open_part = float(np.sqrt(np.sum((slope * seen_err)[catalog] ** 2)))
+            if open_part > 0.01 * max(mass, 1e-9):
                 warn.append(f"the calibration leaves the torque per ampere of joint(s) {left} open and the unloaded "
                             f"run is not of the training trajectory: the std includes the catalog's "
                             f"{drive_prior(spec):.0%} on them ({open_part:.3g} kg).")
-        elif cal_std is None and std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
+        elif cal_std is not None:
+            how = f"{how} and the calibration"
+        elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
             j = int(np.argmax(np.abs(err)))
             warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
                         f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "
