@@ -866,6 +866,39 @@ def test_a_run_of_known_mass_calibrates_the_network_itself(twin_runs, tmp_path):
         assert code == 2 and words in err and "Traceback" not in err, err
 
 
+def test_a_known_run_read_against_the_same_unloaded_run_takes_out_the_drive_error_they_share(twin_runs):
+    """A drive error moves the known reading as it moves every other reading against the same
+    unloaded run (one arm's currents, scaled alike), so read_known's gain takes out their
+    common part: the drive part of the std is then what is left, this reading's slope less
+    the known reading's times mass / reading. Checked to first order against the whole
+    pipeline (read_known and predict) run again on the same arm with joint 2's currents 5 %
+    stronger in every run. Against another unloaded run the drive part is the reading's own,
+    times the gain."""
+    recs, masses = twin_runs
+    net = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "window": 512, "hop": 64,
+                                                     "predict_hop": 64}).fit(recs, masses)
+    k = np.full(6, 1.08)
+    known, run, unloaded = (stronger_drive(r, k) for r in (recs[5], recs[4], recs[3]))
+    raw = net.predict([run], unloaded=unloaded)[0]
+    net.read_known(known, 2.0, unloaded=unloaded)
+    reading, slope_known, g = net.known_["reading_kg"], np.asarray(net.known_["drive_slope"]), net.known_["gain"]
+    got = net.predict([run], unloaded=unloaded)[0]
+    assert "known run" in got["drive"]["method"]
+    assert got["mass_std_parts_kg"]["drive"] < 0.5 * g * raw["mass_std_parts_kg"]["drive"]
+    left = np.asarray(raw["drive"]["slope_kg"]) - raw["mass_kg"] / reading * slope_known
+    j, step = 1, 0.05
+    k2 = k / np.where(np.arange(6) == j, 1 + step, 1.0)  # joint 2's currents 5 % stronger
+    known2, run2, unloaded2 = (stronger_drive(r, k2) for r in (recs[5], recs[4], recs[3]))
+    net.read_known(known2, 2.0, unloaded=unloaded2)
+    moved = net.predict([run2], unloaded=unloaded2)[0]["mass_kg"] - got["mass_kg"]
+    assert moved == pytest.approx(g * step * left[j], rel=0.2, abs=1e-6)
+    net.read_known(known, 2.0, unloaded=unloaded)
+    other = net.predict([run], unloaded=recs[3])[0]  # the training drive's unloaded run, not the known run's
+    alone = net.use_calibration(None).predict([run], unloaded=recs[3])[0]
+    assert "known run" not in other["drive"]["method"]
+    assert other["mass_std_parts_kg"]["drive"] == pytest.approx(g * alone["mass_std_parts_kg"]["drive"], rel=1e-9)
+
+
 @pytest.mark.parametrize("name", ["physics_fno", "pinn"])
 def test_the_unloaded_runs_noise_part_is_the_spread_of_readings_over_its_noise(twin_runs, name):
     """physics_fno and the PINN read the torque difference against the unloaded run they are

@@ -14,6 +14,7 @@ load(path) rebuilds everything.
 from __future__ import annotations
 
 import functools
+import hashlib
 import time
 from pathlib import Path
 
@@ -106,6 +107,18 @@ def unloaded_recording_of(d: dict, robot) -> Recording:
     """The recording unloaded_signals kept."""
     return Recording(np.asarray(d["t"]), {s: np.asarray(d[s]) for s in UNLOADED_SIGNALS},
                      {"source": "the training set's unloaded run", "robot": robot})
+
+
+def unloaded_key(rec: Recording | None) -> str | None:
+    """A fingerprint of an unloaded run (its clock and signals), to tell whether two readings
+    were taken against the same one (None: none given)."""
+    if rec is None:
+        return None
+    h = hashlib.sha1(np.ascontiguousarray(rec.t, float).tobytes())
+    for name in sorted(rec.signals):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(rec.signals[name], float).tobytes())
+    return h.hexdigest()
 
 
 def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
@@ -522,22 +535,34 @@ class NeuralEstimator(PayloadEstimator):
             raise PayloadIDError(f"the known mass of {src} must be a positive number of kg, got {mass!r}.")
         row = self.predict([loaded], unloaded=unloaded)[0]
         reading = float(row["mass_kg"])
+        drive = row.get("drive")
         if not 0.5 * mass < reading < 2.0 * mass:
             raise PayloadIDError(f"the network reads {src} as {reading:.3g} kg, not near its known {mass:g} kg: "
                                  "another robot or trajectory than the recordings', or a drive a calibration "
                                  "must first bring back (use_calibration); no gain taken.")
         own = row.get("mass_std_parts_kg", {}).get("network", row["mass_std_kg"])
         self.known_ = {"file": src, "mass_kg": float(mass), "reading_kg": reading, "gain": float(mass) / reading,
-                       "relative_std": float(own) / reading}
+                       "relative_std": float(own) / reading, "unloaded": unloaded_key(unloaded),
+                       "drive_slope": None if drive is None else drive["slope_kg"]}
         return self
 
-    def _with_known(self, row: dict) -> dict:
-        """A predict row times read_known's gain (the row as it is without one)."""
+    def _with_known(self, row: dict, unloaded: str | None = None) -> dict:
+        """A predict row times read_known's gain (the row as it is without one). unloaded: the
+        unloaded_key of the run the row was read against. Against the known run's own unloaded
+        run, a drive error moves the known reading as it moves this one (the same currents,
+        scaled alike): the gain takes out their common part, and the drive part of the std is
+        what is left, the slopes' difference (this reading's slope less the known reading's
+        times mass / reading)."""
         k = getattr(self, "known_", None)
         if k is None:
             return row
         g = k["gain"]
         parts = {n: v * g for n, v in row.get("mass_std_parts_kg", {"network": row["mass_std_kg"]}).items()}
+        drive = row.get("drive")
+        if drive is not None and k["drive_slope"] is not None and unloaded is not None and unloaded == k["unloaded"]:
+            left = np.asarray(drive["slope_kg"]) - row["mass_kg"] / k["reading_kg"] * np.asarray(k["drive_slope"])
+            parts["drive"] = drive["mass_std_kg"] = abs(g) * self._drive_std(left, np.asarray(drive["seen_error"]))
+            drive["method"] += "; less its part common with the known run's reading"
         mass = row["mass_kg"] * g
         parts["known_run"] = abs(mass) * k["relative_std"]
         row.update(mass_kg=float(mass), mass_std_kg=in_quadrature(parts),
@@ -552,6 +577,7 @@ class NeuralEstimator(PayloadEstimator):
         it is (a part of) the training set's own, which a calibration does not rescale."""
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
+        key = unloaded_key(None if unloaded_is_training else unloaded)
         scale = getattr(self, "current_scale_", None)
         if scale is not None:
             recordings = [with_current_scale(r, scale) for r in recordings]
@@ -590,7 +616,7 @@ class NeuralEstimator(PayloadEstimator):
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
-            out.append(self._with_known(row))
+            out.append(self._with_known(row, key))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
@@ -643,7 +669,6 @@ class NeuralEstimator(PayloadEstimator):
             except PayloadIDError:
                 pass
         cal_std = getattr(self, "current_scale_std_", None)
-        terms = getattr(self, "current_scale_terms_", None) or []
         seen_err = err
         if cal_std is not None and rho is not None:
             # along the training trajectory the ratio, through the calibration, reads what else this arm
@@ -671,8 +696,7 @@ class NeuralEstimator(PayloadEstimator):
         if noisy:  # the unloaded run's share: half the residual's (one arm, one trajectory: their noise alike)
             noise = float(np.sqrt(0.5 * sum((m - mass) ** 2 for m, _ in read[len(joints):])))
         parts = slope * err  # each joint's, its calibration's error taken alone
-        # the unloaded run's differences joint by joint, a calibration's errors as they come together
-        std = float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
+        std = self._drive_std(slope, seen_err)
         warn = []
         if rho is None and cal_std is None:
             warn.append(f"the unloaded run is not of the training trajectory, so the drive cannot be compared with "
@@ -695,7 +719,15 @@ class NeuralEstimator(PayloadEstimator):
                         f"({std:.3g} kg); {CALIBRATE}")
         return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
                 "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
+                "slope_kg": [float(x) for x in slope], "seen_error": [float(x) for x in seen_err],
                 "mass_std_kg": std, "unloaded_noise_kg": noise, "warnings": warn}
+
+    def _drive_std(self, slope: np.ndarray, seen_err: np.ndarray) -> float:
+        """The drive part of a reading's std from its slopes d mass / d (relative scale of each
+        joint's currents): the unloaded run's differences joint by joint (seen_err), a
+        calibration's errors as they come together (current_scale_terms_)."""
+        terms = getattr(self, "current_scale_terms_", None) or []
+        return float(np.sqrt(np.sum((slope * seen_err) ** 2) + sum(v * float(slope @ f) ** 2 for f, v in terms)))
 
     def _residual_blocks(self, x: np.ndarray) -> list[np.ndarray]:
         """A run's windows x with what the model leaves in its torque difference added over one
