@@ -237,12 +237,12 @@ def test_real_ur10e_twin_fits_and_validates_on_a_run_it_did_not_see(ur10e_data):
                    {**rep["range"], **rep["range_clock"]})
     told = [r for r in rows if r["ok"] is not None]
     assert sum(r["ok"] for r in told) >= 0.85 * len(told)
-    # every statistic of the real-vs-twin table the twin was built against (docs/TWIN.md): friction,
-    # noise while moving and its correlation at rest, the controller's gain and compensation and the
-    # clock on every joint; the ripple on joint 1 and the standstill current on joint 2
-    every_joint = ("coulomb_nm", "viscous_nms", "noise_moving_a", "ar1_rest", "controller_gain", "target_coulomb_nm",
-                   "target_viscous_nms", "clock_period_s", "clock_tick_s", "long_step_share", "drop_share", "decimals")
-    for key in every_joint:
+    # every statistic of the real-vs-twin comparison the twin was built against (docs/TWIN.md): friction,
+    # noise while moving and its correlation at rest, the controller's gain and compensation on every
+    # joint, the clock and decimals; the ripple on joint 1 and the standstill current on joint 2
+    every_row = ("coulomb_nm", "viscous_nms", "noise_moving_a", "ar1_rest", "controller_gain", "target_coulomb_nm",
+                 "target_viscous_nms", "clock_period_s", "clock_tick_s", "long_step_share", "drop_share", "decimals")
+    for key in every_row:
         assert [r["ok"] for r in rows if r["stat"] == key] and all(r["ok"] for r in rows if r["stat"] == key), key
     for key, joint in (("ripple_nm", 1), ("standstill_a", 2)):
         assert [r["ok"] for r in rows if r["stat"] == key and r["joint"] == joint] == [True], key

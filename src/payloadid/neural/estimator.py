@@ -524,8 +524,9 @@ class NeuralEstimator(PayloadEstimator):
         the network reads otherwise than TS through one calibration (another drive's
         currents; the unloaded run's noise, shared by a calibration made on it and every
         reading) then cancels at the known mass. The std is multiplied too, and carries the
-        known reading's own network std in proportion (known_run in mass_std_parts_kg). Call
-        it after use_calibration, which clears it. None: no gain."""
+        known reading's own network std in proportion (known_run in mass_std_parts_kg); read
+        against the same unloaded run, the drive error the two readings share is taken out of
+        it (_with_known). Call it after use_calibration, which clears it. None: no gain."""
         self._check_fitted()
         self.known_ = None
         if loaded is None:
