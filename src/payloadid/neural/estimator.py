@@ -578,7 +578,9 @@ class NeuralEstimator(PayloadEstimator):
         it is (a part of) the training set's own, which a calibration does not rescale."""
         if not hasattr(self, self.fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(...) or load a checkpoint.")
-        key = unloaded_key(None if unloaded_is_training else unloaded)
+        # which unloaded run the rows are read against matters only to a known gain (_with_known)
+        known = getattr(self, "known_", None) is not None
+        key = unloaded_key(None if unloaded_is_training else unloaded) if known else None
         scale = getattr(self, "current_scale_", None)
         if scale is not None:
             recordings = [with_current_scale(r, scale) for r in recordings]
