@@ -292,3 +292,45 @@ def test_ray_and_local_give_the_same_dataset(tmp_path):
     assert list(a.index["file"]) == list(b.index["file"]) and len(a.index) == 3
     for f in a.index["file"]:
         assert a.load(f).equals(b.load(f))
+
+
+def _docs_table(text: str, after: str) -> list[list[str]]:
+    """The first Markdown table after the line that starts with `after`, header row first."""
+    lines = text.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith(after))
+    while not lines[i].startswith("|"):
+        i += 1
+    rows = []
+    while i < len(lines) and lines[i].startswith("|"):
+        rows.append([c.strip() for c in lines[i].strip("|").split("|")])
+        i += 1
+    return [rows[0]] + rows[2:]  # without the --- row
+
+
+def test_the_headline_of_the_benchmarks_page_is_the_stored_full_run():
+    """docs/BENCHMARKS.md's headline table and bound multiples are those of the results.json beside
+    its report: a re-run that replaces the report without its headline fails here."""
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "BENCHMARKS.md").read_text()
+    res = json.loads((root / "docs" / "benchmark" / "results.json").read_text())
+    unseen = next(t for t in res["suites"]["seed2"]["tables"] if t["name"] == "seed2_unseen")
+    cols, stored = unseen["columns"], {r[0]: r for r in unseen["rows"]}
+    table = _docs_table(doc, "Headline figures")
+    head, rows = table[0], table[1:]
+    # the headline's label without its parenthesis ("TS (calibrated on the 2 kg run)") names the row
+    shown = {r[0].split(" (")[0]: r for r in rows}
+    assert set(shown) == set(stored)
+    for name, r in shown.items():
+        for h, cell in zip(head[1:], r[1:]):
+            key = {"coverage 2 std": "coverage 2 std %"}.get(h, h)
+            if key not in cols or h == "theirs":
+                continue
+            want = stored[name][cols.index(key)]
+            got = float(cell.replace("%", "").strip()) if cell else 0.0
+            assert got == pytest.approx(want, abs=0.51 if key == "identify ms" else 1e-9), (name, h)
+    assert res["date"][:10] in doc.split("Headline figures")[0]  # the run the section names
+    limit = next(t for t in res["suites"]["limit"]["tables"] if t["name"] == "limit")
+    ratio = {r[1]: r[4] for r in limit["rows"] if r[0] == "seed2-ur5-unseen"}
+    line = next(p for p in doc.split("\n\n") if p.startswith("The Cramer-Rao bound on these runs"))
+    for name, x in ratio.items():
+        assert f"{name} {x:g}x" in " ".join(line.split()), name
