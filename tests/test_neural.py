@@ -17,7 +17,7 @@ from payloadid.excitation import ExcitationConfig, design_excitation
 from payloadid.identification import REGISTRY, NotFittedError
 from payloadid.neural import ESTIMATORS, MODELS, NeuralEstimator, TrainConfig, build_model
 from payloadid.neural.data import Normaliser, WindowConfig, make_reference, split_by_recording, windows
-from payloadid.neural.estimator import clearly_better
+from payloadid.neural.estimator import clearly_better, payload_com_warning
 from payloadid.neural.spectral import SpectralConv1d
 from payloadid.recording.record import Recording
 from payloadid.robots import get_robot
@@ -386,6 +386,27 @@ def test_training_lowers_the_loss_and_predicts(trained, runs):
     assert trained.summary_["validation"] == "loads" and len(held) == 1 and 0.0 < held[0] < 2.0
 
 
+def test_a_raw_signal_network_says_when_it_cannot_tell_a_moment_from_a_mass(trained, runs):
+    """Trained at one centre of mass (or none given), a network on raw signals takes part of a
+    payload's moment for mass: every prediction says so; training payloads spread apart, or a
+    model that reads the payload regressor, do not."""
+    recs, masses = runs
+    test = labelled_run(1.25, seed=98)
+    assert trained.summary_["payload_com_m"] is None  # these runs carry no payload in their meta
+    assert any("centres of mass are not known" in w for w in trained.predict([test])[0]["warnings"])
+    one = [None if m == 0 else (0.0, 0.0, 0.05 + 0.002 * k) for k, m in enumerate(masses)]
+    est = ESTIMATORS["ffnn"](**FAST).fit(recs, masses, coms=one)
+    assert est.summary_["payload_com_m"] == pytest.approx([0.0, 0.0, 0.06])  # loaded runs 1-4 and 6-9
+    assert est.summary_["payload_com_spread_m"] == pytest.approx(0.008)  # runs 1 and 9, 8 mm from the mean
+    warned = [w for w in est.predict([test])[0]["warnings"] if "centre of mass" in w]
+    assert len(warned) == 1 and "at (0, 0, 60) mm, within 8 mm" in warned[0]
+    apart = [None if m == 0 else (0.0, 0.03 * (k % 3), 0.05) for k, m in enumerate(masses)]
+    est = ESTIMATORS["ffnn"](**FAST).fit(recs, masses, coms=apart)
+    assert not [w for w in est.predict([test])[0]["warnings"] if "centre of mass" in w]
+    assert payload_com_warning({"payload_com_m": None}, "physics_fno") == []
+    assert payload_com_warning({"payload_com_m": None}, "pinn") == []
+
+
 def test_split_is_by_recording():
     tr, va = split_by_recording(10, 0.2, 3)
     assert len(va) == 2 and not set(tr) & set(va) and sorted([*tr, *va]) == list(range(10))
@@ -591,6 +612,9 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     a, b = NeuralEstimator.load(ck).output_fit_  # the output's line, said
     assert f"mass read as {a * 1e3:+.1f} g + {b:.4f} x the output" in " ".join(out.split())
     assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
+    assert "centre" not in out  # physics_fno (the default) reads the moment apart
+    code, out, err = call(*[str(tmp_path / "ffnn.pt") if a == str(ck) else a for a in args], "--model", "ffnn")
+    assert code == 0 and "warning: the training payloads' centres of mass are not known" in " ".join(out.split())
     code, _, err = call(*args, "--validation", "half")
     assert code == 2 and "validation must be loads or recordings" in err and len(err.strip().splitlines()) == 1
     test = tmp_path / "test.parquet"

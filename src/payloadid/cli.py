@@ -865,14 +865,17 @@ def _labelled_runs(spec, data: Path, format, mapping):
             raise PayloadIDError(f"{data / INDEX} has no mass column.")
         files = [data / f for f in ds.index["file"]]
         masses = [0.0 if m != m else float(m) for m in ds.index["mass"]]  # NaN: no payload
+        axes = [f"com_{a}" for a in "xyz"]
+        coms = ([tuple(float(v) for v in row) for row in ds.index[axes].to_numpy()]
+                if set(axes) <= set(ds.index.columns) else [None] * len(files))
     elif (data / "labels.csv").is_file():
         from payloadid.neural.data import read_labels
 
         rows = read_labels(data)
-        files, masses = [r[0] for r in rows], [r[1] for r in rows]
+        files, masses, coms = [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
     else:
         raise PayloadIDError(f"--data {data} holds neither a dataset ({INDEX}) nor labels.csv.")
-    return [_read_run(spec, f, format, mapping) for f in files], masses, files
+    return [_read_run(spec, f, format, mapping) for f in files], masses, files, coms
 
 
 def _best_epoch(s: dict) -> str:
@@ -925,7 +928,7 @@ def train(
     of some loads inside the range) is held out."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from payloadid.neural import ESTIMATORS, TrainConfig
+    from payloadid.neural import ESTIMATORS, TrainConfig, payload_com_warning
     from payloadid.plots import plot_losses
 
     if model not in ESTIMATORS:
@@ -934,7 +937,7 @@ def train(
     TrainConfig(model=model, signals=signals, width=width, modes=modes, layers=layers, window=window, hop=hop,
                 epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed, validation=validation)
     spec = _robot(robot)
-    recs, masses, _ = _labelled_runs(spec, data, format, parse_map(map))
+    recs, masses, _, coms = _labelled_runs(spec, data, format, parse_map(map))
     est = ESTIMATORS[model](robot=spec.name, signals=signals, width=width, modes=modes, layers=layers, window=window,
                             hop=hop, epochs=epochs, lr=lr, batch=batch, patience=patience, seed=seed,
                             validation=validation)
@@ -942,7 +945,8 @@ def train(
                   TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task(f"train {model}", total=epochs, loss="")
         est.fit(recs, masses, progress=lambda e, tr, va: bar.update(task, completed=e,
-                                                                    loss=f"train {tr:.3g} val {va:.3g}"))
+                                                                    loss=f"train {tr:.3g} val {va:.3g}"),
+                coms=coms)
     est.save(out)
     curve = out.with_suffix(".loss.png")
     plot_losses(est.history_, curve, f"{model} on {len(recs)} runs of {spec.name}")
@@ -957,6 +961,8 @@ def train(
         parts = [f"{lo}-{hi} kg: K {k}" for lo, hi, k in zip(["min", *s["edges_kg"]], [*s["edges_kg"], "max"],
                                                                s["best_k"])]
         console.print(f"variable K from the held-out runs (coarse K {s['coarse_k']}): " + "; ".join(parts))
+    for w in payload_com_warning(s, model):
+        console.print(f"warning: {w}")
     console.print(f"wrote {out} and {curve}")
 
 

@@ -7,7 +7,8 @@ from payloadid.neural.config import TrainConfig
 
 DEFAULT_MODEL = TrainConfig.model
 _LAZY = {"NeuralEstimator": "estimator", "ESTIMATORS": "estimator", "MODELS": "models", "build_model": "models",
-         "SIGNAL_SETS": "data", "WindowConfig": "data", "read_labels": "data"}
+         "SIGNAL_SETS": "data", "WindowConfig": "data", "read_labels": "data",
+         "payload_com_warning": "estimator"}
 
 
 def __getattr__(name):

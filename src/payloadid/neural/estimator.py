@@ -50,6 +50,11 @@ STD_CONFIDENCE = 0.9  # the stated std's scale is this one-sided upper confidenc
 CURRENT_SIGNALS = ("current", "control_current", "current_target")  # what a drive's torque per ampere scales
 DRIVE_WARN = 0.02  # an unloaded run's current this far (relative) from the training one's is warned about
 DRIVE_SIGNAL = SignalConfig(decimate_to=None)  # the unloaded runs compared sample by sample
+# training payloads whose centres of mass all lie within this distance (m) of their mean are at
+# one centre of mass: a raw-signal network has then seen no moment but its mass times that one,
+# and on the mismatch suite it read payloads 3-7 cm off it 0.09-1.7 kg wrong, up to 7.6 std
+# (docs/BENCHMARKS.md, the robust suite's raw networks)
+ONE_COM = 0.01
 CALIBRATE = "calibrate with a reference mass (payloadid calibrate, then --calibration) for an accurate mass."
 
 
@@ -216,6 +221,44 @@ def run(net, inputs: tuple[torch.Tensor, ...]) -> torch.Tensor:
     return net.forward_prepared(*inputs) if hasattr(net, "prepare") else net(*inputs)
 
 
+def training_coms(recordings, masses, coms=None) -> tuple[list | None, float | None]:
+    """The mean centre of mass (m, flange frame) of the loaded training runs' payloads and the
+    largest distance of one from it; (None, None) where a loaded run's is not known. coms:
+    per run, its centre of mass or None (default: the recording's meta, as a twin writes it)."""
+    pts = []
+    for k, (r, m) in enumerate(zip(recordings, masses)):
+        if not m > 0:
+            continue
+        c = coms[k] if coms is not None else (r.meta.get("payload") or {}).get("com")
+        if c is None or len(c) < 3 or not np.all(np.isfinite(np.asarray(c, float)[:3])):
+            return None, None
+        pts.append(np.asarray(c, float)[:3])
+    if not pts:
+        return None, None
+    p = np.array(pts)
+    mean = p.mean(axis=0)
+    return [float(x) for x in mean], float(np.linalg.norm(p - mean, axis=1).max())
+
+
+def payload_com_warning(summary: dict, model: str) -> list[str]:
+    """What a network that reads raw signals cannot tell: a payload's moment (mass times centre of
+    mass) from its mass, where its training payloads had one centre of mass or none was given.
+    physics_fno and the PINN read the payload regressor, whose columns hold the moment apart."""
+    if model in PHYSICS_MODELS:
+        return []
+    c, spread = summary.get("payload_com_m"), summary.get("payload_com_spread_m")
+    tail = ("a network that reads raw signals takes part of a payload's moment for mass, so a payload whose "
+            "centre of mass lies elsewhere reads wrong by more than its std says (physics_fno reads the moment "
+            "apart).")
+    if c is None:
+        return ["the training payloads' centres of mass are not known (labels.csv: com_x_m, com_y_m, com_z_m): "
+                + tail]
+    if spread > ONE_COM:
+        return []
+    at = ", ".join(f"{x * 1e3:.0f}" for x in c)
+    return [f"every training payload had its centre of mass at ({at}) mm, within {spread * 1e3:.0f} mm: " + tail]
+
+
 class NeuralEstimator(PayloadEstimator):
     """model: a name in payloadid.neural.models.MODELS (None: the class's own)."""
 
@@ -263,10 +306,12 @@ class NeuralEstimator(PayloadEstimator):
                     model=self.model_name)
 
     # ---- training -----------------------------------------------------------------------
-    def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int = 1) -> "NeuralEstimator":
+    def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int = 1,
+            coms=None) -> "NeuralEstimator":
         """recordings: runs of one trajectory with known payload masses (kg). held_loads: loads the
         validation split holds out at least, where there are enough (variable K sets its ranges
-        on them)."""
+        on them). coms: each run's payload centre of mass (m, flange frame) or None (default:
+        the recordings' own, a twin's); only said, never trained on (payload_com_warning)."""
         self._check()
         t0 = time.perf_counter()
         masses = all_masses = np.asarray(masses, float)
@@ -368,6 +413,8 @@ class NeuralEstimator(PayloadEstimator):
         }
         self.summary_["drive_scales"], self.summary_["drive_scale_std"] = training_drive_scales(
             recordings, all_masses, robot)
+        self.summary_["payload_com_m"], self.summary_["payload_com_spread_m"] = training_coms(
+            recordings, all_masses, coms)
         self.drive_reference_ = self._drive_reference(recordings, all_masses)
         self.current_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
@@ -600,6 +647,7 @@ class NeuralEstimator(PayloadEstimator):
             if z.max() > OUT_OF_RANGE:
                 c = self._channel_names()[int(np.argmax(z))]
                 warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
+            warn += payload_com_warning(self.summary_, self.model_name)
             other = getattr(self, "_feature_robot", None)
             if other is not None and other != self.robot_:
                 how = ("its least squares alone (the correction it learned there is left out)"
