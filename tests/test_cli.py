@@ -119,7 +119,7 @@ def test_calibrate_then_identify(pair_files, tmp_path):
             "--mass", "1.0", "--out", str(cal))
     assert r.returncode == 0, r.stderr
     c = json.loads(cal.read_text())
-    assert c["robot"] == "ur5" and len(c["scales"]) == 6 and c["schema_version"] == 2
+    assert c["robot"] == "ur5" and len(c["scales"]) == 6 and c["schema_version"] == 3
     assert len(c["data_sha256"]["loaded"]) == 64
     r = run("identify", "--robot", "ur5", "--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"),
             "--calibration", str(cal), "--json", "--emit", "urscript")
@@ -187,3 +187,15 @@ def test_identify_with_explicit_gains(pair_files):
     out = json.loads(r.stdout)
     assert abs(out["mass_kg"] - 2.0) < 4 * out["mass_std_kg"] + 1e-3
     assert not any("nominal value" in w for w in out["warnings"])
+
+
+def test_calibrate_options_default_to_the_functions():
+    """The CLI's calibrate options take calibrate's own defaults (no default copied by hand drifts)."""
+    import inspect
+
+    from payloadid.cli import calibrate as cli_calibrate
+    from payloadid.identification import calibrate
+
+    fn, cli = inspect.signature(calibrate).parameters, inspect.signature(cli_calibrate).parameters
+    for k in ("nuisance", "braking", "per_joint_tol", "inertia"):
+        assert str(cli[k].default.default).lower() == str(fn[k].default).lower(), k

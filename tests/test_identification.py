@@ -211,11 +211,55 @@ def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):
     expect = twin.kt_true * (twin.eta_motoring + twin.eta_braking) / 2 / spec.torque_per_amp()
     off = {}
     for lf in (True, False):
-        cal = calibrate(spec, u, ref, 1.0, nuisance="load" if lf else "none")
+        cal = calibrate(spec, u, ref, 1.0, nuisance="load" if lf else "none", braking=False)
         kept = np.array(cal.per_joint)
         off[lf] = (np.abs(np.array(cal.scales) / expect - 1) / np.array(cal.scale_std))[kept]
     assert off[True].max() < 3.0
     assert off[False].max() > 3.0
+
+
+def test_calibration_fits_the_drives_braking_ratio_where_the_data_asks_for_it(ur5, tmp_path):
+    """A drive whose torque per ampere is 0.8 / 0.9 of itself where the current brakes: the
+    calibration's braking ratios find it, its scales are the driving ones, and TS through it
+    reads a new payload better than through one scale a joint. On a drive without the effect
+    the held-out error does not ask for the ratios and they stay at 1; with the current noise
+    off and doubled the ratios do not move beyond their std (the current is on the left of
+    the fit, each row in the units it was measured in)."""
+    spec, traj = ur5
+    found = {}
+    for noise in (0.0, 0.02, 0.04):
+        twin = Twin(spec, TwinConfig.ideal().with_(efficiency_braking=0.8, current_noise=noise), seed=4)
+        u = twin.run(traj, None, run=0)
+        ref = twin.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1)
+        found[noise] = calibrate(spec, u, ref, 1.0, braking=True)  # the same model at every noise level
+    cal = calibrate(spec, u, ref, 1.0)  # the default, at twice the noise
+    assert cal.braking_ratio is not None and any(n.startswith("braking ratios:") and n.endswith("fitted")
+                                                 for n in cal.notes)
+    cal = found[0.02]
+    ratio, std = np.array(cal.braking_ratio), np.array(cal.braking_ratio_std)
+    expect = twin.eta_braking / twin.eta_motoring  # 0.8 / 0.9 on every joint
+    sure = std < 0.06  # joints the payload loads enough to tell
+    assert sure[1:4].all() and np.all(np.abs(ratio - expect)[sure] < 3 * std[sure])
+    driving = twin.kt_true * twin.eta_motoring / spec.torque_per_amp()
+    assert np.all(np.abs(np.array(cal.scales) / driving - 1)[:5] < 3 * np.array(cal.scale_std)[:5] / driving[:5])
+    for noise in (0.0, 0.04):
+        assert np.all(np.abs(np.array(found[noise].braking_ratio) - ratio)[sure] < 2 * std[sure]), noise
+    twin = Twin(spec, TwinConfig.ideal().with_(efficiency_braking=0.8, current_noise=0.02), seed=4)
+    u = twin.run(traj, None, run=0)
+    ref = twin.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1)
+    unknown = twin.run(traj, payload_link(2.5, (0.02, 0.0, 0.07)), run=2)
+    path = tmp_path / "cal.json"
+    cal.write(path)
+    back = Calibration.read(path)
+    assert back.braking_ratio == cal.braking_ratio and len(back.drive_terms()[0][0]) == 2 * spec.dof
+    with_ratio = TorqueSolution(spec, calibration=path).fit(unknown, u)
+    one_scale = TorqueSolution(spec, calibration=calibrate(spec, u, ref, 1.0, braking=False)).fit(unknown, u)
+    assert abs(with_ratio.mass_ - 2.5) < 2 * with_ratio.mass_std_
+    assert abs(with_ratio.mass_ - 2.5) < abs(one_scale.mass_ - 2.5)
+    plain = Twin(spec, TwinConfig.ideal().with_(current_noise=0.02), seed=4)  # one efficiency both ways
+    cal = calibrate(spec, plain.run(traj, None, run=0), plain.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1),
+                    1.0)
+    assert cal.braking_ratio is None and any(n.endswith("left at 1") for n in cal.notes)
 
 
 @pytest.mark.parametrize("cls", [TorqueSolution, ParameterDifference])

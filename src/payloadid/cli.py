@@ -400,12 +400,17 @@ def calibrate(
     inertia: str = typer.Option("mass_com", help="reference body: auto or mass_com (mass and COM; a reference is "
                                                  "compact) | full | point (mass at the flange origin)"),
     nuisance: str = typer.Option("auto", help="auto (chosen by cross-validation) | none | load | offset | offset+load"),
+    braking: str = typer.Option("auto", help="the drive's braking ratio per joint (torque per ampere braking / "
+                                               "driving): auto (where the held-out error asks for it) | true | false"),
     drive: Optional[Path] = DRIVE_OPTION,
 ):
     """Estimate the current-to-torque gain correction from known reference masses: give
     --unloaded, --loaded and --mass once per pair (several masses or days in one fit)."""
     from payloadid.identification import calibrate as run_calibration
     from payloadid.identification.calibration import file_sha256
+
+    if braking not in ("auto", "true", "false"):
+        raise PayloadIDError(f"--braking must be auto, true or false, not {braking!r}.")
 
     if not len(unloaded) == len(loaded) == len(mass):
         raise PayloadIDError(f"give --unloaded, --loaded and --mass once per reference pair; got {len(unloaded)}, "
@@ -423,14 +428,18 @@ def calibrate(
     hashes = {f"{role}{k if len(mass) > 1 else ''}": file_sha256(p) for k, (pu, pl) in enumerate(zip(unloaded, loaded))
               for role, p in (("unloaded", pu), ("loaded", pl))}
     cal = run_calibration(spec, us, ls, list(mass), sig, per_joint_tol=per_joint_tol, sources=hashes,
-                          inertia="mass_com" if inertia == "auto" else inertia, nuisance=nuisance)
+                          inertia="mass_com" if inertia == "auto" else inertia, nuisance=nuisance,
+                          braking=braking if braking == "auto" else braking == "true")
     cal.write(out)
     table = Table(title=f"gain calibration, {spec.name}, reference {', '.join(f'{m:g}' for m in mass)} kg")
-    for col in ("joint", "nominal N.m/A", "scale", "std", "determined by", "calibrated N.m/A"):
+    br = cal.braking_ratio
+    for col in ("joint", "nominal N.m/A", "scale", "std", "determined by", "calibrated N.m/A") + (
+            ("braking ratio", "std") if br is not None else ()):
         table.add_column(col)
     for j in range(spec.dof):
         table.add_row(str(j + 1), f"{cal.nominal_torque_per_amp[j]:.4f}", f"{cal.scales[j]:.4f}",
-                      f"{cal.scale_std[j]:.4f}", "data" if cal.per_joint[j] else "prior", f"{cal.gains[j]:.4f}")
+                      f"{cal.scale_std[j]:.4f}", "data" if cal.per_joint[j] else "prior", f"{cal.gains[j]:.4f}",
+                      *((f"{br[j]:.3f}", f"{cal.braking_ratio_std[j]:.3f}") if br is not None else ()))
     console.print(table)
     for n in cal.notes:
         console.print(n)

@@ -13,7 +13,7 @@ from payloadid.identification.solve import (
     Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish, time_blocks,
 )
 from payloadid.robots.spec import RobotSpec
-from payloadid.signal.prepare import Motion
+from payloadid.signal.prepare import Motion, braking_part
 
 
 @dataclass
@@ -27,12 +27,14 @@ class BaseFit:
 
 
 def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", scale_terms=(),
-                  load_friction: bool = True) -> BaseFit:
+                  load_friction: bool = True, braking=None) -> BaseFit:
     """beta: [base parameters (r) | per-joint torque-dependent friction (nv) if load_friction].
-    scale_terms: (f, variance) pairs of the calibration; their d beta go into `sens`."""
+    scale_terms: (f, variance) pairs of the calibration (Calibration.drive_terms); their d beta
+    go into `sens`. braking: the calibration's braking ratios (signal.prepare.drive_torque)."""
     w, bp = base_design(spec, m)
     n, nv = m.q.shape
-    tau2 = m.torque(gains)  # (N, nv)
+    tau2 = m.torque(gains, braking)  # (N, nv)
+    tau_br = braking_part(m.current, m.qd, tau2)
     tau = tau2.reshape(-1)
     joint = np.tile(np.arange(nv), n)
     x, inv, res = _lstsq(w, tau, np.ones_like(tau))
@@ -49,7 +51,8 @@ def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", sca
     f = block_fit(w, tau, wt, wt, blk, joint, nv, [], weighting)
     x, inv = f.x, f.inv
     cov = inflate(f.cov, jackknife_cov(f.jack))
-    sens = [inv @ ((w * wt[:, None]).T @ (tau2 * fj).reshape(-1)) for fj, _ in scale_terms]
+    sens = [inv @ ((w * wt[:, None]).T @ (tau2 * fj[:nv] + (tau_br * fj[nv:] if len(fj) > nv else 0.0)).reshape(-1))
+            for fj, _ in scale_terms]
     return BaseFit(x, cov, np.sqrt(var), equilibrated_cond(w), sens, f.cov)
 
 

@@ -29,13 +29,24 @@ from payloadid.identification.choice import FRICTION_CHANGE, inflate
 from payloadid.identification.solve import solve_normal, time_blocks
 from payloadid.signal.prepare import SignalConfig
 
-CALIBRATION_SCHEMA = 2
+CALIBRATION_SCHEMA = 3  # 3: the drive's braking ratios (braking_ratio, drive_cov)
 
 # How far a joint's torque per ampere may be from the robot's drive figures: the published
 # torque constants and gear ratios of catalog robots, and a wider spread where the figures
 # are estimates (approximate specs, URDF robots). The calibration's prior on gain ratios, and
 # the uncertainty of the nominal gains when no calibration is given.
 RATIO_PRIOR = {"published": 0.10, "approximate": 0.25}
+# The drive's braking ratio (torque per ampere braking / driving, signal.prepare.drive_torque)
+# where a calibration fits it: its log within this of 0 (1 sd), and each joint's within
+# BRAKING_JOINT_PRIOR of their common one. Gearbox efficiencies run 0.7-0.95 in either
+# direction, so a ratio within about 0.8-1.2.
+BRAKING_PRIOR = 0.2
+BRAKING_JOINT_PRIOR = 0.1
+# calibrate's default: braking ratios where the held-out error asks for them. Chosen on the
+# model-mismatch suite (worst 1.08 -> 0.94 %, RMS 0.23 -> 0.18 %; always on, the GP7 member
+# with asymmetric friction read worse) and the real UR10e cross-validation (TS 0.23 -> 0.19 %,
+# PD against unloaded runs of other days 1.41 -> 1.00 % RMS): docs/BENCHMARKS.md, "Braking ratios"
+BRAKING = "auto"
 
 
 def drive_prior(spec) -> float:
@@ -69,6 +80,9 @@ class Calibration:
     reference_masses: list[float] = field(default_factory=list)
     signal: dict = field(default_factory=dict)  # the SignalConfig the calibration was made with
     leave_one_out: list[dict] = field(default_factory=list)
+    braking_ratio: list[float] | None = None  # per joint (signal.prepare.drive_torque); None: not fitted, 1
+    braking_ratio_std: list[float] | None = None
+    drive_cov: list[list[float]] | None = None  # (2 nv, 2 nv) of [scales, braking ratios], where fitted
 
     def __post_init__(self):
         n = len(self.scales)
@@ -80,10 +94,33 @@ class Calibration:
             raise PayloadIDError(f"calibration for {self.robot!r}: every gain scale must be a positive number.")
         if self.scale_cov is not None and np.shape(self.scale_cov) != (n, n):
             raise PayloadIDError(f"calibration for {self.robot!r}: scale_cov must be {n} x {n}.")
+        if self.braking_ratio is not None:
+            if len(self.braking_ratio) != n or not all(np.isfinite(self.braking_ratio)) or min(self.braking_ratio) <= 0:
+                raise PayloadIDError(f"calibration for {self.robot!r}: braking_ratio must be {n} positive numbers.")
+            if self.drive_cov is None or np.shape(self.drive_cov) != (2 * n, 2 * n):
+                raise PayloadIDError(f"calibration for {self.robot!r}: drive_cov must be {2 * n} x {2 * n} "
+                                     "beside braking_ratio.")
 
     @property
     def gains(self) -> np.ndarray:
         return np.asarray(self.nominal_torque_per_amp) * np.asarray(self.scales)
+
+    @property
+    def braking(self) -> np.ndarray | None:
+        """The braking ratios drive_torque takes, None where the calibration did not fit them."""
+        return None if self.braking_ratio is None else np.asarray(self.braking_ratio, float)
+
+    def drive_terms(self) -> list[tuple[np.ndarray, float]]:
+        """scale_terms, with the braking ratios' errors where they were fitted: then each f has
+        2 nv entries, an error e of the term changing joint j's torque by tau_j f_j e and the
+        part of it where the current brakes by tau_brake_j f_(nv + j) e besides (their
+        correlations with the scales kept)."""
+        if self.braking_ratio is None:
+            return self.scale_terms()
+        d = np.concatenate([np.asarray(self.scales, float), self.braking])
+        rel = np.asarray(self.drive_cov, float) / np.outer(d, d)
+        ev, vec = np.linalg.eigh(0.5 * (rel + rel.T))
+        return [(vec[:, k], float(ev[k])) for k in range(len(ev)) if ev[k] > 1e-16]
 
     @property
     def candidate(self) -> tuple[bool, bool]:
@@ -160,11 +197,14 @@ class ScaleFit:
     cv: np.ndarray  # (K,) held-out prediction error per time block
     thetas: list  # per pair: the reference body's parameters (cols)
     var_j: list  # per pair: residual variance per joint
+    braking: np.ndarray | None = None  # (nv,) braking ratios, where fitted
+    drive_cov: np.ndarray | None = None  # (2 nv, 2 nv) of [scales, braking ratios], where fitted
+    weights: list | None = None  # per pair: the row weights of the fit
 
 
 def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio_prior: float,
                thetas=None, n_blocks: int = 10, iterations: int = 40,
-               friction_change: float = FRICTION_CHANGE) -> ScaleFit:
+               friction_change: float = FRICTION_CHANGE, braking: bool = False, score_weights=None) -> ScaleFit:
     """Gain scales from reference pairs (DifferenceDesign made with the nominal gains, so
     b = k_nom di - tracking correction), by Gauss-Newton on
 
@@ -177,26 +217,41 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
     columns are built for), so its noise does not bias the scales (errors in variables).
     Block cross-validation and the jackknife are linearised at the solution. The scales'
     covariance also carries each reference run's unknown change of torque-dependent friction
-    (friction_change, as in TS: identification.choice), which every later result inherits."""
+    (friction_change, as in TS: identification.choice), which every later result inherits.
+
+    braking: also fit the drive's braking ratio rho_j per joint (signal.prepare.drive_torque):
+    the measured difference's braking part db_braking is scaled by rho_j, b + (rho_j - 1)
+    db_braking_j, with log rho_j tied to a common log ratio (BRAKING_JOINT_PRIOR) and that to
+    0 (BRAKING_PRIOR). The current stays on the left here too, and each row's residual is
+    divided by how much the ratios scale that row's measurement noise, sqrt((w_U^2 + w_L^2) / 2)
+    with w = rho_j where that run brakes, else 1: in the units of what was measured, so a ratio
+    below 1 cannot lower the fit's error by shrinking the noise (on a joint that friction and
+    noise dominate it did, to 0.6 on a drive without any such effect).
+    score_weights: per pair, the row weights the held-out score is summed with (default the
+    fit's own, 1 / its residual variance per joint): another model's, to compare two fits on
+    one scale (a better fit's own weights would make its score as large)."""
     nv = designs[0].b.shape[1]
     rest = [c for c in cols if c != 0]
     r = len(rest)
-    per = []  # per pair: b, y0, yr, nuisance, joint ids, block ids
+    per = []  # per pair: b, y0, yr, nuisance, joint ids, block ids, braking part, where each run brakes
     for p, (d, m) in enumerate(zip(designs, masses)):
         n = d.b.shape[0]
         th = thetas[p] if thetas is not None else None
         y_n = d.nuisance(offset, load, th)
         per.append((d.b.reshape(-1), (d.y_pay[:, :, 0] * m).reshape(-1), d.y_pay[:, :, rest].reshape(n * nv, r),
-                    y_n.reshape(n * nv, -1), np.tile(np.arange(nv), n), time_blocks(n, nv, n_blocks)))
+                    y_n.reshape(n * nv, -1), np.tile(np.arange(nv), n), time_blocks(n, nv, n_blocks),
+                    d.db_braking.reshape(-1), d.brakes.reshape(2, -1)))
+    nd = 2 * (nv + 1) if braking else nv + 1  # the drive's parameters: log gains (and log braking ratios), commons
     sizes = [r + q[3].shape[1] for q in per]
-    npar = nv + 1 + sum(sizes)
-    x = np.zeros(npar)  # u = 0: the nominal gains
-    starts = np.cumsum([nv + 1] + sizes)[:-1]
+    npar = nd + sum(sizes)
+    x = np.zeros(npar)  # u = 0: the nominal gains (v = 0: a braking ratio of 1)
+    starts = np.cumsum([nd] + sizes)[:-1]
 
     def rows(x):
         g = np.exp(x[:nv])
+        rho = np.exp(x[nv + 1:2 * nv + 1]) if braking else None
         out = []
-        for (b, y0, yr, yn, joint, _), s0 in zip(per, starts):
+        for (b, y0, yr, yn, joint, _, bbr, brakes), s0 in zip(per, starts):
             th, ph = x[s0:s0 + r], x[s0 + r:s0 + r + yn.shape[1]]
             pay = y0 + yr @ th
             res = b - g[joint] * pay - yn @ ph
@@ -204,17 +259,30 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
             jac[np.arange(len(b)), joint] = g[joint] * pay
             jac[:, s0:s0 + r] = g[joint][:, None] * yr
             jac[:, s0 + r:s0 + r + yn.shape[1]] = yn
+            if braking:
+                res = res + (rho[joint] - 1) * bbr
+                jac[np.arange(len(b)), nv + 1 + joint] = -rho[joint] * bbr
+                w2 = np.where(brakes, rho[joint] ** 2, 1.0)  # (2, rows): each run's w^2
+                s = np.sqrt(w2.sum(0) / 2)
+                ds = np.where(brakes, rho[joint] ** 2, 0.0).sum(0) / (2 * s)  # d s / d log rho_j
+                jac /= s[:, None]
+                jac[np.arange(len(b)), nv + 1 + joint] += res * ds / s**2  # jac is minus d(res / s)
+                res = res / s
             out.append((res, jac))
         return out
 
     def prior(x):
-        u, uc = x[:nv], x[nv]
-        res = np.concatenate([-(u - uc) / ratio_prior, [-uc]])
-        jac = np.zeros((nv + 1, npar))
-        jac[np.arange(nv), np.arange(nv)] = 1.0 / ratio_prior
-        jac[np.arange(nv), nv] = -1.0 / ratio_prior
-        jac[nv, nv] = 1.0
-        return res, jac
+        blocks = [(0, ratio_prior, 1.0)] + ([(nv + 1, BRAKING_JOINT_PRIOR, BRAKING_PRIOR)] if braking else [])
+        res, jac = [], []
+        for at, joint_sd, common_sd in blocks:  # each joint's log parameter near the common one, that near 0
+            u, uc = x[at:at + nv], x[at + nv]
+            res.append(np.concatenate([-(u - uc) / joint_sd, [-uc / common_sd]]))
+            j = np.zeros((nv + 1, npar))
+            j[np.arange(nv), at + np.arange(nv)] = 1.0 / joint_sd
+            j[np.arange(nv), at + nv] = -1.0 / joint_sd
+            j[nv, at + nv] = 1.0 / common_sd
+            jac.append(j)
+        return np.concatenate(res), np.concatenate(jac)
 
     # weights: each pair's joints by their residual variance, from the fit with g = 1 and then refreshed
     weights = [np.ones(len(q[0])) for q in per]
@@ -232,13 +300,13 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         c0, t = cost(x), 1.0
         while t > 1e-6:  # backtrack: stay where every g is positive and the cost does not rise
             y = x + t * step
-            if np.all(np.abs(y[:nv + 1]) < 3.0) and cost(y) <= c0 * (1 + 1e-12):
+            if np.all(np.abs(y[:nd]) < 3.0) and cost(y) <= c0 * (1 + 1e-12):
                 break
             t *= 0.5
         else:
             break
         x = x + t * step
-        if np.max(np.abs(t * step[:nv + 1])) < 1e-12 and it > 3:
+        if np.max(np.abs(t * step[:nd])) < 1e-12 and it > 3:
             break
     data = rows(x)
     pr, pj = prior(x)
@@ -249,26 +317,33 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
     cov = inv * max(chi2, 1.0)
     # linearised block folds: the held-out block's prediction error and the delete-one-block estimate
     k = int(max(q[5].max() for q in per)) + 1
-    cv, jack = np.zeros(k), np.zeros((k, nv + 1))
+    cv, jack = np.zeros(k), np.zeros((k, nd))
+    scored = weights if score_weights is None else score_weights
     for i in range(k):
         gk = np.zeros_like(g_mat)
         rk = np.zeros(npar)
         parts = []
-        for (res, jac), w, q in zip(data, weights, per):
+        for (res, jac), w, ws, q in zip(data, weights, scored, per):
             m = q[5] == i
             gk += (jac[m] * w[m, None]).T @ jac[m]
             rk += (jac[m] * w[m, None]).T @ res[m]
-            parts.append((res[m], jac[m], w[m]))
+            parts.append((res[m], jac[m], ws[m]))
         delta, _ = solve_normal(g_mat - gk, -rk)  # the full fit's gradient is zero: drop block i's part
         cv[i] = sum(float(np.sum(w * (res - jac @ delta) ** 2)) for res, jac, w in parts)
-        jack[i] = x[:nv + 1] + delta[:nv + 1]
-    cov_u = inflate(cov[:nv + 1, :nv + 1], (k - 1) * np.cov(jack.T, bias=True))
+        jack[i] = x[:nd] + delta[:nd]
+    cov_u = inflate(cov[:nd, :nd], (k - 1) * np.cov(jack.T, bias=True))
     if friction_change > 0:
         for (_, jac), w, d in zip(data, weights, designs):
-            dx = (inv @ ((jac * w[:, None]).T @ d.friction_change_directions()))[:nv + 1]  # (nv + 1, 2 nv)
+            dx = (inv @ ((jac * w[:, None]).T @ d.friction_change_directions()))[:nd]  # (nd, 2 nv)
             cov_u = cov_u + friction_change**2 * dx @ dx.T
     scales = np.exp(-x[:nv + 1])  # s = 1 / g = exp(-u): ds/du = -s
-    cov_s = cov_u * np.outer(scales, scales)
+    rho = np.exp(x[nv + 1:nd])  # d rho / dv = rho
+    jd = np.concatenate([scales, rho])
+    cov_d = cov_u * np.outer(jd, jd)  # the signs of ds/du cancel within the scales' block; across it they flip
+    if braking:
+        cov_d[:nv + 1, nv + 1:] *= -1
+        cov_d[nv + 1:, :nv + 1] *= -1
+    cov_s = cov_d[:nv + 1, :nv + 1]
     thetas_out = []
     for s0, m in zip(starts, masses):
         th = np.zeros(10)
@@ -276,5 +351,6 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         th[rest] = x[s0:s0 + r]
         thetas_out.append(th)
     var_j = [np.array([np.mean(res[q[4] == j] ** 2) for j in range(nv)]) for (res, _), q in zip(data, per)]
+    own = np.r_[np.arange(nv), nv + 1 + np.arange(nv)] if braking else np.arange(nv)  # the commons left out
     return ScaleFit(scales[:nv], cov_s[:nv, :nv], float(scales[nv]), float(np.sqrt(cov_s[nv, nv])), cv, thetas_out,
-                    var_j)
+                    var_j, rho[:nv] if braking else None, cov_d[np.ix_(own, own)] if braking else None, weights)

@@ -194,8 +194,9 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
                    uncertainty: bool = True, calibrated: tuple[bool, bool] | None = None,
                    friction_change: float = FRICTION_CHANGE) -> tuple[Fit, Choice]:
     """TS on a DifferenceDesign: candidates fitted and scored, one chosen, the payload with
-    its full covariance. gain_terms: (f (nv,), variance) pairs, the calibration's errors (an
-    error e changes the measured torque difference by db_gain * f * e).
+    its full covariance. gain_terms: (f, variance) pairs, the calibration's errors (an error e
+    changes the measured torque difference by db_gain * f * e; where f has 2 nv entries, by
+    db_gain * f[:nv] e + db_braking * f[nv:] e, Calibration.drive_terms).
 
     calibrated: the (offset, load) candidate a calibration chose, where the mass was known.
     Its torque-dependent term is kept (that term and a gain scale are nearly the same column
@@ -298,7 +299,8 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         cov_model += np.outer(d, d) / len(admissible)
     cov_cal = np.zeros((m, m))
     for fj, var in gain_terms:
-        dx = f.moved((design.db_gain * fj).reshape(-1))[:m]
+        d = design.db_gain * fj[:nv] + (design.db_braking * fj[nv:] if len(fj) > nv else 0.0)
+        dx = f.moved(d.reshape(-1))[:m]
         cov_cal += var * np.outer(dx, dx)
     cov_fc = np.zeros((m, m))
     if uncertainty and friction_change > 0:

@@ -152,7 +152,7 @@ class ClassicalEstimator(PayloadEstimator):
         cal = load_calibration(self.calibration)  # read once: gains and error terms come from it
         gains = resolve_gains(spec, self.gains, cal, warnings)
         if cal is not None:
-            terms = cal.scale_terms()
+            terms = cal.drive_terms()
         elif self.gains is None:  # the drive figures' own uncertainty: the std says what a calibration would fix
             terms = nominal_gain_terms(spec)
         else:  # gains the user gives are taken as exact

@@ -13,7 +13,7 @@ from payloadid.dynamics.base import BaseParameters, base_parameters, full_regres
 from payloadid.dynamics.model import Dynamics
 from payloadid.robots.loader import resolve_robot
 from payloadid.robots.spec import RobotSpec
-from payloadid.signal.prepare import Motion
+from payloadid.signal.prepare import Motion, braking_part
 
 COULOMB_WIDTH = 0.02  # rad/s: tanh instead of sign, so noise near zero velocity does not flip it
 
@@ -75,6 +75,8 @@ class DifferenceDesign:
     db_gain: np.ndarray  # (N, nv) the measured torque difference (what a gain scale error multiplies)
     torque_u: np.ndarray  # (N, nv) the measured (smoothed) torque of each run: only the direction
     torque_l: np.ndarray  # of an error in the stated std (friction_change_directions), never a column
+    db_braking: np.ndarray  # (N, nv) the part of db_gain where the current brakes (what a braking ratio multiplies)
+    brakes: np.ndarray  # (2, N, nv) bool: where the current brakes in the unloaded and in the loaded run
 
     def load(self, theta: np.ndarray) -> np.ndarray:
         """(N, nv, 2 nv) torque-dependent friction columns for a payload estimate theta (10,):
@@ -97,17 +99,21 @@ class DifferenceDesign:
         return np.concatenate(blocks, axis=-1)
 
 
-def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True) -> DifferenceDesign:
+def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True,
+                      braking=None) -> DifferenceDesign:
+    """braking: the drive's braking ratio per joint (a calibration's; None: 1), see drive_torque."""
     tau_u = dyn.rnea(u.q, u.qd, u.qdd)
     tau_l, y_pay = dyn.rnea_and_payload_regressor(lo.q, lo.qd, lo.qdd)
-    meas_u, meas_l = u.torque(gains), lo.torque(gains)
+    meas_u, meas_l = u.torque(gains, braking), lo.torque(gains, braking)
     db = meas_l - meas_u
+    db_br = braking_part(lo.current, lo.qd, meas_l) - braking_part(u.current, u.qd, meas_u)
+    brakes = np.stack([u.current * u.qd < 0, lo.current * lo.qd < 0])
     b = db - (tau_l - tau_u) if tracking_correction else db
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
     return DifferenceDesign(b, y_pay, fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
-                            tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l)
+                            tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l, db_br, brakes)
 
 
 def torque_friction(tau, qd) -> np.ndarray:

@@ -37,9 +37,10 @@ class GlobalParameters(ClassicalEstimator):
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "GlobalParameters":
         """The unloaded run, if given, is not used: GP compares the loaded arm with a model."""
         t0 = time.perf_counter()
-        spec, warnings, gains, _, terms = self._start(loaded, None)
+        spec, warnings, gains, cal, terms = self._start(loaded, None)
+        braking = None if cal is None else cal.braking
         lo = prepare(loaded, self.signal)
-        fit_l = identify_base(spec, lo, gains, self.weighting, terms, self.load_friction)
+        fit_l = identify_base(spec, lo, gains, self.weighting, terms, self.load_friction, braking)
         dd = [(d, var) for d, (_, var) in zip(fit_l.sens, terms)]
         ref = self.reference
         if isinstance(ref, BaseFit):
@@ -68,7 +69,7 @@ class GlobalParameters(ClassicalEstimator):
                                  physical=self.physical, cond_limit=self.cond_limit,
                                  residual_std=fit_l.residual_std, delta_uncertainty=dd)
         self.gains_, self.base_fit_ = gains, fit_l
-        self.goodness_ = goodness(fit_l.residual_std, lo.torque(gains), gains, lo)  # the loaded run's whole-arm fit
+        self.goodness_ = goodness(fit_l.residual_std, lo.torque(gains, braking), gains, lo)  # the loaded run's whole-arm fit
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0
         return self

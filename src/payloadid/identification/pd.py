@@ -29,17 +29,18 @@ class ParameterDifference(ClassicalEstimator):
     def fit(self, loaded: Recording, unloaded: Recording | None = None) -> "ParameterDifference":
         """The two runs need not follow the same trajectory: each is identified on its own."""
         t0 = time.perf_counter()
-        spec, warnings, gains, _, terms = self._start(loaded, unloaded)
+        spec, warnings, gains, cal, terms = self._start(loaded, unloaded)
+        braking = None if cal is None else cal.braking
         mu, ml = prepare(unloaded, self.signal), prepare(loaded, self.signal)
-        fu = identify_base(spec, mu, gains, self.weighting, terms, self.load_friction)
-        fl = identify_base(spec, ml, gains, self.weighting, terms, self.load_friction)
+        fu = identify_base(spec, mu, gains, self.weighting, terms, self.load_friction, braking)
+        fl = identify_base(spec, ml, gains, self.weighting, terms, self.load_friction, braking)
         # one scale error moves both fits: its effect on the difference is the difference of effects
         dd = [(sl - su, var) for sl, su, (_, var) in zip(fl.sens, fu.sens, terms)]
         fit = payload_from_delta(spec, fl.beta - fu.beta, fl.cov + fu.cov, inertia=self.inertia,
                                  physical=self.physical, cond_limit=self.cond_limit,
                                  residual_std=fl.residual_std, delta_uncertainty=dd, cov_weight=fl.cov_ls + fu.cov_ls)
         self.gains_, self.base_fits_ = gains, (fu, fl)
-        self.goodness_ = goodness(fl.residual_std, ml.torque(gains), gains, ml)  # the loaded run's whole-arm fit
+        self.goodness_ = goodness(fl.residual_std, ml.torque(gains, braking), gains, ml)  # the loaded run's whole-arm fit
         self._store(fit, spec.name, warnings)
         self.fit_time_s_ = time.perf_counter() - t0
         return self

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.calibration import RATIO_PRIOR, Calibration, drive_prior, fit_scales
+from payloadid.identification.calibration import BRAKING, RATIO_PRIOR, Calibration, drive_prior, fit_scales
 from payloadid.identification.choice import CANDIDATES, FRICTION_CHANGE, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
 from payloadid.identification.solve import FULL, MASS_COM, one_blas_thread
@@ -24,13 +24,16 @@ def _as_list(x):
 def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None, inertia: str = "mass_com",
               per_joint_tol: float = 0.02, tracking_correction: bool = True, sources: dict | None = None,
               nuisance: str = "auto", ratio_prior: float | None = None, leave_one_out: bool = True,
-              friction_change: float = FRICTION_CHANGE) -> Calibration:
+              friction_change: float = FRICTION_CHANGE, braking: bool | str = BRAKING) -> Calibration:
     """Gain correction from reference pairs carrying known masses (kg): unloaded, loaded and
     mass each one value or lists of equal length (one pair per entry, e.g. several masses or
     days). inertia: the reference bodies' parameters besides the mass: 'mass_com' (a compact
     reference), 'full', or 'point' (a point mass at the flange origin). friction_change: the
     reference runs' unknown change of torque-dependent friction, carried in the scales'
-    covariance (identification.choice)."""
+    covariance (identification.choice). braking: fit the drive's braking ratio per joint too
+    (calibration.fit_scales), which every later TS, PD and GP then applies; 'auto': where it
+    lowers the held-out error of the chosen nuisance model by more than one standard error
+    (both scored with that model's row weights), said in the notes."""
     us, ls, ms = _as_list(unloaded), _as_list(loaded), [float(m) for m in _as_list(mass)]
     if not (len(us) == len(ls) == len(ms)) or not us:
         raise PayloadIDError(f"calibrate needs one unloaded run, one loaded run and one mass per pair; got "
@@ -41,6 +44,8 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
         raise PayloadIDError(f"calibration inertia must be 'mass_com', 'full' or 'point', not {inertia!r}.")
     if nuisance not in NUISANCE:
         raise PayloadIDError(f"nuisance must be one of {', '.join(NUISANCE)}, not {nuisance!r}.")
+    if braking not in (True, False, "auto"):
+        raise PayloadIDError(f"braking must be true, false or 'auto', not {braking!r}.")
     spec = as_spec(robot)
     prior = ratio_prior if ratio_prior is not None else drive_prior(spec)
     if not prior > 0:
@@ -56,20 +61,36 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
                      f"lag of {info['lag_s']:.3f} s, position RMS {info['position_rms_rad']:.2g} rad")
     cols = {"full": FULL, "mass_com": MASS_COM, "point": [0]}[inertia]
     cands = NUISANCE[nuisance] or CANDIDATES
+    if braking is True:  # the torque-dependent term and a braking ratio are one signature: not both
+        cands = tuple(c for c in cands if not c[1]) or cands
     fits = {}
     for offset, load in sorted(cands, key=lambda c: c[1]):
         thetas = None
         if load:  # the torque-dependent columns are built for the body found without them
             if (offset, False) not in fits:
                 fits[(offset, False)] = fit_scales(designs, ms, cols, offset, False, prior,
-                                                   friction_change=friction_change)
+                                                   friction_change=friction_change, braking=braking is True)
             thetas = fits[(offset, False)].thetas
         fits[(offset, load)] = fit_scales(designs, ms, cols, offset, load, prior, thetas,
-                                          friction_change=friction_change)
+                                          friction_change=friction_change, braking=braking is True)
     best = min(cands, key=lambda c: fits[c].cv.sum())
     se = {c: float(np.std(fits[c].cv - fits[best].cv, ddof=1) * np.sqrt(len(fits[c].cv))) for c in cands}
     chosen = next(c for c in cands if fits[c].cv.sum() <= fits[best].cv.sum() + se[c])
     f = fits[chosen]
+    if braking == "auto" and chosen[1] and nuisance != "auto":
+        notes.append("braking ratios left at 1: the torque-dependent term was asked for, and the two are one signature")
+        braking = False
+    if braking == "auto":  # braking ratios instead of the torque-dependent term, scored on the chosen model's weights
+        alt = (chosen[0], False)
+        fb = fit_scales(designs, ms, cols, *alt, prior, friction_change=friction_change, braking=True,
+                        score_weights=f.weights)
+        gain = f.cv.sum() - fb.cv.sum()
+        se_b = float(np.std(fb.cv - f.cv, ddof=1) * np.sqrt(len(f.cv)))
+        braking = bool(gain > se_b)
+        notes.append(f"braking ratios: held-out error {fb.cv.sum():.4g} with them, {f.cv.sum():.4g} without "
+                     f"(standard error of the difference {se_b:.3g}); {'fitted' if braking else 'left at 1'}")
+        if braking:
+            f, chosen = fb, alt
     std = np.sqrt(np.diag(f.cov))
     keep = std < per_joint_tol * f.scales
     weak = [str(j + 1) for j in np.flatnonzero(~keep)]
@@ -77,6 +98,10 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
         notes.append(f"joints {', '.join(weak)}: this data does not determine their scale to {per_joint_tol:.0%}; "
                      f"the prior (gain ratios within {prior:.0%} of the common scale) holds them, and their "
                      "uncertainty is carried into every result")
+    if braking:
+        br_std = np.sqrt(np.diag(f.drive_cov)[len(f.scales):])
+        notes.append("braking ratio (torque per ampere braking / driving) per joint: " + ", ".join(
+            f"{b:.3f} +- {e:.3f}" for b, e in zip(f.braking, br_std)))
     name = candidate_name(*chosen)
     notes.append("nuisance terms chosen by block cross-validation: " + ", ".join(
         f"{candidate_name(*c)} {fits[c].cv.sum():.4g}" for c in cands) + f"; chosen {name}")
@@ -86,21 +111,25 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
         reference_mass=ms[0], nominal_torque_per_amp=[float(x) for x in k_nom], data_sha256=dict(sources or {}),
         notes=notes, method=f"reference-mass ({inertia}, {len(ms)} pair{'s' if len(ms) > 1 else ''})",
         scale_cov=[[float(x) for x in row] for row in f.cov], nuisance=name, ratio_prior=prior,
-        reference_masses=ms, signal=cfg.to_dict())
+        reference_masses=ms, signal=cfg.to_dict(),
+        braking_ratio=None if not braking else [float(x) for x in f.braking],
+        braking_ratio_std=None if not braking else [float(x) for x in br_std],
+        drive_cov=None if not braking else [[float(x) for x in row] for row in f.drive_cov])
     if leave_one_out and len(ms) > 1:
         cal.leave_one_out = _leave_one_out(spec, us, ls, ms, cfg, inertia, per_joint_tol, tracking_correction,
-                                           name, prior, friction_change)
+                                           name, prior, friction_change, braking)
     return cal
 
 
-def _leave_one_out(spec, us, ls, ms, cfg, inertia, tol, tracking, nuisance, prior, friction_change) -> list[dict]:
+def _leave_one_out(spec, us, ls, ms, cfg, inertia, tol, tracking, nuisance, prior, friction_change,
+                   braking) -> list[dict]:
     """Each pair identified by TS with the calibration made from the others."""
     out = []
     for p in range(len(ms)):
         rest = [i for i in range(len(ms)) if i != p]
         cal = calibrate(spec, [us[i] for i in rest], [ls[i] for i in rest], [ms[i] for i in rest], cfg, inertia, tol,
                         tracking, nuisance=nuisance, ratio_prior=prior, leave_one_out=False,
-                        friction_change=friction_change)
+                        friction_change=friction_change, braking=braking)
         est = TorqueSolution(spec, signal=cfg, calibration=cal, tracking_correction=tracking,
                              friction_change=friction_change).fit(ls[p], us[p])
         out.append({"pair": p, "mass_kg": ms[p], "estimate_kg": est.mass_, "std_kg": est.mass_std_,

@@ -51,7 +51,7 @@ class TorqueSolution(ClassicalEstimator):
             warnings.append(f"the loaded run tracks the trajectory differently ({self.alignment_['position_rms_rad']:.3f} "
                             "rad RMS from the unloaded one); TS corrects for it with the nominal model.")
         dyn = dynamics_for(spec)
-        design = difference_design(dyn, u, lo, gains, self.tracking_correction)
+        design = difference_design(dyn, u, lo, gains, self.tracking_correction, None if cal is None else cal.braking)
         check_excitation(design.y_pay, self.min_excitation)
         warnings += arm_scale_warning(spec, design.tau_u, design.torque_u, u.qd,
                                       unloaded.meta.get("source", "the unloaded run"))

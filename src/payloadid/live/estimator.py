@@ -41,7 +41,7 @@ from payloadid.identification.design import COULOMB_WIDTH, as_spec, base_for, to
 from payloadid.recording.record import Recording
 from payloadid.recording.sources import Block, SourceError
 from payloadid.signal.causal import CausalStates
-from payloadid.signal.prepare import SignalConfig, prepare
+from payloadid.signal.prepare import SignalConfig, drive_torque, prepare
 
 BASELINE_SCHEMA = 1
 P = 4  # [m, m cx, m cy, m cz]
@@ -74,6 +74,7 @@ class Baseline:
     source: str = ""
     schema_version: int = BASELINE_SCHEMA
     notes: list[str] = field(default_factory=list)
+    braking: list[float] | None = None  # the calibration's braking ratios (signal.prepare.drive_torque); None: 1
 
     @classmethod
     def fit(cls, robot, unloaded: Recording, gains=None, calibration: Calibration | None = None,
@@ -84,11 +85,14 @@ class Baseline:
                                  f"{spec.name} has {spec.dof}.")
         notes: list[str] = []
         g = resolve_gains(spec, gains, calibration, notes)
-        terms = calibration.scale_terms() if calibration is not None else nominal_gain_terms(spec)
-        m = prepare(unloaded, SignalConfig(cutoff=cutoff))
-        fit = identify_base(spec, m, g, "wls", (), load_friction=True)
-        bp = base_for(spec)
         nv = spec.dof
+        braking = None if calibration is None else calibration.braking
+        terms = calibration.drive_terms() if calibration is not None else nominal_gain_terms(spec)
+        # a braking ratio's error taken as if every row braked: the window's rows are not sorted by it (an upper bound)
+        terms = [(f[:nv] + f[nv:] if len(f) > nv else f, var) for f, var in terms]
+        m = prepare(unloaded, SignalConfig(cutoff=cutoff))
+        fit = identify_base(spec, m, g, "wls", (), load_friction=True, braking=braking)
+        bp = base_for(spec)
         coul, visc = np.zeros(nv), np.zeros(nv)
         for j in range(nv):  # the Coulomb and viscous columns are base parameters of their own
             for out, k in ((coul, 0), (visc, 1)):
@@ -97,7 +101,8 @@ class Baseline:
         return cls(spec.name, [float(x) for x in fit.beta], np.asarray(fit.cov).tolist(),
                    [float(x) for x in fit.residual_std], coul.tolist(), visc.tolist(), [float(x) for x in g],
                    [([float(v) for v in f], float(var)) for f, var in terms], float(unloaded.rate), float(cutoff),
-                   str(unloaded.meta.get("source", "")), notes=notes)
+                   str(unloaded.meta.get("source", "")), notes=notes,
+                   braking=None if braking is None else [float(x) for x in braking])
 
     def write(self, path) -> None:
         Path(path).write_text(json.dumps(asdict(self), indent=1) + "\n")
@@ -166,6 +171,7 @@ class OnlineEstimator:
                                           np.maximum(friction_drift * np.asarray(baseline.viscous_nms),
                                                      0.005 * effort)])
         self.gains = np.asarray(baseline.gains)
+        self.braking = None if baseline.braking is None else np.asarray(baseline.braking)
         self._f = np.array([f for f, _ in baseline.gain_terms], float).reshape(-1, nv)  # (terms, nv)
         self._v = np.array([v for _, v in baseline.gain_terms], float)
         self.step = max(1, int(round(self.rate / (2 * baseline.cutoff_hz))))
@@ -283,7 +289,7 @@ class OnlineEstimator:
         model = wb @ self.beta[:r]
         wl = torque_friction(model, qd)  # (m, nv, nv)
         wf = np.concatenate([wb, wl], axis=-1)  # (m, nv, r + nv)
-        b = cur * self.gains - (model + wl @ self.beta[r:])  # what the payload adds, N.m
+        b = drive_torque(cur, qd, self.gains, self.braking) - (model + wl @ self.beta[r:])  # what the payload adds, N.m
         rest = 1 - np.abs(np.tanh(qd / COULOMB_WIDTH))
         var = self.var0 + (self.coulomb * rest) ** 2  # (m, nv)
         yw = y / var[..., None]  # (m, nv, k)

@@ -90,7 +90,8 @@ def training_drive_scales(recordings, masses, robot) -> tuple[list, list] | tupl
         return None, None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
-        cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False)
+        # one scale a joint, as use_calibration maps a drive's currents (a network reads no braking ratio)
+        cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=False)
     except PayloadIDError:
         return None, None
     scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
