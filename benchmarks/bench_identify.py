@@ -214,7 +214,9 @@ def blas_threads(u, lo, spec):
     print()
 
 
-def real(folder: Path, braking: bool = False):
+def real(folder: Path, braking=None):
+    """braking: calibrate's setting (None: its default)."""
+    cal_kw = {} if braking is None else {"braking": braking}
     u = read_recording(folder / "ur-20_02_19_14harm50sec.csv")
     lo = read_recording(folder / "ur-20_02_19_14harm50secLoad.csv")
     truth = 2.805
@@ -230,9 +232,10 @@ def real(folder: Path, braking: bool = False):
     halves = split_halves(u, lo)
     cover: dict[str, list[bool]] = {}
     errs: dict[str, list[float]] = {}
-    cals = [calibrate("ur10e", *halves[k], truth, braking=braking) for k in (0, 1)]
-    for c in cals:
-        print([n for n in c.notes if n.startswith("braking")])
+    cals = [calibrate("ur10e", *halves[k], truth, **cal_kw) for k in (0, 1)]
+    for k, c in enumerate(cals):
+        print(f"Calibration on the {('first', 'second')[k]} half: " + "; ".join(n for n in c.notes if n.startswith("braking"))
+              + "\n")
     for a, b, name in ((0, 1, "second half (calibrated on the first)"), (1, 0, "first half (calibrated on the second)")):
         for cls in (TorqueSolution, ParameterDifference):
             e = cls("ur10e", calibration=cals[a]).fit(halves[b][1], halves[b][0])
@@ -262,7 +265,7 @@ def real(folder: Path, braking: bool = False):
               f"{100 * np.sqrt(np.mean(np.square(errs[k]))):.2f} % | {np.mean(cover[k]):.0%} |")
     allc = [c for v in cover.values() for c in v]
     print(f"| all | {len(allc)} | | {np.mean(allc):.0%} |")
-    cal = calibrate("ur10e", u, lo, truth, braking=braking)
+    cal = calibrate("ur10e", u, lo, truth, **cal_kw)
     if cal.braking_ratio is not None:
         print("\nBraking ratios calibrated on the whole pair: " + ", ".join(f"{x:.3f}" for x in cal.braking_ratio)
               + " (std " + ", ".join(f"{x:.3f}" for x in cal.braking_ratio_std) + ").")
@@ -286,8 +289,9 @@ def main():
     ap.add_argument("--real", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10e")
     ap.add_argument("--real-only", action="store_true", help="only the real UR10e section")
     ap.add_argument("--timing-only", type=int, metavar="N", help="only the timing table, N times one after the other")
-    ap.add_argument("--braking", default=False, type=lambda v: v if v == "auto" else v == "true",
-                    help="the real section's calibrations fit the braking ratios: true, false or auto")
+    ap.add_argument("--braking", default=None, type=lambda v: v if v == "auto" else v == "true",
+                    help="the real section's calibrations fit the braking ratios: true, false or auto (default: "
+                         "calibrate's)")
     args = ap.parse_args()
     if args.real_only:
         return real(args.real, args.braking)
