@@ -41,10 +41,10 @@ SETTINGS = {
     "TS friction change 0": (TorqueSolution, {"friction_change": 0.0}, {"friction_change": 0.0}),
     "TS friction change 0.0025": (TorqueSolution, {"friction_change": 0.0025}, {"friction_change": 0.0025}),
     "TS friction change 0.01": (TorqueSolution, {"friction_change": 0.01}, {"friction_change": 0.01}),
-    "TS braking ratio": (TorqueSolution, {}, {"braking": True}),
-    "TS braking ratio auto": (TorqueSolution, {}, {"braking": "auto"}),
+    "TS braking ratio always": (TorqueSolution, {}, {"braking": True}),
+    "TS one torque per ampere": (TorqueSolution, {}, {"braking": False}),
     "PD": (ParameterDifference, {}, {}),
-    "PD braking ratio": (ParameterDifference, {}, {"braking": True}),
+    "PD one torque per ampere": (ParameterDifference, {}, {"braking": False}),
     "GP (nominal model)": (GlobalParameters, {}, {}),
 }
 
