@@ -13,7 +13,7 @@ from payloadid.dynamics.base import BaseParameters, base_parameters, full_regres
 from payloadid.dynamics.model import Dynamics
 from payloadid.robots.loader import resolve_robot
 from payloadid.robots.spec import RobotSpec
-from payloadid.signal.prepare import Motion, braking_part
+from payloadid.signal.prepare import Motion, brakes, braking_part
 
 COULOMB_WIDTH = 0.02  # rad/s: tanh instead of sign, so noise near zero velocity does not flip it
 
@@ -107,13 +107,13 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_corr
     meas_u, meas_l = u.torque(gains, braking), lo.torque(gains, braking)
     db = meas_l - meas_u
     db_br = braking_part(lo.current, lo.qd, meas_l) - braking_part(u.current, u.qd, meas_u)
-    brakes = np.stack([u.current * u.qd < 0, lo.current * lo.qd < 0])
+    braking_rows = np.stack([brakes(u.current, u.qd), brakes(lo.current, lo.qd)])
     b = db - (tau_l - tau_u) if tracking_correction else db
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
     return DifferenceDesign(b, y_pay, fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
-                            tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l, db_br, brakes)
+                            tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l, db_br, braking_rows)
 
 
 def torque_friction(tau, qd) -> np.ndarray:

@@ -56,21 +56,26 @@ class SignalConfig:
         return 3.0 / self.cutoff if self.guard is None else self.guard
 
 
+def brakes(current, qd) -> np.ndarray:
+    """(N, nv) bool: where the current brakes the joint (current x velocity < 0)."""
+    return current * qd < 0
+
+
 def drive_torque(current, qd, gains, braking=None) -> np.ndarray:
     """Joint torque (N, nv) from current (N, nv): gains (N.m/A) where the current drives the
-    joint (current x velocity >= 0), times braking (the drive's braking ratio per joint, None:
-    1) where it brakes. A gearbox loses in one direction of the power flow what it does not in
-    the other, so one torque per ampere per joint fits only half the samples."""
+    joint, times braking (the drive's braking ratio per joint, None: 1) where it brakes. A
+    gearbox loses in one direction of the power flow what it does not in the other, so one
+    torque per ampere per joint fits only half the samples."""
     tau = current * np.asarray(gains, float)
     if braking is None:
         return tau
-    return np.where(current * qd < 0, tau * np.asarray(braking, float), tau)
+    return np.where(brakes(current, qd), tau * np.asarray(braking, float), tau)
 
 
 def braking_part(current, qd, torque) -> np.ndarray:
     """torque (N, nv) where the current brakes the joint, 0 elsewhere: what a relative change of
     the braking ratio multiplies."""
-    return np.where(current * qd < 0, torque, 0.0)
+    return np.where(brakes(current, qd), torque, 0.0)
 
 
 @dataclass
