@@ -338,11 +338,8 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
             cov_u = cov_u + friction_change**2 * dx @ dx.T
     scales = np.exp(-x[:nv + 1])  # s = 1 / g = exp(-u): ds/du = -s
     rho = np.exp(x[nv + 1:nd])  # d rho / dv = rho
-    jd = np.concatenate([scales, rho])
-    cov_d = cov_u * np.outer(jd, jd)  # the signs of ds/du cancel within the scales' block; across it they flip
-    if braking:
-        cov_d[:nv + 1, nv + 1:] *= -1
-        cov_d[nv + 1:, :nv + 1] *= -1
+    jd = np.concatenate([-scales, rho])  # the diagonal Jacobian of [s, rho] in [u, v]
+    cov_d = cov_u * np.outer(jd, jd)
     cov_s = cov_d[:nv + 1, :nv + 1]
     thetas_out = []
     for s0, m in zip(starts, masses):

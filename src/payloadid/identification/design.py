@@ -13,7 +13,7 @@ from payloadid.dynamics.base import BaseParameters, base_parameters, full_regres
 from payloadid.dynamics.model import Dynamics
 from payloadid.robots.loader import resolve_robot
 from payloadid.robots.spec import RobotSpec
-from payloadid.signal.prepare import Motion, brakes, braking_part
+from payloadid.signal.prepare import Motion, brakes
 
 COULOMB_WIDTH = 0.02  # rad/s: tanh instead of sign, so noise near zero velocity does not flip it
 
@@ -106,8 +106,8 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_corr
     tau_l, y_pay = dyn.rnea_and_payload_regressor(lo.q, lo.qd, lo.qdd)
     meas_u, meas_l = u.torque(gains, braking), lo.torque(gains, braking)
     db = meas_l - meas_u
-    db_br = braking_part(lo.current, lo.qd, meas_l) - braking_part(u.current, u.qd, meas_u)
     braking_rows = np.stack([brakes(u.current, u.qd), brakes(lo.current, lo.qd)])
+    db_br = np.where(braking_rows[1], meas_l, 0.0) - np.where(braking_rows[0], meas_u, 0.0)
     b = db - (tau_l - tau_u) if tracking_correction else db
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
