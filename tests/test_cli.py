@@ -157,6 +157,7 @@ def test_identify_bad_input(pair_files, tmp_path):
          "one entry per joint"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "l.csv"), "--method", "xx"], "unknown --method"),
         (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "missing.csv")], "does not exist"),
+        (["--unloaded", str(d / "u.parquet"), "--loaded", str(d / "." / "u.parquet")], "is the --unloaded run itself"),
     ]
     r = run("identify", "--robot", "ur5", *cases[0][0])  # one through the installed command ...
     assert r.returncode == 2 and cases[0][1] in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -247,10 +247,11 @@ def test_commands_refuse_bad_numbers_without_traceback(tmp_path_factory, option,
 @given(st.lists(ROW, min_size=1, max_size=12), st.sampled_from(["identify", "calibrate", "inspect"]))
 def test_commands_on_broken_files_exit_2(tmp_path_factory, rows, cmd):
     d = tmp_path_factory.mktemp("fz")
-    f = d / "bad.csv"
+    f, g = d / "bad.csv", d / "bad2.csv"  # two names: one file for both runs is refused before it is read
     f.write_text("\n".join(map(_line, rows)))
-    args = {"identify": ["identify", "--robot", "ur5", "--unloaded", str(f), "--loaded", str(f)],
-            "calibrate": ["calibrate", "--robot", "ur5", "--unloaded", str(f), "--loaded", str(f), "--mass", "1",
+    g.write_text(f.read_text())
+    args = {"identify": ["identify", "--robot", "ur5", "--unloaded", str(f), "--loaded", str(g)],
+            "calibrate": ["calibrate", "--robot", "ur5", "--unloaded", str(f), "--loaded", str(g), "--mass", "1",
                           "--out", str(d / "c.json")],
             "inspect": ["inspect", str(f)]}[cmd]
     rc, out, err = call(*args)
@@ -288,11 +289,12 @@ def test_a_run_of_one_or_two_samples_is_one_sentence_without_numpy_warnings(tmp_
     t = np.arange(n) * 0.008
     rec = Recording(t, {"q": np.zeros((n, 6)), "qd": np.zeros((n, 6)), "current": np.zeros((n, 6))},
                     {"robot": "ur10e", "source": "short"})
-    f = tmp_path / "short.parquet"
+    f, g = tmp_path / "short.parquet", tmp_path / "short2.parquet"
     rec.write_parquet(f)
+    rec.write_parquet(g)
     twin = tmp_path / "twin.json"
     twin.write_text(json.dumps({"kind": "payloadid twin", "robot": "ur10e", "config": {}}))
-    pair = ["--robot", "ur10e", "--unloaded", str(f), "--loaded", str(f)]
+    pair = ["--robot", "ur10e", "--unloaded", str(f), "--loaded", str(g)]
     for args in (["identify", *pair], ["identify", *pair, "--method", "pd"],
                  ["calibrate", *pair, "--mass", "1", "--out", str(tmp_path / "c.json")],
                  ["fit-twin", "--robot", "ur10e", str(f), "--out", str(tmp_path / "t.json")],

@@ -198,6 +198,10 @@ def test_calibration_with_a_reference_mass_removes_the_gain_error(ur5, tmp_path)
     assert back.robot == "ur5" and back.scales == cal.scales
     with pytest.raises(PayloadIDError, match="made for robot 'ur5', not 'ur10e'"):
         back.check_robot("ur10e")
+    # a "reference" run that carries nothing (a second unloaded run given by mistake) is refused,
+    # not written as a calibration whose scales ran to the fit's bound
+    with pytest.raises(PayloadIDError, match="does not determine the torque per ampere"):
+        calibrate(spec, u, twin.run(traj, None, run=3), 1.0)
 
 
 def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):

@@ -362,8 +362,15 @@ def _loaded_files(paths: list[Path], unloaded: Path) -> list[Path]:
                 raise PayloadIDError(f"--loaded folder {p} holds no .csv or .parquet recordings.")
             out += files
         else:
+            _not_unloaded(p, unloaded)
             out.append(p)
     return out
+
+
+def _not_unloaded(loaded: Path, unloaded: Path) -> None:
+    """A loaded run named by the unloaded run's own path: one sentence, not a mass of zero."""
+    if loaded.exists() and unloaded.exists() and loaded.resolve() == unloaded.resolve():
+        raise PayloadIDError(f"--loaded {loaded} is the --unloaded run itself; give the run that carries the payload.")
 
 
 def _signal_config(filter: str, cutoff: float, trim: float):
@@ -417,6 +424,8 @@ def calibrate(
                              f"{len(loaded)} and {len(mass)}.")
     for m in mass:
         in_range("--mass", m, 0, None, "kg", lo_open=True)
+    for pu, pl in zip(unloaded, loaded):
+        _not_unloaded(pl, pu)
     in_range("--per-joint-tol", per_joint_tol, 0, 1, lo_open=True)
     _cut_range(start, stop)
     writable(out, "--out")

@@ -47,6 +47,9 @@ BRAKING_JOINT_PRIOR = 0.1
 # with asymmetric friction read worse) and the real UR10e cross-validation (TS 0.23 -> 0.19 %,
 # PD against unloaded runs of other days 1.41 -> 1.00 % RMS): docs/BENCHMARKS.md, "Braking ratios"
 BRAKING = "auto"
+# The fit keeps every log gain within this of the catalog's (a factor e^3 = 20): a scale near it
+# ran to the bound, which no drive does; calibrate then says the data determines nothing.
+LOG_SCALE_BOUND = 3.0
 
 
 def drive_prior(spec) -> float:
@@ -300,7 +303,7 @@ def fit_scales(designs, masses, cols: list[int], offset: bool, load: bool, ratio
         c0, t = cost(x), 1.0
         while t > 1e-6:  # backtrack: stay where every g is positive and the cost does not rise
             y = x + t * step
-            if np.all(np.abs(y[:nd]) < 3.0) and cost(y) <= c0 * (1 + 1e-12):
+            if np.all(np.abs(y[:nd]) < LOG_SCALE_BOUND) and cost(y) <= c0 * (1 + 1e-12):
                 break
             t *= 0.5
         else:

@@ -6,7 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from payloadid.errors import PayloadIDError
-from payloadid.identification.calibration import BRAKING, RATIO_PRIOR, Calibration, drive_prior, fit_scales
+from payloadid.identification.calibration import (
+    BRAKING, LOG_SCALE_BOUND, RATIO_PRIOR, Calibration, drive_prior, fit_scales,
+)
 from payloadid.identification.choice import CANDIDATES, FRICTION_CHANGE, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
 from payloadid.identification.solve import FULL, MASS_COM, one_blas_thread
@@ -14,6 +16,10 @@ from payloadid.identification.ts import TorqueSolution
 from payloadid.recording.record import Recording  # noqa: F401 (the runs' type)
 from payloadid.signal.prepare import SignalConfig, prepare_pair
 
+# The common scale's std, as a share of it, above which the reference pairs determine nothing:
+# with no torque of the reference in them, the prior alone (a factor e, 1 sd) holds it; a real
+# pair determines it to within a few per cent.
+UNDETERMINED = 0.5
 
 
 def _as_list(x):
@@ -91,6 +97,12 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
                      f"(standard error of the difference {se_b:.3g}); {'fitted' if braking else 'left at 1'}")
         if braking:
             f, chosen = fb, alt
+    if not f.common_std < UNDETERMINED * f.common or np.any(np.abs(np.log(f.scales)) > 0.98 * LOG_SCALE_BOUND):
+        raise PayloadIDError(
+            f"the reference pair{'s do' if len(ms) > 1 else ' does'} not determine the torque per ampere (common "
+            f"scale {f.common:.3g} +- {f.common_std:.3g} of the catalog's): the loaded run shows hardly any torque of "
+            f"the {', '.join(f'{m:g}' for m in ms)} kg reference; check that it carries that mass and is not the "
+            "unloaded run again.")
     std = np.sqrt(np.diag(f.cov))
     keep = std < per_joint_tol * f.scales
     weak = [str(j + 1) for j in np.flatnonzero(~keep)]
