@@ -632,7 +632,8 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
                            ("file,mass_kg\nrun0.parquet,0\nrun0.parquet,1.5\n",
                             "line 3: file 'run0.parquet' is labelled already on line 2"),
                            ("file,mass_kg,com_x_m,com_y_m,com_z_m\nrun0.parquet,1,0,nan,0.05\n",
-                            "must be finite numbers")):
+                            "must be finite numbers"),
+                           ("file,mass_kg\nrun0.parquet,1.5\nrun1.parquet,1.5\n", "at least two different masses")):
         (folder / "labels.csv").write_text(labels)
         code, _, err = call(*args)
         assert code == 2 and needle in err, (labels, err)

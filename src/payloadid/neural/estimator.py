@@ -318,6 +318,9 @@ class NeuralEstimator(PayloadEstimator):
         masses = all_masses = np.asarray(masses, float)
         if len(recordings) != masses.shape[0] or len(recordings) < 2:
             raise PayloadIDError("training needs at least two recordings, each with its mass.")
+        if np.unique(np.round(masses, 9)).size < 2:  # a network would learn a constant
+            raise PayloadIDError(f"training needs runs of at least two different masses; all {len(masses)} are "
+                                 f"{masses[0]:g} kg, from which no network learns how the signals change with the mass.")
         robots = {r.meta.get("robot") for r in recordings} - {None}
         robot = self.robot or (robots.pop() if len(robots) == 1 else None)
         torch.manual_seed(self.seed)
