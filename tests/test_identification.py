@@ -202,6 +202,11 @@ def test_calibration_with_a_reference_mass_removes_the_gain_error(ur5, tmp_path)
     # not written as a calibration whose scales ran to the fit's bound
     with pytest.raises(PayloadIDError, match="does not determine the torque per ampere"):
         calibrate(spec, u, twin.run(traj, None, run=3), 1.0)
+    # a reference mass given ten times too large: the scales follow it, and the notes say so
+    wrong = calibrate(spec, u, ref, 10.0, braking=False)
+    assert wrong.common_scale > 5 and any("x the robot's drive figures" in n for n in wrong.notes)
+    assert any("above the rated payload" in n for n in wrong.notes)
+    assert not any(n.startswith("warning") for n in cal.notes)
 
 
 def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):

@@ -50,6 +50,9 @@ BRAKING = "auto"
 # The fit keeps every log gain within this of the catalog's (a factor e^3 = 20): a scale near it
 # ran to the bound, which no drive does; calibrate then says the data determines nothing.
 LOG_SCALE_BOUND = 3.0
+# A drive's torque per ampere within this factor of its drive figures; a calibration beyond it
+# says so (a reference mass given wrong, another robot), and the networks do not take it.
+DRIVE_FACTOR = 2.0
 
 
 def drive_prior(spec) -> float:

@@ -7,7 +7,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.calibration import (
-    BRAKING, LOG_SCALE_BOUND, RATIO_PRIOR, Calibration, drive_prior, fit_scales,
+    BRAKING, DRIVE_FACTOR, LOG_SCALE_BOUND, RATIO_PRIOR, Calibration, drive_prior, fit_scales,
 )
 from payloadid.identification.choice import CANDIDATES, FRICTION_CHANGE, NUISANCE, candidate_name
 from payloadid.identification.design import as_spec, difference_design, dynamics_for
@@ -103,6 +103,14 @@ def calibrate(robot, unloaded, loaded, mass, signal: SignalConfig | None = None,
             f"scale {f.common:.3g} +- {f.common_std:.3g} of the catalog's): the loaded run shows hardly any torque of "
             f"the {', '.join(f'{m:g}' for m in ms)} kg reference; check that it carries that mass and is not the "
             "unloaded run again.")
+    if not 1 / DRIVE_FACTOR < f.common < DRIVE_FACTOR:
+        notes.append(f"warning: the torque per ampere comes out {f.common:.3g}x the robot's drive figures, further "
+                     f"than a drive is from its figures: check the reference mass ({', '.join(f'{m:g}' for m in ms)} "
+                     "kg) and --robot.")
+    over = [m for m in ms if m > spec.rated_payload]
+    if over:
+        notes.append(f"warning: a reference mass of {', '.join(f'{m:g}' for m in over)} kg is above the rated payload "
+                     f"of {spec.title} ({spec.rated_payload:g} kg): check the reference mass.")
     std = np.sqrt(np.diag(f.cov))
     keep = std < per_joint_tol * f.scales
     weak = [str(j + 1) for j in np.flatnonzero(~keep)]

@@ -25,7 +25,7 @@ from scipy.stats import chi2
 from payloadid import __version__
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import NotFittedError, PayloadEstimator, register
-from payloadid.identification.calibration import drive_prior
+from payloadid.identification.calibration import DRIVE_FACTOR, drive_prior
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
 from payloadid.identification.solve import one_blas_thread
@@ -96,9 +96,9 @@ def training_drive_scales(recordings, masses, robot) -> tuple[list, list] | tupl
         return None, None
     scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
     stds = [float(x) if own else None for x, own in zip(cal.scale_std, cal.per_joint)]
-    # a drive within a factor of two of its catalog; beyond, the currents do not follow the model
+    # a drive within DRIVE_FACTOR of its catalog; beyond, the currents do not follow the model
     known = [x for x in scales if x is not None]
-    return (scales, stds) if known and all(0.5 < x < 2.0 for x in known) else (None, None)
+    return (scales, stds) if known and all(1 / DRIVE_FACTOR < x < DRIVE_FACTOR for x in known) else (None, None)
 
 
 UNLOADED_SIGNALS = ("q", "qd", "current")  # what a training unloaded run is kept with
