@@ -748,6 +748,23 @@ def test_std_scale_counts_a_load_once_when_its_runs_share_the_error():
     assert np.mean(by_run >= 1.0) == pytest.approx(0.77, abs=0.02)
 
 
+
+def test_a_network_that_learned_nothing_states_an_std_that_covers_its_own_loads(runs):
+    """A network left at its start (lr 1e-12) reads about one mass for every run. Its held-out
+    load is the middle one (1 kg), which that constant fits: calibrated on it alone the std
+    missed four of the five training loads by 2.2-4.9 std. The example runs' own errors are a
+    floor under the scale, so each of the five is inside 2 std."""
+    from payloadid.neural.estimator import example_scale
+
+    recs, masses = runs
+    est = ESTIMATORS["ffnn"](**dict(FAST, lr=1e-12, epochs=1)).fit(recs, masses)
+    assert est.summary_["validation_masses_kg"] == [1.0]
+    rows = est.predict(recs[:5])
+    z = np.array([(r["mass_kg"] - m) / r["mass_std_kg"] for r, m in zip(rows, masses[:5])])
+    assert np.ptp([r["mass_kg"] for r in rows]) < 0.1  # it did not learn the mass
+    assert np.all(np.abs(z) <= 2.0), z
+    assert example_scale(np.array([1.0, 1.0, 3.0]), np.array([0.0, 0.0, 1.0])) == pytest.approx(np.sqrt(5.0))
+
 def stronger_drive(rec, k):
     """The run as a drive with k x its torque per ampere logs it: every current, measured
     and commanded, divided by k (built here, not by the code under test)."""

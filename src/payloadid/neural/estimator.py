@@ -156,6 +156,14 @@ def std_scale(z: np.ndarray, groups=None) -> float:
     return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
 
 
+def example_scale(z: np.ndarray, loads: np.ndarray) -> float:
+    """The RMS of the example runs' errors in std units z, each load counting once (its runs'
+    mean square): a floor under the held-out calibration (std_scale), since a network's errors
+    on runs it saw are no larger, in expectation, than on runs it did not."""
+    z, loads = np.asarray(z, float).ravel(), np.asarray(loads).ravel()
+    return float(np.sqrt(np.mean([np.mean(z[loads == k] ** 2) for k in np.unique(loads)])))
+
+
 def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(a, b): the trained network's mass read as a + b x its output. Its run means on its
     example runs against their masses, as a calibration line pred = c + d truth inverted
@@ -396,14 +404,16 @@ class NeuralEstimator(PayloadEstimator):
         seen = [x[::self.predict_hop // self.hop] if self.predict_hop % self.hop == 0 else x for x in xs]
         # the output's line on every example run, the held-out loads too
         self.output_fit_ = output_fit([self._predict_windows(x)[0] for x in seen], masses)
+        # every example run through the line, in its std's units
+        z = np.array([(m - masses[k]) / s for k, (m, s) in enumerate(self._predict_many(seen))])
         self.std_scale_ = 1.0
         if len(va):  # calibrate the stated std on the held-out recordings
-            z = []
-            for k in va:
-                m, s = self._predict_windows(seen[k])
-                z.append((m - masses[k]) / s)
             loads = self._split_kind(masses) == "loads"
-            self.std_scale_ = std_scale(np.asarray(z), np.round(masses[va], 9) if loads else None)
+            self.std_scale_ = std_scale(z[va], np.round(masses[va], 9) if loads else None)
+        # and never below what the example runs themselves show (held-out and trained on alike): a
+        # network that has not learned the mass reads about the training mean, which a held-out
+        # load in the middle of the range fits (the seed-1 dynamic scenarios: 25 % coverage before)
+        self.std_scale_ = max(self.std_scale_, example_scale(z, np.round(masses, 9)))
         self.summary_ = {
             "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
             "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
