@@ -763,6 +763,7 @@ def test_a_network_that_learned_nothing_states_an_std_that_covers_its_own_loads(
     z = np.array([(r["mass_kg"] - m) / r["mass_std_kg"] for r, m in zip(rows, masses[:5])])
     assert np.ptp([r["mass_kg"] for r in rows]) < 0.1  # it did not learn the mass
     assert np.all(np.abs(z) <= 2.0), z
+    assert all(sum(w.startswith("the mass is uncertain") for w in r["warnings"]) == 1 for r in rows)  # as TS says
     assert example_scale(np.array([1.0, 1.0, 3.0]), np.array([0.0, 0.0, 1.0])) == pytest.approx(np.sqrt(5.0))
 
 def stronger_drive(rec, k):

@@ -18,6 +18,15 @@ from payloadid.errors import PayloadIDError
 
 SCHEMA_VERSION = 1
 REGISTRY: dict[str, type] = {}
+UNCERTAIN = 0.05  # a mass whose stated std is above this share of it is said to be uncertain
+UNCERTAIN_TEXT = "the mass is uncertain"
+
+
+def uncertain_mass_warning(mass: float, std: float) -> list[str]:
+    """Every estimator's warning where its stated std is a large share of the mass."""
+    if std > UNCERTAIN * mass:
+        return [f"{UNCERTAIN_TEXT}: standard error {std:.3g} kg is more than {UNCERTAIN:.0%} of {mass:.3g} kg."]
+    return []
 
 
 class NotFittedError(PayloadIDError):

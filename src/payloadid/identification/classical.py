@@ -7,7 +7,7 @@ import numpy as np
 
 from payloadid.dynamics.params import from_vector, is_physical
 from payloadid.errors import PayloadIDError
-from payloadid.identification.base import PayloadEstimator
+from payloadid.identification.base import PayloadEstimator, uncertain_mass_warning
 from payloadid.identification.calibration import Calibration, drive_prior, nominal_gain_terms
 from payloadid.identification.design import COULOMB_WIDTH, as_spec
 from payloadid.identification.solve import Fit
@@ -191,9 +191,7 @@ class ClassicalEstimator(PayloadEstimator):
             self.inertia_, self.inertia_std_ = None, None
             self.physical_ = True
         self.warnings_ = list(fit.warnings) + list(warnings)
-        if self.mass_std_ > 0.05 * self.mass_:
-            self.warnings_.append(f"the mass is uncertain: standard error {self.mass_std_:.3g} kg is more than 5 % "
-                                  f"of {self.mass_:.3g} kg.")
+        self.warnings_ += uncertain_mass_warning(self.mass_, self.mass_std_)
 
     def result(self) -> dict:
         """What `payloadid identify --json` prints."""

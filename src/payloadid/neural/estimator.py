@@ -24,7 +24,9 @@ from scipy.stats import chi2
 
 from payloadid import __version__
 from payloadid.errors import PayloadIDError
-from payloadid.identification.base import NotFittedError, PayloadEstimator, register
+from payloadid.identification.base import (
+    UNCERTAIN_TEXT, NotFittedError, PayloadEstimator, register, uncertain_mass_warning,
+)
 from payloadid.identification.calibration import DRIVE_FACTOR, drive_prior
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
@@ -154,6 +156,14 @@ def std_scale(z: np.ndarray, groups=None) -> float:
         keys = np.unique(g)
         sq, dof = sum(float(np.mean(z[g == k] ** 2)) for k in keys), keys.size
     return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
+
+
+def with_uncertain_warning(row: dict) -> dict:
+    """The predict row with the uncertain-mass warning for its final std (one only: a row
+    passed on by a member network, as variable K's, is said again for its own std)."""
+    row["warnings"] = [w for w in row["warnings"] if not w.startswith(UNCERTAIN_TEXT)] + uncertain_mass_warning(
+        row["mass_kg"], row["mass_std_kg"])
+    return row
 
 
 def example_scale(z: np.ndarray, loads: np.ndarray) -> float:
@@ -681,7 +691,7 @@ class NeuralEstimator(PayloadEstimator):
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
-            out.append(self._with_known(row, key))
+            out.append(with_uncertain_warning(self._with_known(row, key)))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out

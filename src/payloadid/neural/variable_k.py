@@ -21,7 +21,7 @@ from payloadid import __version__
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import NotFittedError, register
 from payloadid.neural.config import TrainConfig
-from payloadid.neural.estimator import CHECKPOINT_SCHEMA, ESTIMATORS, NeuralEstimator
+from payloadid.neural.estimator import CHECKPOINT_SCHEMA, ESTIMATORS, NeuralEstimator, with_uncertain_warning
 from payloadid.recording.record import Recording
 
 KS = (4, 8, 12, 16, 20, 24)  # seed 2's sweep of K
@@ -124,7 +124,7 @@ class VariableKEstimator(NeuralEstimator):
             p = dict(self.members_[k].predict([r], **kw)[0])
             p.update(file=None if names is None else str(names[i]), model=self.method, k=k,
                      coarse_kg=coarse["mass_kg"])
-            out.append(self._with_known(p))
+            out.append(with_uncertain_warning(self._with_known(p)))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
