@@ -748,7 +748,6 @@ def test_std_scale_counts_a_load_once_when_its_runs_share_the_error():
     assert np.mean(by_run >= 1.0) == pytest.approx(0.77, abs=0.02)
 
 
-
 def test_a_network_that_learned_nothing_states_an_std_that_covers_its_own_loads(runs):
     """A network left at its start (lr 1e-12) reads about one mass for every run. Its held-out
     load is the middle one (1 kg), which that constant fits: calibrated on it alone the std
@@ -765,6 +764,7 @@ def test_a_network_that_learned_nothing_states_an_std_that_covers_its_own_loads(
     assert np.all(np.abs(z) <= 2.0), z
     assert all(sum(w.startswith("the mass is uncertain") for w in r["warnings"]) == 1 for r in rows)  # as TS says
     assert example_scale(np.array([1.0, 1.0, 3.0]), np.array([0.0, 0.0, 1.0])) == pytest.approx(np.sqrt(5.0))
+
 
 def stronger_drive(rec, k):
     """The run as a drive with k x its torque per ampere logs it: every current, measured

@@ -422,7 +422,7 @@ class NeuralEstimator(PayloadEstimator):
             self.std_scale_ = std_scale(z[va], np.round(masses[va], 9) if loads else None)
         # and never below what the example runs themselves show (held-out and trained on alike): a
         # network that has not learned the mass reads about the training mean, which a held-out
-        # load in the middle of the range fits (the seed-1 dynamic scenarios: 25 % coverage before)
+        # load in the middle of the range fits (the seed-1 dynamic scenarios' FNO: 25 % coverage without it)
         self.std_scale_ = max(self.std_scale_, example_scale(z, np.round(masses, 9)))
         self.summary_ = {
             "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
