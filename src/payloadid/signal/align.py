@@ -126,8 +126,9 @@ def align_pair(unloaded: Recording, loaded: Recording, rate: float | None = None
     # common part on the unloaded clock
     t_lo, t_hi = max(u.t[0], loaded.t[0] - shift), min(u.t[-1], loaded.t[-1] - shift)
     if t_hi - t_lo < 0.5 * (u.t[-1] - u.t[0]):
-        raise PayloadIDError(f"{src_u} and {src_l} overlap for only {max(t_hi - t_lo, 0):.2f} s after alignment; "
-                             "are they runs of the same trajectory?")
+        raise PayloadIDError(f"{src_u} and {src_l} overlap for only {max(t_hi - t_lo, 0):.2f} s after alignment "
+                             f"(they last {u.t[-1] - u.t[0]:.2f} s and {loaded.t[-1] - loaded.t[0]:.2f} s); are they "
+                             "runs of the same trajectory?")
     n = int(np.floor((t_hi - t_lo) * rate + 1e-9)) + 1
     u2 = resample(unloaded, rate, t0=t_lo, n=n, signals=signals)
     l2 = resample(loaded, rate, t0=t_lo + shift, n=n, signals=signals)
