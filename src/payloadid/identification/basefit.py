@@ -13,7 +13,7 @@ from payloadid.identification.solve import (
     Fit, _lstsq, add_known_errors, choose_and_solve, equilibrated_cond, finish, time_blocks,
 )
 from payloadid.robots.spec import RobotSpec
-from payloadid.signal.prepare import Motion, braking_part
+from payloadid.signal.prepare import Motion, braking_part, drive_error
 
 
 @dataclass
@@ -51,8 +51,7 @@ def identify_base(spec: RobotSpec, m: Motion, gains, weighting: str = "wls", sca
     f = block_fit(w, tau, wt, wt, blk, joint, nv, [], weighting)
     x, inv = f.x, f.inv
     cov = inflate(f.cov, jackknife_cov(f.jack))
-    sens = [inv @ ((w * wt[:, None]).T @ (tau2 * fj[:nv] + (tau_br * fj[nv:] if len(fj) > nv else 0.0)).reshape(-1))
-            for fj, _ in scale_terms]
+    sens = [inv @ ((w * wt[:, None]).T @ drive_error(fj, tau2, tau_br).reshape(-1)) for fj, _ in scale_terms]
     return BaseFit(x, cov, np.sqrt(var), equilibrated_cond(w), sens, f.cov)
 
 

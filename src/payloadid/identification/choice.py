@@ -32,6 +32,7 @@ import numpy as np
 from payloadid.identification.solve import (
     FULL, MASS_COM, N_BLOCKS, Fit, choose_columns, finish, gram_cond, inertia_resolved, solve_normal, time_blocks,
 )
+from payloadid.signal.prepare import drive_error
 
 # Candidates, simplest first: (offset, torque-dependent friction).
 CANDIDATES = ((False, False), (False, True), (True, False), (True, True))
@@ -299,8 +300,7 @@ def fit_difference(design, *, weighting: str = "wls", inertia: str = "auto", phy
         cov_model += np.outer(d, d) / len(admissible)
     cov_cal = np.zeros((m, m))
     for fj, var in gain_terms:
-        d = design.db_gain * fj[:nv] + (design.db_braking * fj[nv:] if len(fj) > nv else 0.0)
-        dx = f.moved(d.reshape(-1))[:m]
+        dx = f.moved(drive_error(fj, design.db_gain, design.db_braking).reshape(-1))[:m]
         cov_cal += var * np.outer(dx, dx)
     cov_fc = np.zeros((m, m))
     if uncertainty and friction_change > 0:

@@ -78,6 +78,16 @@ def braking_part(current, qd, torque) -> np.ndarray:
     return np.where(brakes(current, qd), torque, 0.0)
 
 
+def drive_error(f, torque, braking_torque) -> np.ndarray:
+    """How a calibration's error term f moves torques (N, nv), per unit of the error: torque x
+    f where f has nv entries (the scales), plus braking_torque (braking_part) x f[nv:] where it
+    has 2 nv (the braking ratios too, Calibration.drive_terms)."""
+    nv = torque.shape[-1]
+    f = np.asarray(f, float)
+    out = torque * f[:nv]
+    return out + braking_torque * f[nv:] if len(f) > nv else out
+
+
 @dataclass
 class Motion:
     """One run, prepared: samples (N,) and (N, nv) arrays."""
