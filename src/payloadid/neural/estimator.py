@@ -413,9 +413,11 @@ class NeuralEstimator(PayloadEstimator):
         # subset of windows has a bias of its own
         seen = [x[::self.predict_hop // self.hop] if self.predict_hop % self.hop == 0 else x for x in xs]
         # the output's line on every example run, the held-out loads too
-        self.output_fit_ = output_fit([self._predict_windows(x)[0] for x in seen], masses)
-        # every example run through the line, in its std's units
-        z = np.array([(m - masses[k]) / s for k, (m, s) in enumerate(self._predict_many(seen))])
+        first = np.array([self._predict_windows(x) for x in seen])  # (runs, 2): mass and std as output
+        self.output_fit_ = output_fit(first[:, 0], masses)
+        # every example run through the line (affine: a + b x the mass, |b| x the std), in its std's units
+        a, b = self.output_fit_
+        z = (a + b * first[:, 0] - masses) / (abs(b) * first[:, 1])
         self.std_scale_ = 1.0
         if len(va):  # calibrate the stated std on the held-out recordings
             loads = self._split_kind(masses) == "loads"
