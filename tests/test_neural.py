@@ -731,6 +731,8 @@ def test_std_scale_is_an_upper_confidence_bound_on_the_rms():
     scales = np.array([std_scale(row) for row in z])
     assert np.mean(scales >= 1.0) == pytest.approx(STD_CONFIDENCE, abs=0.01)
     assert np.mean(np.sqrt(np.mean(z**2, 1)) >= 1.0) == pytest.approx(0.41, abs=0.02)
+    # errors 1e-5 of the network's own std (an untrained variance head): the scale follows them down
+    assert std_scale(1e-5 * z[0]) == pytest.approx(1e-5 * std_scale(z[0]), rel=1e-9)
 
 
 def test_std_scale_counts_a_load_once_when_its_runs_share_the_error():
@@ -1100,16 +1102,18 @@ def test_on_another_robot_the_drive_is_the_catalogs_or_the_calibrations(twin_run
 def test_a_runs_windows_scale_with_its_currents_as_the_windows_of_a_scaled_run(twin_runs, name):
     """The drive part scales a run's windows instead of preparing the run again for each
     joint: the same as the windows of a run whose currents are scaled (both runs' for
-    physics_fno, which reads their difference), and one pass for all joints gives what each
-    joint's own pass gives."""
+    physics_fno, which reads their difference, less the arm's own torque change between the
+    two motions, which no drive scales), and one pass for all joints gives what each joint's
+    own pass gives."""
     from payloadid.neural.estimator import with_current_scale
 
     recs, masses = twin_runs
     net = ESTIMATORS[name](robot="ur5", **{**FAST, "epochs": 1}).fit(recs, masses)
     run, u = recs[4], recs[3]
     k = np.array([1.0, 1.1, 0.93, 1.0, 1.2, 1.0])
-    base = net._run_windows(run, u)
-    fast = net._scaled_windows(base, k)
+    base, measured = net._run_windows_and_currents(run, u)
+    assert np.array_equal(base, net._run_windows(run, u))
+    fast = net._scaled_windows(base, k, measured)
     slow = net._run_windows(with_current_scale(run, k), with_current_scale(u, k) if name == "physics_fno" else u)
     assert np.abs(fast - base).max() > 1e-3  # the scale reaches the windows
     np.testing.assert_allclose(fast, slow, rtol=1e-5, atol=1e-5 * np.abs(slow).max())
@@ -1187,3 +1191,62 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     a, b = est.output_fit_  # the output's line on its example runs, on top of what the network kept
     assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * ls, abs=1e-5)
     assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
+
+
+def test_physics_channels_take_the_arms_own_torque_change_between_the_motions_out():
+    """A loaded run that carries nothing but moves a little otherwise than the unloaded one
+    (the loaded arm tracks differently) has no payload torque: physics_fno's torque
+    difference loses the nominal arm's torque change between the two motions, as TS's
+    tracking correction does; a checkpoint from before it (tracking=False) reads the raw
+    difference."""
+    from payloadid.neural.physics import physics_channels
+
+    spec = get_robot("ur5")
+    dyn = Dynamics(spec)
+    gains = spec.torque_per_amp()
+    t = np.arange(0, 8.0, 1 / 125)
+    w = 2 * np.pi / np.array([4.0, 2.0, 8.0 / 3, 8.0, 4.0, 2.0])
+
+    def run(dev):  # the path off by dev x a wave of its own (not a delay, which alignment takes out),
+        # its currents the nominal arm's torque along it
+        q = 0.6 * np.sin(np.outer(t, w)) + dev * np.sin(np.outer(t, 1.7 * w) + 0.5)
+        qd = 0.6 * w * np.cos(np.outer(t, w)) + dev * 1.7 * w * np.cos(np.outer(t, 1.7 * w) + 0.5)
+        qdd = -0.6 * w**2 * np.sin(np.outer(t, w)) - dev * (1.7 * w) ** 2 * np.sin(np.outer(t, 1.7 * w) + 0.5)
+        return Recording(t, {"q": q, "qd": qd, "current": dyn.rnea(q, qd, qdd) / gains}, {"robot": "ur5"})
+
+    u, lo = run(0.0), run(0.005)  # 5 mrad of tracking error
+    n = spec.dof
+    raw = physics_channels(dyn, gains, u, lo, tracking=False)[:, 10 * n:11 * n]
+    corrected = physics_channels(dyn, gains, u, lo)[:, 10 * n:11 * n]
+    inner = slice(len(raw) // 10, -len(raw) // 10)  # away from the filters' ends
+    rms = lambda v: np.sqrt(np.mean(np.square(v[inner]), axis=0))  # noqa: E731
+    assert np.all(rms(raw)[:3] > 0.02)  # N.m on the main axes: what the payload's columns would read
+    assert np.all(rms(corrected) < 0.02 * rms(raw))
+
+
+def test_physics_fno_keeps_its_tracking_correction_and_warns_against_its_training_statistics(twin_runs, tmp_path):
+    """The checkpoint says whether its torque difference is tracking-corrected (one from before
+    reads it raw, as it was trained), and the out-of-range warning compares a run's channels
+    with the training windows' statistics in the channels' units (physics_fno does not
+    normalise them: compared with a normaliser of (0, 1) every run heavier than a few
+    hundred grams was called several std away)."""
+    recs, masses = twin_runs
+    est = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 1}).fit(recs, masses)
+    assert est.tracking_ is True
+    assert not [w for r in est.predict(recs) for w in r["warnings"] if "training std away" in w]
+    n = est.dof_
+    off = recs[2]  # the 2 kg run with a constant current offset on joint 2 of 6 training std of its torque difference
+    cur = off.signals["current"].copy()
+    cur[:, 1] += 6 * est.x_stats_.std[10 * n + 1] / est.gains_[1]
+    off = Recording(off.t, {**off.signals, "current": cur}, dict(off.meta), [])
+    assert any("signal dtau[2] is" in w for w in est.predict([off])[0]["warnings"])
+    p = tmp_path / "m.pt"
+    est.save(p)
+    back = NeuralEstimator.load(p)
+    assert back.tracking_ is True and back.predict([recs[4]])[0]["mass_kg"] == est.predict([recs[4]])[0]["mass_kg"]
+    ck = est.checkpoint()
+    del ck["tracking_correction"], ck["x_stats"]
+    torch.save(ck, str(p))
+    old = NeuralEstimator.load(p)
+    assert old.tracking_ is False and old.x_stats_ is None
+    assert not [w for w in old.predict([recs[2]])[0]["warnings"] if "training std away" in w]

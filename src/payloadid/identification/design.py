@@ -102,8 +102,7 @@ class DifferenceDesign:
 def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_correction: bool = True,
                       braking=None) -> DifferenceDesign:
     """braking: the drive's braking ratio per joint (a calibration's; None: 1), see drive_torque."""
-    tau_u = dyn.rnea(u.q, u.qd, u.qdd)
-    tau_l, y_pay = dyn.rnea_and_payload_regressor(lo.q, lo.qd, lo.qdd)
+    tau_u, tau_l, y_pay = motion_torques(dyn, u, lo)
     meas_u, meas_l = u.torque(gains, braking), lo.torque(gains, braking)
     db = meas_l - meas_u
     braking_rows = np.stack([brakes(u.current, u.qd), brakes(lo.current, lo.qd)])
@@ -114,6 +113,17 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_corr
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
     return DifferenceDesign(b, y_pay, fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
                             tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l, db_br, braking_rows)
+
+
+def motion_torques(dyn: Dynamics, u: Motion, lo: Motion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(tau_u, tau_l, y_pay): the nominal arm's torque (N, nv) along the unloaded and along the
+    loaded motion, and the payload regressor (N, nv, 10) along the loaded one. tau_l - tau_u
+    is the arm's own torque change between the two motions (the loaded arm tracks a little
+    differently, by more the heavier the payload): what a measured torque difference loses
+    before it is the payload's (the tracking correction)."""
+    tau_u = dyn.rnea(u.q, u.qd, u.qdd)
+    tau_l, y_pay = dyn.rnea_and_payload_regressor(lo.q, lo.qd, lo.qdd)
+    return tau_u, tau_l, y_pay
 
 
 def torque_friction(tau, qd) -> np.ndarray:

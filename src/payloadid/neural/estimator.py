@@ -155,7 +155,10 @@ def std_scale(z: np.ndarray, groups=None) -> float:
         g = np.asarray(groups).ravel()
         keys = np.unique(g)
         sq, dof = sum(float(np.mean(z[g == k] ** 2)) for k in keys), keys.size
-    return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-3))
+    # a floor against zero only: a network kept at its untrained start (physics_fno's least squares)
+    # has a variance head that says nothing, whose std can be 1e4 x its errors (a floor of 1e-3
+    # stated 89 g for errors of 2 g on the UR10e twin); the scale is what brings it to them
+    return float(max(np.sqrt(sq / chi2.ppf(1 - STD_CONFIDENCE, dof)), 1e-12))
 
 
 def with_uncertain_warning(row: dict) -> dict:
@@ -350,7 +353,7 @@ class NeuralEstimator(PayloadEstimator):
         tr, va = self._split(masses, held_loads)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
-        xnorm = Normaliser.fit(x_tr, axis=(0, 2))
+        xnorm = self.x_stats_ = Normaliser.fit(x_tr, axis=(0, 2))  # what predict's out-of-range warning compares with
         if not self.normalise_inputs:
             xnorm = Normaliser(np.zeros_like(xnorm.mean), np.ones_like(xnorm.std))
         ynorm = Normaliser(np.float32(masses[tr].mean()), np.float32(max(masses[tr].std(), 1e-3)))
@@ -474,6 +477,12 @@ class NeuralEstimator(PayloadEstimator):
 
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
         return windows(self.reference_, rec, self.signals_, self.window_.length, self.reference_.predict_offsets)
+
+    def _run_windows_and_currents(self, rec: Recording, unloaded=None) -> tuple[np.ndarray, np.ndarray]:
+        """The run's windows and what of them a drive's torque per ampere multiplies (the
+        current channels' measured part, _scaled_windows): here the windows themselves."""
+        x = self._run_windows(rec, unloaded)
+        return x, x
 
     def _channel_names(self) -> list[str]:
         return channel_names(self.signals_, self.dof_)
@@ -662,14 +671,15 @@ class NeuralEstimator(PayloadEstimator):
         out = []
         for k, r in enumerate(recordings):
             self._check_robot(r)
-            x = self._run_windows(r, unloaded)
+            x, measured = self._run_windows_and_currents(r, unloaded)
             m, s = self._predict_windows(x)
             warn = []
             lo, hi = self.summary_["load_range_kg"]
             if not lo - 0.05 * (hi - lo) <= m <= hi + 0.05 * (hi - lo):
                 warn.append(f"the predicted mass {m:.3g} kg is outside the trained load range {lo:g}-{hi:g} kg; "
                             "the network extrapolates.")
-            z = np.abs((x.mean(axis=(0, 2)) - self.x_norm_.mean) / self.x_norm_.std)
+            stats = self.x_stats_
+            z = np.zeros(1) if stats is None else np.abs((x.mean(axis=(0, 2)) - stats.mean) / stats.std)
             if z.max() > OUT_OF_RANGE:
                 c = self._channel_names()[int(np.argmax(z))]
                 warn.append(f"signal {c} is {z.max():.1f} training std away from what the model was trained on.")
@@ -684,7 +694,7 @@ class NeuralEstimator(PayloadEstimator):
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
             if unloaded is not None and not unloaded_is_training:
-                drive = self._drive_part(x, unloaded, m)
+                drive = self._drive_part(x, unloaded, m, measured)
                 if drive is not None:
                     parts = {"network": std, "drive": drive["mass_std_kg"]}
                     if drive["unloaded_noise_kg"] is not None:
@@ -698,7 +708,7 @@ class NeuralEstimator(PayloadEstimator):
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]
         return out
 
-    def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float) -> dict | None:
+    def _drive_part(self, x: np.ndarray, unloaded: Recording, mass: float, measured=None) -> dict | None:
         """An unloaded run that is not the training set's may come from another drive, whose torque
         per ampere the network cannot know: it reads currents (or a torque difference)
         scaled by the drive's ratio to the training one. Along the training trajectory,
@@ -706,7 +716,8 @@ class NeuralEstimator(PayloadEstimator):
         but for friction): per joint the least-squares scale rho of the given run's
         current on the training run's. Each joint's 1 / rho - 1 is taken as a possible
         drive error of that size, moved to the mass through the network (a 1 % scale of
-        that joint's currents in the run's windows x, _scaled_windows; every joint in
+        that joint's currents in the run's windows x, _scaled_windows of their measured part;
+        every joint in
         one pass), and the parts added in quadrature. On another trajectory the
         catalog's per-joint uncertainty of the torque per ampere stands in for it, as
         for TS without a calibration (and on another robot, use_robot, whose run is not the
@@ -764,7 +775,7 @@ class NeuralEstimator(PayloadEstimator):
         step = 0.01
         slope = np.zeros(n)  # d mass / d (relative scale of joint j's currents)
         joints = np.flatnonzero(err != 0)
-        scaled = [self._scaled_windows(x, np.where(np.arange(n) == j, 1 + step, 1.0)) for j in joints]
+        scaled = [self._scaled_windows(x, np.where(np.arange(n) == j, 1 + step, 1.0), measured) for j in joints]
         noisy = self._residual_blocks(x) if self.needs_unloaded else []
         read = self._predict_many(scaled + noisy)
         for j, (m, _) in zip(joints, read):
@@ -825,14 +836,17 @@ class NeuralEstimator(PayloadEstimator):
         d = getattr(self, "drive_reference_", None)
         return None if d is None else unloaded_recording_of(d, self.robot_)
 
-    def _scaled_windows(self, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    def _scaled_windows(self, x: np.ndarray, scale: np.ndarray, measured=None) -> np.ndarray:
         """A run's windows x as another drive would log them, each joint's currents times scale:
-        the channels that are a joint's current times a constant (_current_channels) scaled.
-        The windows are linear in the currents (filters, and alignment by the positions), so
-        this equals the windows of a run whose currents are scaled (tests/test_neural.py)."""
+        the channels that are a joint's current times a constant (_current_channels) moved by
+        scale - 1 times their measured part (measured, _run_windows_and_currents; None: x, for
+        a channel that is the current alone). The windows are linear in the currents
+        (filters, and alignment by the positions), so this equals the windows of a run whose
+        currents are scaled (tests/test_neural.py)."""
+        cur = x if measured is None else measured
         out = x.copy()
         for j, chans in enumerate(self._current_channels()):
-            out[:, chans, :] *= scale[j]
+            out[:, chans, :] += (scale[j] - 1.0) * cur[:, chans, :]
         return out
 
     def _current_channels(self) -> list[list[int]]:
@@ -858,6 +872,7 @@ class NeuralEstimator(PayloadEstimator):
               "model_settings": self._model_settings(), "state": self.net_.state_dict(),
               "signals": list(self.signals_), "dof": self.dof_, "window": self.window_.to_dict(),
               "reference": self.reference_.to_dict(), "x_norm": self.x_norm_.to_dict(),
+              "x_stats": self.x_stats_.to_dict(),
               "y_norm": {"mean": float(self.y_norm_.mean), "std": float(self.y_norm_.std)},
               "std_scale": self.std_scale_, "output_fit": list(self.output_fit_), "summary": self.summary_,
               "history": self.history_, "robot": self.robot_, "channels": self.channels_, "model_extra": self.model_extra_,
@@ -901,6 +916,10 @@ class NeuralEstimator(PayloadEstimator):
         net.eval()
         est.net_, est.signals_, est.reference_, est.window_, est.dof_ = net, tuple(ck["signals"]), ref, win, ck["dof"]
         est.x_norm_ = Normaliser.from_dict(ck["x_norm"])
+        # the training windows' channel statistics; a checkpoint from before them kept only the
+        # normaliser, which for a network that reads its channels in their units is none (0, 1)
+        st = ck.get("x_stats") or (ck["x_norm"] if est.normalise_inputs else None)
+        est.x_stats_ = None if st is None else Normaliser.from_dict(st)
         est.y_norm_ = Normaliser(np.float32(ck["y_norm"]["mean"]), np.float32(ck["y_norm"]["std"]))
         est.std_scale_, est.summary_, est.history_, est.robot_ = ck["std_scale"], ck["summary"], ck["history"], ck["robot"]
         est.output_fit_ = tuple(ck.get("output_fit", (0.0, 1.0)))  # a checkpoint from before it: as trained

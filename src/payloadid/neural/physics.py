@@ -2,7 +2,8 @@
 
 Per sample of a loaded run aligned to an unloaded run of the same trajectory (the classical
 pair preparation): the payload regressor rows Y(q, qd, qdd) of every joint (10 columns a
-joint), the measured torque difference k (i_loaded - i_unloaded) and sign(qd). The
+joint), the measured torque difference k (i_loaded - i_unloaded) less the nominal arm's own
+torque change between the two motions (TS's tracking correction) and sign(qd). The
 kinematics come from the model; the network learns the part the rigid-body model misses
 (friction change, drive, lag) and the map from (Y, torque difference) to the mass. The
 training set's unloaded run is kept in the checkpoint, so predict needs only the new
@@ -20,6 +21,7 @@ from torch import nn
 from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
+from payloadid.identification.design import motion_torques
 from payloadid.identification.solve import N_BLOCKS, time_blocks
 from payloadid.neural.data import Reference
 from payloadid.neural.estimator import (
@@ -293,13 +295,25 @@ def least_squares_residual(x: torch.Tensor) -> np.ndarray:
 
 
 def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
-                     rate: float | None = None) -> np.ndarray:
+                     rate: float | None = None, tracking: bool = True) -> np.ndarray:
     """(N, channels) of the pair: Y rows (nv x 10), torque difference (nv), sign(qd) (nv), on a
-    uniform clock of `rate` (None: the unloaded run's)."""
+    uniform clock of `rate` (None: the unloaded run's). tracking: the nominal arm's own torque
+    change between the two motions taken out of the torque difference, as TS does
+    (motion_torques); False in a checkpoint from before it. Without it the least squares read
+    the UR10e twin's masses along a curve, +-11 g about their line (docs/NEURAL.md)."""
+    return _channels_and_change(dyn, gains, unloaded, loaded, rate, tracking)[0]
+
+
+def _channels_and_change(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording, rate: float | None,
+                         tracking: bool) -> tuple[np.ndarray, np.ndarray]:
+    """physics_channels, and the arm's own torque change (N, nv) taken out of their torque
+    difference (zeros without tracking): the torque difference's measured part is the sum."""
     u, lo, _ = prepare_pair(unloaded, loaded, PAIR_SIGNAL if rate is None else replace(PAIR_SIGNAL, rate=rate))
-    y = dyn.payload_regressor(lo.q, lo.qd, lo.qdd)  # (N, nv, 10)
+    tau_u, tau_l, y = motion_torques(dyn, u, lo)  # (N, nv), (N, nv), (N, nv, 10)
     dtau = (lo.current - u.current) * np.asarray(gains, float)  # (N, nv)
-    return np.hstack([y.reshape(y.shape[0], -1), dtau, np.tanh(lo.qd / 0.01)]).astype(np.float32)
+    change = tau_l - tau_u if tracking else np.zeros_like(dtau)
+    x = np.hstack([y.reshape(y.shape[0], -1), dtau - change, np.tanh(lo.qd / 0.01)]).astype(np.float32)
+    return x, change.astype(np.float32)
 
 
 def channel_labels(dof: int) -> list[str]:
@@ -335,6 +349,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         u = recordings[k0]  # prepare_pair names a missing signal in one sentence
         gains = spec.torque_per_amp()
         keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
+        self.tracking_ = True
         xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,
                            recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
         self.unloaded_ = unloaded_signals(u)
@@ -353,12 +368,21 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return unloaded_recording_of(self.unloaded_, self.robot_)
 
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
+        return self._run_windows_and_currents(rec, unloaded)[0]
+
+    def _run_windows_and_currents(self, rec: Recording, unloaded=None) -> tuple[np.ndarray, np.ndarray]:
+        """The windows, and the same with the measured torque difference in place of the
+        tracking-corrected one: what a drive's torque per ampere multiplies."""
         if not hasattr(self, "_dyn"):
             self._dyn = Dynamics(self._spec(self.robot_))
         u = unloaded if unloaded is not None else self.unloaded_recording()
         # on the training clock: a window is as many samples as the network was trained on
-        x = physics_channels(self._dyn, self.gains_, u, rec, float(self.reference_.rate))
-        return pair_windows(x, self.window_.length, self.window_.predict_hop, rec.meta.get("source", "the run"))
+        x, change = _channels_and_change(self._dyn, self.gains_, u, rec, float(self.reference_.rate), self.tracking_)
+        src = rec.meta.get("source", "the run")
+        measured = x.copy()
+        measured[:, 10 * self.dof_:11 * self.dof_] += change
+        return (pair_windows(x, self.window_.length, self.window_.predict_hop, src),
+                pair_windows(measured, self.window_.length, self.window_.predict_hop, src))
 
     def _channel_names(self) -> list[str]:
         return channel_labels(self.dof_)
@@ -424,11 +448,12 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def _extra_state(self) -> dict:
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
-                "gains": np.asarray(self.gains_).tolist()}
+                "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_)}
 
     def _load_extra(self, ck: dict) -> None:
         self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
         self.gains_ = np.asarray(ck["gains"])
+        self.tracking_ = bool(ck.get("tracking_correction", False))  # a checkpoint from before: trained without
 
 
 ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
