@@ -1250,3 +1250,29 @@ def test_physics_fno_keeps_its_tracking_correction_and_warns_against_its_trainin
     old = NeuralEstimator.load(p)
     assert old.tracking_ is False and old.x_stats_ is None
     assert not [w for w in old.predict([recs[2]])[0]["warnings"] if "training std away" in w]
+
+
+def test_a_calibration_with_braking_ratios_is_read_against_the_training_runs_driving_scales(twin_runs):
+    """A calibration that fitted the drive's braking ratios has the driving torque per ampere
+    for its scales: it is compared with the training runs' scales from a fit with braking
+    ratios too, so a drive with k x the torque per ampere, calibrated so on the training
+    pair's own runs, reads as the training runs do; against the one-scale fit's scales (a
+    checkpoint from before) it does not."""
+    from payloadid.identification import calibrate
+
+    recs, masses = twin_runs
+    net = ESTIMATORS["ffnn"](**FAST).fit(recs, masses)
+    found = np.array([np.nan if x is None else x for x in net.summary_["drive_scales_braking"]], float)
+    k = np.where(np.isfinite(found), [1.1, 0.9, 1.05, 0.95, 1.2, 0.85], 1.0)
+    other = [stronger_drive(r, k) for r in recs]
+    cal = calibrate(get_robot("ur5"), other[0], other[2], masses[2], braking=True, leave_one_out=False)
+    assert cal.braking_ratio is not None
+    plain = [o["mass_kg"] for o in net.predict(recs[3:])]
+    got = [o["mass_kg"] for o in net.use_calibration(cal).predict(other[3:])]
+    # within 0.4 g at 1 kg (the catalog prior in both fits keeps them from scaling exactly by k)
+    np.testing.assert_allclose(got, plain, atol=1e-3)
+    before = dict(net.summary_)
+    del net.summary_["drive_scales_braking"]
+    old = [o["mass_kg"] for o in net.use_calibration(cal).predict(other[3:])]
+    net.summary_ = before  # against the one-scale fit's scales: 21 g off at 1 kg
+    assert np.max(np.abs(np.array(old) - plain)) > 10 * np.max(np.abs(np.array(got) - plain))

@@ -80,20 +80,22 @@ def one_torch_thread(predict):
     return wrapped
 
 
-def training_drive_scales(recordings, masses, robot) -> tuple[list, list] | tuple[None, None]:
+def training_drive_scales(recordings, masses, robot, braking: bool = False) -> tuple[list, list] | tuple[None, None]:
     """The training runs' torque per ampere against the robot's catalog, from their own
     labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory), per
     joint, and each scale's std; None on a joint whose scale that pair does not determine (a
     wrist the payload hardly loads). (None, None) without a robot, a 0 kg run and a loaded
     one, where the pair determines no joint's scale, or where a determined scale is not
-    within a factor of two of the catalog (currents the robot's model does not explain)."""
+    within a factor of two of the catalog (currents the robot's model does not explain).
+    braking: the scales of a fit with the drive's braking ratios (the driving torque per
+    ampere), what a calibration that fitted them is compared with (use_calibration)."""
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
         return None, None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
         # one scale a joint, as use_calibration maps a drive's currents (a network reads no braking ratio)
-        cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=False)
+        cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=braking)
     except PayloadIDError:
         return None, None
     scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
@@ -442,6 +444,8 @@ class NeuralEstimator(PayloadEstimator):
         }
         self.summary_["drive_scales"], self.summary_["drive_scale_std"] = training_drive_scales(
             recordings, all_masses, robot)
+        self.summary_["drive_scales_braking"], self.summary_["drive_scale_std_braking"] = training_drive_scales(
+            recordings, all_masses, robot, braking=True)
         self.summary_["payload_com_m"], self.summary_["payload_com_spread_m"] = training_coms(
             recordings, all_masses, coms)
         self.drive_reference_ = self._drive_reference(recordings, all_masses)
@@ -549,7 +553,9 @@ class NeuralEstimator(PayloadEstimator):
     def use_calibration(self, calibration) -> "NeuralEstimator":
         """Read another drive's currents on the training data's scale: a calibration of the
         robot the recordings come from (payloadid calibrate, a reference mass on it) against
-        the training runs' own (summary_["drive_scales"], found when training). Every
+        the training runs' own (summary_["drive_scales"], found when training; for a
+        calibration with braking ratios, "drive_scales_braking", the training runs' driving
+        torque per ampere from a fit with them). Every
         current predict is given (the runs, and an unloaded run passed to it) is multiplied
         by the ratio of their torque-per-ampere scales, joint by joint; the training set's
         own unloaded run is not. A joint whose scale either calibration leaves undetermined
@@ -564,7 +570,12 @@ class NeuralEstimator(PayloadEstimator):
         robot = getattr(self, "_feature_robot", None) or self.robot_
         if robot:
             cal.check_robot(robot)
-        train = self.summary_.get("drive_scales")
+        # like with like: a calibration that fitted braking ratios has the driving torque per ampere
+        # for its scales (1.05-1.10 below the braking one on the twins), which one scale a joint
+        # averages with the braking; compared with that average, the mismatched twin's masses read
+        # 47 g off instead of 17 g (docs/BENCHMARKS.md). A checkpoint from before: the one-scale ones
+        kind = "_braking" if cal.braking_ratio is not None and self.summary_.get("drive_scales_braking") else ""
+        train = self.summary_.get("drive_scales" + kind)
         if train is None:
             raise PayloadIDError("this model has no drive scales of its training runs (it was trained without a "
                                  "named robot, a 0 kg run and a loaded one, or before they were kept); retrain it "
@@ -574,7 +585,7 @@ class NeuralEstimator(PayloadEstimator):
                                  f"{len(train)}.")
         own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
         # a checkpoint from before the training scales' std was kept: their error is taken as zero
-        t_std = self.summary_.get("drive_scale_std") or [0.0] * len(train)
+        t_std = self.summary_.get("drive_scale_std" + kind) or [0.0] * len(train)
         t = np.array([x if k else 1.0 for x, k in zip(train, own)], float)  # 1 where the ratio is not formed
         t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
