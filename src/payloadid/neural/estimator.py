@@ -94,7 +94,8 @@ def training_drive_scales(recordings, masses, robot, braking: bool = False) -> t
         return None, None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
-        # one scale a joint, as use_calibration maps a drive's currents (a network reads no braking ratio)
+        # scales as use_calibration compares a calibration's with them (a network reads no braking
+        # ratio): one a joint, or with braking the driving ones of a fit with braking ratios
         cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=braking)
     except PayloadIDError:
         return None, None
