@@ -28,9 +28,13 @@ def ur10e_data():
 def twin_runs():
     """Twin runs (MuJoCo, default effects: drive gains 2 % off the catalog) of one excitation,
     three masses twice: for the networks' drive calibration (test_neural, test_live_network)."""
+    return make_twin_runs([0.0, 1.0, 2.0, 0.0, 1.0, 2.0])
+
+
+def make_twin_runs(masses):
+    """twin_runs' twin and excitation, runs of these masses (kg)."""
     spec = get_robot("ur5")
     traj = design_excitation(Dynamics(spec), ExcitationConfig(maxiter=5, duration=8.0)).trajectory
     twin = Twin(spec, TwinConfig(), seed=5)
-    masses = [0.0, 1.0, 2.0, 0.0, 1.0, 2.0]
     recs = [twin.run(traj, payload_link(m, (0.0, 0.0, 0.05)) if m else None, run=k) for k, m in enumerate(masses)]
-    return recs, masses
+    return recs, list(masses)

@@ -1186,11 +1186,42 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
                                          "on the held-out runs)")  # what train prints
     assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
     run = recs[4]  # a 1 kg run
+    net = est.net_
     with torch.no_grad():
-        ls = float(est.net_.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
+        ls = float(net.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
+    start = float(net.ls_offset) + float(net.ls_scale) * ls  # through the start's line (start_line)
     a, b = est.output_fit_  # the output's line on its example runs, on top of what the network kept
-    assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * ls, abs=1e-5)
-    assert abs(ls - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
+    assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * start, abs=1e-5)
+    assert abs(start - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
+
+
+def test_physics_fno_starts_from_the_line_of_its_training_masses_on_its_least_squares():
+    """A drive 8 % weaker than the catalog on every joint: the least squares read every mass
+    8 % low, and the network starts from their line on the training windows (ls_offset +
+    ls_scale x the least squares), so its start, what every epoch must beat, reads the
+    training masses; and the same runs at the catalog's torque per ampere start near the
+    identity."""
+    from payloadid.neural.estimator import with_current_scale
+
+    from tests.conftest import make_twin_runs
+
+    recs, masses = make_twin_runs([0.0, 0.5, 1.0, 1.5, 2.0, 0.0])  # a line needs three loads (output_fit)
+    weak = [with_current_scale(r, np.full(6, 0.92)) for r in recs]
+    settings = dict(robot="ur5", **{**FAST, "epochs": 1, "lr": 1e-12})  # the start, as trained
+    scales = {}
+    for label, runs in (("catalog", recs), ("weak", weak)):
+        est = ESTIMATORS["physics_fno"](**settings).fit(runs, masses)
+        net = est.net_
+        scales[label] = float(net.ls_scale)
+        with torch.no_grad():
+            for run, m in zip(runs, masses):
+                ls = net.prepare(torch.from_numpy(est._run_windows(run)))[0].double().mean()
+                if m > 0:
+                    assert abs(float(net.ls_offset) + scales[label] * float(ls) - m) < 0.15 * m, (label, m)
+                    if label == "weak":  # the least squares alone, 8 % low, and more on the poor windows
+                        assert float(ls) < 0.96 * m
+    assert abs(scales["catalog"] - 1.0) < 0.1
+    assert scales["weak"] / scales["catalog"] == pytest.approx(1 / 0.92, rel=0.01)
 
 
 def test_physics_channels_take_the_arms_own_torque_change_between_the_motions_out():

@@ -363,7 +363,7 @@ class NeuralEstimator(PayloadEstimator):
         extra = self._model_extra(ynorm)
         net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings(),
                           **extra)
-        self._start_model(net, x_tr)
+        self._start_model(net, x_tr, y_tr)
         norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
@@ -454,9 +454,9 @@ class NeuralEstimator(PayloadEstimator):
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
-    def _start_model(self, net, x_tr: np.ndarray) -> None:
+    def _start_model(self, net, x_tr: np.ndarray, y_tr: np.ndarray) -> None:
         """Set what a new network takes from its training windows (x_tr: (windows, channels,
-        time)) besides its weights; saved with its state."""
+        time); y_tr: their masses, kg) besides its weights; saved with its state."""
 
     def _split(self, masses, held_loads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Training and held-out indices of the examples with these masses."""

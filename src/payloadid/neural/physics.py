@@ -25,7 +25,7 @@ from payloadid.identification.design import motion_torques
 from payloadid.identification.solve import N_BLOCKS, time_blocks
 from payloadid.neural.data import Reference
 from payloadid.neural.estimator import (
-    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, unloaded_recording_of, unloaded_signals,
+    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, output_fit, unloaded_recording_of, unloaded_signals,
 )
 from payloadid.neural.models import register_model
 from payloadid.neural.models.fno import FNOTrunk, Head
@@ -99,7 +99,7 @@ class PhysicsFNO(nn.Module):
     difference is solved for the mass and COM columns of Y with a Coulomb and an offset term
     per joint (what TS does, without its calibration); an FNO on the channels, each scaled by
     its own spread in the window (so the sizes of a robot do not enter), learns the correction:
-    the drive's gain, friction change, lag. Output: the LS mass x a learned scale + a bounded
+    the drive's gain, friction change, lag. Output: the LS mass through a learned line + a bounded
     correction."""
 
     # Untrained, the correction is zero and the operator is its least squares: early stopping
@@ -123,7 +123,11 @@ class PhysicsFNO(nn.Module):
             raise PayloadIDError(f"physics_fno needs 12 channels a joint, got {channels}.")
         self.trunk = FNOTrunk(channels, width, modes, layers)
         self.head = Head(width)
+        # the least squares' mass read as ls_offset (kg) + ls_scale x it: set before training to
+        # the line of the training windows' masses on it (start_line), so the correction learns
+        # only what that line misses
         self.ls_scale = nn.Parameter(torch.ones(1))
+        self.ls_offset = nn.Parameter(torch.zeros(1))
         # untrained, the operator is the least squares: the correction's output starts at zero
         # (a random start moved the mass by up to the bound and took many epochs to undo)
         with torch.no_grad():
@@ -146,6 +150,7 @@ class PhysicsFNO(nn.Module):
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # a checkpoint from before the joint weights: its least squares weighed the joints alike
         state_dict.setdefault(prefix + "joint_w", torch.ones(self.dof, dtype=torch.float64))
+        state_dict.setdefault(prefix + "ls_offset", torch.zeros(1))  # from before the start line: none
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def joint_normal_equations(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
@@ -235,13 +240,29 @@ class PhysicsFNO(nn.Module):
 
     def _output(self, m_ls: torch.Tensor, out: torch.Tensor) -> torch.Tensor:  # (batch,), (batch, 2) -> (batch, 2)
         """out: the FNO's (correction, log variance) in normalised mass units."""
-        base = (self.ls_scale * m_ls - self.y[0]) / self.y[1]
+        base = (self.ls_scale * m_ls + self.ls_offset - self.y[0]) / self.y[1]
         if not self.correct:
             return torch.stack([base, out[:, 1]], dim=1)
         # the network corrects the least squares, it does not replace them: its part is bounded
         # (a quarter of the training masses' std), so an input unlike the training set cannot
         # move the mass further than that
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
+
+
+def start_line(net: PhysicsFNO, x: np.ndarray, y: np.ndarray, chunk: int = 256) -> None:
+    """Set net's ls_offset and ls_scale to the line (output_fit) of the training windows' masses
+    y on their least squares' (x: (windows, channels, time)): where the drive's torque per
+    ampere is off the catalog's on every joint alike, or the friction change between the two
+    runs grows with the load, the least squares read every mass off by a few per cent (the
+    KR 20 member of the mismatch suite: 8 % low). Left as it was, the correction learned that
+    line, noisily: it read the member's unseen loads at 44 g against 16 g for the least
+    squares through the line (docs/NEURAL.md)."""
+    with torch.no_grad():
+        t = torch.from_numpy(x)
+        m = torch.cat([net.least_squares_mass(net.rows(t[c:c + chunk])) for c in range(0, t.shape[0], chunk)])
+        a, b = output_fit(m.double().numpy(), np.asarray(y, float))
+        net.ls_offset.fill_(a)
+        net.ls_scale.fill_(b)
 
 
 def joint_weights(residual_var: torch.Tensor) -> torch.Tensor:
@@ -443,8 +464,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std),
                 "pool": trunk_pool(self.window, self.size()["modes"]), "pool_all": True}
 
-    def _start_model(self, net, x_tr: np.ndarray) -> None:
+    def _start_model(self, net, x_tr: np.ndarray, y_tr: np.ndarray) -> None:
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
+        start_line(net, x_tr, y_tr)
 
     def _extra_state(self) -> dict:
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
@@ -473,7 +495,7 @@ class PINNEstimator(PhysicsFNOEstimator):
         del extra["pool"], extra["pool_all"]  # the PINN's own pooling is a setting of its own
         return extra
 
-    def _start_model(self, net, x_tr):
+    def _start_model(self, net, x_tr, y_tr):
         rms = np.sqrt(np.mean(np.square(x_tr, dtype=np.float64), axis=(0, 2)))  # (channels,)
         net.scale.copy_(torch.from_numpy(np.where(rms > 0, rms, 1.0).astype(np.float32)))
 
