@@ -220,6 +220,40 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
             assert abs(float(mw[k]) - want) < 1e-5, (k, float(mw[k]), want)
 
 
+def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows():
+    """A run's least squares (run_least_squares_mass) is numpy's fit of every window's rows
+    stacked, each joint's weighted, with one offset and one Coulomb term a joint for the whole
+    run, where each window's own (least_squares_mass, their mean windows_least_squares_mass)
+    has its own: on windows whose offsets differ the two differ, and the run's is exact."""
+    from payloadid.neural.physics import PhysicsFNO
+
+    rng = np.random.default_rng(1)
+    n, t, k = 6, 96, 5
+    y = rng.standard_normal((k, n, 10, t)) * np.arange(1, k + 1)[:, None, None, None]  # excited unalike
+    sg = np.sign(rng.standard_normal((k, n, t)))
+    theta = np.array([1.7, 0.05, -0.02, 0.1])
+    drift = 0.2 * np.arange(k)[:, None, None]  # an offset that moves from window to window
+    dtau = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + drift + 0.5 * rng.standard_normal((k, n, t))
+    x = torch.from_numpy(np.concatenate([y.reshape(k, 10 * n, t), dtau, sg], axis=1)).float()
+    net = PhysicsFNO(channels=12 * n, length=t)
+    w = np.array([0.5, 2.0, 1.0, 4.0, 0.25, 1.5])
+    net.joint_w.copy_(torch.from_numpy(w))
+    xd = x.double().numpy()
+    rows, rhs = [], []
+    for j in range(n):
+        cols = np.concatenate([xd[b, 10 * j:10 * j + 4].T for b in range(k)])  # (k t, 4): the windows one after another
+        nuisance = np.zeros((k * t, 2 * n))
+        nuisance[:, j] = np.concatenate([xd[b, 11 * n + j] for b in range(k)])
+        nuisance[:, n + j] = 1.0
+        rows.append(np.sqrt(w[j]) * np.hstack([cols, nuisance]))
+        rhs.append(np.sqrt(w[j]) * np.concatenate([xd[b, 10 * n + j] for b in range(k)]))
+    want = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
+    assert net.run_least_squares_mass(x, chunk=2) == pytest.approx(want, abs=1e-5)  # chunks summed alike
+    per_window = net.least_squares_mass(x).double()
+    assert net.windows_least_squares_mass(x) == pytest.approx(float(per_window.mean()), abs=1e-6)
+    assert abs(net.windows_least_squares_mass(x) - want) > 1e-4  # each window's own offsets: another fit
+
+
 def test_physics_operator_weighs_each_joint_by_its_residual_variance():
     """The weights physics_fno's least squares takes from its training windows: each joint's
     residual variance of each window's own fit, against numpy's lstsq residuals, for joints
@@ -1159,8 +1193,9 @@ def test_the_held_out_score_of_a_network_that_starts_as_an_estimate_is_the_runs_
     est, ynorm = NeuralEstimator(), Normaliser(np.float32(1.0), np.float32(2.0))
     scatter = torch.tensor([[-1.0], [1.0], [-1.0], [1.0]])  # normalised: the mean 0 is the 1 kg run's truth
     steady = torch.full((4, 1), 0.1)
-    assert est._val_errors(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx([0.0, 0.01])
-    assert est._val_errors(Windows(), [(scatter,), (steady,)], [1.0, 1.0], ynorm) == pytest.approx([1.0, 0.01])
+    runs = [scatter, steady]  # the runs' windows (what a run's own readout reads: nothing here)
+    assert est._val_errors(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, runs) == pytest.approx([0.0, 0.01])
+    assert est._val_errors(Windows(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, runs) == pytest.approx([1.0, 0.01])
 
 
 def test_an_epoch_replaces_a_start_that_is_an_estimate_only_when_clearly_better():
@@ -1187,9 +1222,9 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     assert all(h["val_mse"] > est.summary_["best_val_mse"] for h in est.history_)
     run = recs[4]  # a 1 kg run
     net = est.net_
-    with torch.no_grad():
-        ls = float(net.prepare(torch.from_numpy(est._run_windows(run)))[0].mean())  # on what forward sees
-    start = float(net.ls_offset) + float(net.ls_scale) * ls  # through the start's line (start_line)
+    with torch.no_grad():  # the run's least squares over all the windows predict reads
+        ls = net.run_least_squares_mass(torch.from_numpy(est._run_windows(run)))
+    start = net.ls_offset.item() + net.ls_scale.item() * ls  # through the start's line (start_line)
     a, b = est.output_fit_  # the output's line on its example runs, on top of what the network kept
     assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * start, abs=1e-5)
     assert abs(start - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
@@ -1197,8 +1232,8 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
 
 def test_physics_fno_starts_from_the_line_of_its_training_masses_on_its_least_squares():
     """A drive 8 % weaker than the catalog on every joint: the least squares read every mass
-    8 % low, and the network starts from their line on the training windows (ls_offset +
-    ls_scale x the least squares), so its start, what every epoch must beat, reads the
+    8 % low, and the network starts from their line on the training runs (ls_offset +
+    ls_scale x each run's least squares), so its start, what every epoch must beat, reads the
     training masses; and the same runs at the catalog's torque per ampere start near the
     identity."""
     from payloadid.neural.estimator import with_current_scale
@@ -1212,14 +1247,14 @@ def test_physics_fno_starts_from_the_line_of_its_training_masses_on_its_least_sq
     for label, runs in (("catalog", recs), ("weak", weak)):
         est = ESTIMATORS["physics_fno"](**settings).fit(runs, masses)
         net = est.net_
-        scales[label] = float(net.ls_scale)
+        scales[label] = net.ls_scale.item()
         with torch.no_grad():
             for run, m in zip(runs, masses):
-                ls = net.prepare(torch.from_numpy(est._run_windows(run)))[0].double().mean()
+                ls = net.run_least_squares_mass(torch.from_numpy(est._run_windows(run)))
                 if m > 0:
-                    assert abs(float(net.ls_offset) + scales[label] * float(ls) - m) < 0.15 * m, (label, m)
-                    if label == "weak":  # the least squares alone, 8 % low, and more on the poor windows
-                        assert float(ls) < 0.96 * m
+                    assert abs(net.ls_offset.item() + scales[label] * ls - m) < 0.05 * m, (label, m)
+                    if label == "weak":  # the least squares alone: 8 % low
+                        assert ls < 0.95 * m
     assert abs(scales["catalog"] - 1.0) < 0.1
     assert scales["weak"] / scales["catalog"] == pytest.approx(1 / 0.92, rel=0.01)
 

@@ -4,7 +4,8 @@ fit(recordings, masses) aligns every run to the first one (the reference: the tr
 the model knows), cuts windows at the same phases, fits normalisers on the training
 recordings only, trains with Adam on MSE (seed 2) with early stopping on recordings held
 out, and fits an uncertainty head whose scale is then calibrated on those held-out
-recordings. predict(recordings) averages the windows of each run.
+recordings. predict(recordings) averages the windows of each run (physics_fno: its least
+squares over all of them at once, and the mean of their corrections).
 
 A checkpoint (torch.save of plain types) carries the settings, the weights, the
 normalisers, the reference positions, the training summary and a schema version, so
@@ -363,7 +364,7 @@ class NeuralEstimator(PayloadEstimator):
         extra = self._model_extra(ynorm)
         net = build_model(self.model_name, channels=x_tr.shape[1], length=win.length, **self._model_settings(),
                           **extra)
-        self._start_model(net, x_tr, y_tr)
+        self._start_model(net, x_tr, [xs[k] for k in tr], masses[tr])
         norm_x = lambda x: (x - xnorm.mean[None, :, None]) / xnorm.std[None, :, None]  # noqa: E731
         xt = torch.from_numpy(norm_x(x_tr).astype(np.float32))
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
@@ -373,7 +374,7 @@ class NeuralEstimator(PayloadEstimator):
         gen = torch.Generator().manual_seed(self.seed)
         history, best, best_state, stale, best_epoch, start = [], np.inf, None, 0, 0, None
         if len(va) and getattr(net, "start_is_an_estimate", False):  # physics_fno: its least squares
-            start = self._val_errors(net, pv, [masses[k] for k in va], ynorm)
+            start = self._val_errors(net, pv, [masses[k] for k in va], ynorm, xv)
             best = float(start.mean())
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for epoch in range(int(self.epochs)):
@@ -393,7 +394,7 @@ class NeuralEstimator(PayloadEstimator):
                 opt.step()
                 total += float(mse.detach()) * idx.shape[0]
             train_mse = total / xt.shape[0]
-            errs = self._val_errors(net, pv, [masses[k] for k in va], ynorm) if len(va) else None
+            errs = self._val_errors(net, pv, [masses[k] for k in va], ynorm, xv) if len(va) else None
             val = float(errs.mean()) if len(va) else train_mse
             history.append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
             if progress:
@@ -454,9 +455,10 @@ class NeuralEstimator(PayloadEstimator):
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
-    def _start_model(self, net, x_tr: np.ndarray, y_tr: np.ndarray) -> None:
-        """Set what a new network takes from its training windows (x_tr: (windows, channels,
-        time); y_tr: their masses, kg) besides its weights; saved with its state."""
+    def _start_model(self, net, x_tr: np.ndarray, runs: list[np.ndarray], masses: np.ndarray) -> None:
+        """Set what a new network takes from its training windows besides its weights; saved
+        with its state. x_tr: (windows, channels, time), every training run's windows, the
+        runs (each (windows, channels, time)) one after the other; masses: the runs', kg."""
 
     def _split(self, masses, held_loads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Training and held-out indices of the examples with these masses."""
@@ -511,23 +513,30 @@ class NeuralEstimator(PayloadEstimator):
     def _load_extra(self, ck: dict) -> None:
         pass
 
-    def _val_errors(self, net, pv, ys, ynorm) -> np.ndarray:
+    def _val_errors(self, net, pv, ys, ynorm, xv) -> np.ndarray:
         """(held-out runs,) each run's held-out loss (normalised mass). pv: each held-out run's
-        inputs as prepared(). A network whose start is an estimate (physics_fno: its least
-        squares) is scored by each run's mass, the mean of its windows, as predict reads a
-        run: on the windows one by one, a correction that steadied each window while it moved
-        the run's mean scored better than the start and read the runs worse. A network from
-        random weights is scored on its windows one by one: the runs' score, six numbers,
+        inputs as prepared(); xv: the same runs' windows. A network whose start is an estimate
+        (physics_fno: its least squares) is scored by each run's mass as predict reads a run
+        (the mean of its windows, moved by _run_shift): on the windows one by one, a
+        correction that steadied each window while it moved the run's mean scored better than
+        the start and read the runs worse. A network from random weights is scored on its
+        windows one by one: the runs' score, six numbers,
         stopped fno_ffnn and ffnn early and they read about twice as badly (docs/BENCHMARKS.md,
         "held-out runs scored as predict reads them")."""
         whole = getattr(net, "start_is_an_estimate", False)
         net.eval()
         with torch.no_grad():
             errs = []
-            for p, y in zip(pv, ys):
+            for p, x, y in zip(pv, xv, ys):
                 e = run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std  # (windows,)
-                errs.append(float(e.mean() ** 2 if whole else torch.mean(e ** 2)))
+                errs.append(float((e.mean() + self._run_shift(net, x)) ** 2 if whole else torch.mean(e ** 2)))
         return np.asarray(errs)
+
+    def _run_shift(self, net, x: torch.Tensor) -> float:
+        """What a run's mass adds to the mean of its windows' outputs (normalised mass units;
+        x: the run's windows (windows, channels, time) as the network reads them): nothing
+        here; physics_fno reads its least squares over the whole run."""
+        return 0.0
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
         """Mass and its (uncalibrated) std from one run's windows (n, channels, time)."""
@@ -539,12 +548,15 @@ class NeuralEstimator(PayloadEstimator):
             return []
         x = np.concatenate(xs)  # (sum of n, channels, time)
         xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]
+        xt = torch.from_numpy(xn.astype(np.float32))
         with torch.no_grad():
-            out = self.net_(torch.from_numpy(xn.astype(np.float32))).numpy()
+            out = self.net_(xt).numpy()
         res = []
         a, b = self.output_fit_
-        for part in np.split(out, np.cumsum([len(v) for v in xs])[:-1]):
-            mean = a + b * (part[:, 0] * self.y_norm_.std + self.y_norm_.mean)
+        sizes = [len(v) for v in xs]
+        for part, xr in zip(np.split(out, np.cumsum(sizes)[:-1]), torch.split(xt, sizes)):
+            shift = self._run_shift(self.net_, xr)
+            mean = a + b * ((part[:, 0] + shift) * self.y_norm_.std + self.y_norm_.mean)
             var = np.exp(np.clip(part[:, 1], -12, 8)) * (b * self.y_norm_.std) ** 2
             # windows of one run share its noise and drift: their spread is not divided down
             res.append((float(mean.mean()), float(np.sqrt(np.mean(var) + np.var(mean)))))

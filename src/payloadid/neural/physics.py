@@ -124,7 +124,7 @@ class PhysicsFNO(nn.Module):
         self.trunk = FNOTrunk(channels, width, modes, layers)
         self.head = Head(width)
         # the least squares' mass read as ls_offset (kg) + ls_scale x it: set before training to
-        # the line of the training windows' masses on it (start_line), so the correction learns
+        # the line of the training runs' masses on it (start_line), so the correction learns
         # only what that line misses
         self.ls_scale = nn.Parameter(torch.ones(1))
         self.ls_offset = nn.Parameter(torch.zeros(1))
@@ -163,6 +163,20 @@ class PhysicsFNO(nn.Module):
         # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
         # never reverses: its sign is its offset) drops out instead of dividing by zero
         return self._mass(self.joint_normal_equations(x) * (self.ridge * self.joint_w[:, None, None]), own=2)
+
+    def run_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
+        """The least-squares mass of one run from all its windows x at once: their normal
+        equations summed before any unknown is eliminated, so the run has one offset and one
+        Coulomb term a joint, as TS fits a run; each window's own least squares (what forward
+        reads) has its own, and the mean of the windows' masses is the noisier (docs/NEURAL.md).
+        Overlapping windows count a sample as often as it is in one: a weighted least squares."""
+        g = sum(self.joint_normal_equations(self.rows(x[c:c + chunk])).sum(0) for c in range(0, x.shape[0], chunk))
+        return float(self._mass((g * (self.ridge * self.joint_w[:, None, None]))[None], own=2)[0])
+
+    def windows_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
+        """The mean of the windows' own least-squares masses (least_squares_mass)."""
+        return float(torch.cat([self.least_squares_mass(self.rows(x[c:c + chunk]))
+                                for c in range(0, x.shape[0], chunk)]).double().mean())
 
     def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
         """least_squares_mass with each joint's offset eliminated by centring its columns on
@@ -249,18 +263,17 @@ class PhysicsFNO(nn.Module):
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
 
 
-def start_line(net: PhysicsFNO, x: np.ndarray, y: np.ndarray, chunk: int = 256) -> None:
-    """Set net's ls_offset and ls_scale to the line (output_fit) of the training windows' masses
-    y on their least squares' (x: (windows, channels, time)): where the drive's torque per
-    ampere is off the catalog's on every joint alike, or the friction change between the two
-    runs grows with the load, the least squares read every mass off by a few per cent (the
-    KR 20 member of the mismatch suite: 8 % low). Left as it was, the correction learned that
-    line, noisily: it read the member's unseen loads at 44 g against 16 g for the least
-    squares through the line (docs/NEURAL.md)."""
+def start_line(net: PhysicsFNO, runs: list[np.ndarray], masses: np.ndarray) -> None:
+    """Set net's ls_offset and ls_scale to the line (output_fit) of the training runs' masses on
+    their least squares (run_least_squares_mass; runs: each (windows, channels, time)): where
+    the drive's torque per ampere is off the catalog's on every joint alike, or the friction
+    change between the two runs grows with the load, the least squares read every mass off by
+    a few per cent (the KR 20 member of the mismatch suite: 8 % low). Left as it was, the
+    correction learned that line, noisily: it read the member's unseen loads at 44 g, 27 g
+    from the line (docs/NEURAL.md)."""
     with torch.no_grad():
-        t = torch.from_numpy(x)
-        m = torch.cat([net.least_squares_mass(net.rows(t[c:c + chunk])) for c in range(0, t.shape[0], chunk)])
-        a, b = output_fit(m.double().numpy(), np.asarray(y, float))
+        m = [net.run_least_squares_mass(torch.from_numpy(r)) for r in runs]
+        a, b = output_fit(np.array(m), np.asarray(masses, float))
         net.ls_offset.fill_(a)
         net.ls_scale.fill_(b)
 
@@ -371,6 +384,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         gains = spec.torque_per_amp()
         keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
         self.tracking_ = True
+        self.run_least_squares_ = True
         xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,
                            recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
         self.unloaded_ = unloaded_signals(u)
@@ -464,18 +478,31 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return {"y_mean": float(ynorm.mean), "y_std": float(ynorm.std),
                 "pool": trunk_pool(self.window, self.size()["modes"]), "pool_all": True}
 
-    def _start_model(self, net, x_tr: np.ndarray, y_tr: np.ndarray) -> None:
+    def _start_model(self, net, x_tr: np.ndarray, runs: list[np.ndarray], masses: np.ndarray) -> None:
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
-        start_line(net, x_tr, y_tr)
+        start_line(net, runs, masses)
+
+    def _run_shift(self, net, x: torch.Tensor) -> float:
+        """A run's mass from its least squares over all its windows at once
+        (run_least_squares_mass), not the mean of the windows' own, through the network's line;
+        the windows' corrections and spread as they are. A checkpoint from before reads the
+        mean of its windows, as it was trained."""
+        if not (isinstance(net, PhysicsFNO) and getattr(self, "run_least_squares_", False)):
+            return 0.0
+        with torch.no_grad():
+            moved = net.run_least_squares_mass(x) - net.windows_least_squares_mass(x)
+        return float(net.ls_scale.detach()) * moved / float(net.y[1])
 
     def _extra_state(self) -> dict:
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
-                "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_)}
+                "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_),
+                "run_least_squares": bool(getattr(self, "run_least_squares_", False))}
 
     def _load_extra(self, ck: dict) -> None:
         self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
         self.gains_ = np.asarray(ck["gains"])
         self.tracking_ = bool(ck.get("tracking_correction", False))  # a checkpoint from before: trained without
+        self.run_least_squares_ = bool(ck.get("run_least_squares", False))  # from before: the windows' mean
 
 
 ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
@@ -495,7 +522,7 @@ class PINNEstimator(PhysicsFNOEstimator):
         del extra["pool"], extra["pool_all"]  # the PINN's own pooling is a setting of its own
         return extra
 
-    def _start_model(self, net, x_tr, y_tr):
+    def _start_model(self, net, x_tr, runs, masses):
         rms = np.sqrt(np.mean(np.square(x_tr, dtype=np.float64), axis=(0, 2)))  # (channels,)
         net.scale.copy_(torch.from_numpy(np.where(rms > 0, rms, 1.0).astype(np.float32)))
 
