@@ -227,6 +227,26 @@ def test_torque_dependent_friction_absorbs_a_braking_efficiency(ur5):
     assert off[False].max() > 3.0
 
 
+def test_a_twin_given_braking_ratios_brakes_with_them_joint_by_joint(ur5):
+    """TwinConfig.braking_ratios (a calibration's, as sim2real gives them): the twin's braking
+    torque per ampere is its motoring one times each joint's ratio, which a calibration with
+    braking ratios finds again; a ratio outside 0.2-5 or one too few is refused."""
+    spec, traj = ur5
+    given = (1.0, 1.15, 1.1, 1.2, 1.0, 1.0)
+    twin = Twin(spec, TwinConfig.ideal().with_(braking_ratios=given, current_noise=0.02), seed=4)
+    np.testing.assert_allclose(twin.eta_braking / twin.eta_motoring, given)
+    u = twin.run(traj, None, run=0)
+    ref = twin.run(traj, payload_link(1.0, (0.0, 0.01, 0.04)), run=1)
+    cal = calibrate(spec, u, ref, 1.0, braking=True)
+    ratio, std = np.array(cal.braking_ratio), np.array(cal.braking_ratio_std)
+    assert np.all(np.abs(ratio - given) < 3 * std) and np.all(std[1:4] < 0.07)
+    assert np.all(ratio[1:4] > 1.05)  # the three the payload loads most: told from 1
+    with pytest.raises(PayloadIDError, match="braking_ratios"):
+        TwinConfig(braking_ratios=(1.0, 6.0, 1.0, 1.0, 1.0, 1.0))
+    with pytest.raises(PayloadIDError, match="braking_ratios"):
+        TwinConfig(braking_ratios=(1.1,) * 5).per_joint(6)
+
+
 def test_calibration_fits_the_drives_braking_ratio_where_the_data_asks_for_it(ur5, tmp_path):
     """A drive whose torque per ampere is 0.8 / 0.9 of itself where the current brakes: the
     calibration's braking ratios find it, its scales are the driving ones, and TS through it

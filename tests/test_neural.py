@@ -1318,6 +1318,38 @@ def test_physics_fno_keeps_its_tracking_correction_and_warns_against_its_trainin
     assert not [w for w in old.predict([recs[2]])[0]["warnings"] if "training std away" in w]
 
 
+def test_a_calibrations_braking_ratios_scale_the_braking_currents_against_the_training_runs(twin_runs):
+    """A drive whose braking torque per ampere is b x the training runs' (its driving one the
+    same), calibrated with braking ratios: where the current brakes, it is read by the ratio of
+    the calibration's braking ratio to the training runs', so the drive reads as the training
+    runs do; by the driving scales alone (a checkpoint from before) it does not."""
+    from payloadid.identification import calibrate
+
+    recs, masses = twin_runs
+    net = ESTIMATORS["physics_fno"](robot="ur5", **FAST).fit(recs, masses)
+    trained = np.array([np.nan if x is None else x for x in net.summary_["drive_braking_ratios"]], float)
+    b = np.where(np.isfinite(trained), [1.15, 1.1, 1.2, 1.05, 1.0, 1.0], 1.0)  # where training found a ratio
+    currents = ("current", "control_current", "current_target")
+
+    def braking_stronger(rec):  # built here: where current x velocity < 0, b x the torque per ampere
+        qd = rec.signals["qd"]
+        sig = {s: np.where(v * qd < 0, v / b, v) if s in currents else v for s, v in rec.signals.items()}
+        return Recording(rec.t, sig, dict(rec.meta), [])
+
+    other = [braking_stronger(r) for r in recs]
+    cal = calibrate(get_robot("ur5"), other[0], other[2], masses[2], braking=True, leave_one_out=False)
+    ratio = np.array(cal.braking_ratio) / trained
+    known = np.isfinite(ratio)
+    assert known[:2].all()
+    np.testing.assert_allclose(ratio[known], b[known], rtol=0.05)  # the calibration finds the braking drive's change
+    plain = np.array([o["mass_kg"] for o in net.predict(recs[3:])])
+    got = np.array([o["mass_kg"] for o in net.use_calibration(cal).predict(other[3:])])
+    net.current_braking_scale_ = None  # as a checkpoint from before reads it
+    old = np.array([o["mass_kg"] for o in net.predict(other[3:])])
+    assert np.max(np.abs(got - plain)) < 0.005  # 1.6 g at most
+    assert np.max(np.abs(old - plain)) > 10 * np.max(np.abs(got - plain))  # 185-256 g off
+
+
 def test_a_calibration_with_braking_ratios_is_read_against_the_training_runs_driving_scales(twin_runs):
     """A calibration that fitted the drive's braking ratios has the driving torque per ampere
     for its scales: it is compared with the training runs' scales from a fit with braking

@@ -39,7 +39,7 @@ from payloadid.neural.data import (
 from payloadid.neural.models import MODELS, build_model
 from payloadid.recording.record import Recording
 from payloadid.robots.catalog import get_robot
-from payloadid.signal.prepare import SignalConfig, prepare_pair
+from payloadid.signal.prepare import SignalConfig, brakes, prepare_pair
 
 CHECKPOINT_SCHEMA = 1
 VALIDATION_SHARE = 0.2
@@ -81,30 +81,35 @@ def one_torch_thread(predict):
     return wrapped
 
 
-def training_drive_scales(recordings, masses, robot, braking: bool = False) -> tuple[list, list] | tuple[None, None]:
+def training_drive_scales(recordings, masses, robot, braking: bool = False) -> tuple[list | None, ...]:
     """The training runs' torque per ampere against the robot's catalog, from their own
     labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory), per
-    joint, and each scale's std; None on a joint whose scale that pair does not determine (a
-    wrist the payload hardly loads). (None, None) without a robot, a 0 kg run and a loaded
-    one, where the pair determines no joint's scale, or where a determined scale is not
-    within a factor of two of the catalog (currents the robot's model does not explain).
-    braking: the scales of a fit with the drive's braking ratios (the driving torque per
-    ampere), what a calibration that fitted them is compared with (use_calibration)."""
+    joint, each scale's std, and (braking) each joint's braking ratio; None on a joint whose
+    scale that pair does not determine (a wrist the payload hardly loads). All None without
+    a robot, a 0 kg run and a loaded one, where the pair determines no joint's scale, or
+    where a determined scale is not within a factor of two of the catalog (currents the
+    robot's model does not explain). braking: the scales and braking ratios of a fit with
+    the drive's braking ratios (the driving torque per ampere), what a calibration that
+    fitted them is compared with (use_calibration); without, the ratios are None."""
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
-        return None, None
+        return None, None, None
     u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
     try:
         # scales as use_calibration compares a calibration's with them (a network reads no braking
         # ratio): one a joint, or with braking the driving ones of a fit with braking ratios
         cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=braking)
     except PayloadIDError:
-        return None, None
+        return None, None, None
     scales = [float(x) if own else None for x, own in zip(cal.scales, cal.per_joint)]
     stds = [float(x) if own else None for x, own in zip(cal.scale_std, cal.per_joint)]
+    ratios = None if cal.braking_ratio is None else [
+        float(x) if own else None for x, own in zip(cal.braking_ratio, cal.per_joint)]
     # a drive within DRIVE_FACTOR of its catalog; beyond, the currents do not follow the model
     known = [x for x in scales if x is not None]
-    return (scales, stds) if known and all(1 / DRIVE_FACTOR < x < DRIVE_FACTOR for x in known) else (None, None)
+    if known and all(1 / DRIVE_FACTOR < x < DRIVE_FACTOR for x in known):
+        return scales, stds, ratios
+    return None, None, None
 
 
 UNLOADED_SIGNALS = ("q", "qd", "current")  # what a training unloaded run is kept with
@@ -133,9 +138,16 @@ def unloaded_key(rec: Recording | None) -> str | None:
     return h.hexdigest()
 
 
-def with_current_scale(rec: Recording, scale: np.ndarray) -> Recording:
-    """The recording with its currents multiplied by scale (per joint)."""
-    sig = {k: (v * scale if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
+def with_current_scale(rec: Recording, scale: np.ndarray, braking: np.ndarray | None = None) -> Recording:
+    """The recording with its currents multiplied by scale (per joint), and by braking (per
+    joint) too where the current brakes its joint (signal.prepare.brakes; None: nowhere)."""
+    qd = rec.signals.get("qd")
+
+    def scaled(v):
+        if braking is None or qd is None:
+            return v * scale
+        return v * np.where(brakes(v, qd), np.asarray(scale) * braking, scale)
+    sig = {k: (scaled(v) if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
     return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
 
 
@@ -444,14 +456,14 @@ class NeuralEstimator(PayloadEstimator):
             "output_fit": list(self.output_fit_),
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
         }
-        self.summary_["drive_scales"], self.summary_["drive_scale_std"] = training_drive_scales(
+        self.summary_["drive_scales"], self.summary_["drive_scale_std"], _ = training_drive_scales(
             recordings, all_masses, robot)
-        self.summary_["drive_scales_braking"], self.summary_["drive_scale_std_braking"] = training_drive_scales(
-            recordings, all_masses, robot, braking=True)
+        (self.summary_["drive_scales_braking"], self.summary_["drive_scale_std_braking"],
+         self.summary_["drive_braking_ratios"]) = training_drive_scales(recordings, all_masses, robot, braking=True)
         self.summary_["payload_com_m"], self.summary_["payload_com_spread_m"] = training_coms(
             recordings, all_masses, coms)
         self.drive_reference_ = self._drive_reference(recordings, all_masses)
-        self.current_scale_ = None
+        self.current_scale_ = self.current_braking_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
 
@@ -578,7 +590,7 @@ class NeuralEstimator(PayloadEstimator):
         self.known_ = None  # a known run read through another calibration says nothing of this one
         if cal is None:
             self.current_scale_ = self.current_scale_std_ = self.current_scale_terms_ = None
-            self.current_scale_own_ = self.current_scale_open_ = None
+            self.current_scale_own_ = self.current_scale_open_ = self.current_braking_scale_ = None
             return self
         robot = getattr(self, "_feature_robot", None) or self.robot_
         if robot:
@@ -603,6 +615,13 @@ class NeuralEstimator(PayloadEstimator):
         t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
         self.current_scale_ = np.where(own, c / t, 1.0)
+        # and where the current brakes, the ratio of the two braking ratios (a drive whose braking
+        # torque per ampere alone is 1.1-1.2x the training runs' read 185-256 g off at 0-2 kg by the
+        # driving ratio alone; a test). A joint whose training ratio is not known, and a checkpoint
+        # from before: its braking currents by the driving ratio
+        ratios = self.summary_.get("drive_braking_ratios") if kind else None
+        self.current_braking_scale_ = None if ratios is None else np.array(
+            [cr / r if k and r else 1.0 for cr, r, k in zip(cal.braking_ratio, ratios, own)], float)
         self.current_scale_own_ = own  # the joints whose torque per ampere this calibration measured
         # a joint it left open keeps its currents: how far they may then be from the training drive's
         # scale, from the calibration's estimate of that joint where it knows it better than the
@@ -688,10 +707,11 @@ class NeuralEstimator(PayloadEstimator):
         known = getattr(self, "known_", None) is not None
         key = unloaded_key(None if unloaded_is_training else unloaded) if known else None
         scale = getattr(self, "current_scale_", None)
+        braking = getattr(self, "current_braking_scale_", None)
         if scale is not None:
-            recordings = [with_current_scale(r, scale) for r in recordings]
+            recordings = [with_current_scale(r, scale, braking) for r in recordings]
             if unloaded is not None and not unloaded_is_training:
-                unloaded = with_current_scale(unloaded, scale)
+                unloaded = with_current_scale(unloaded, scale, braking)
         out = []
         for k, r in enumerate(recordings):
             self._check_robot(r)

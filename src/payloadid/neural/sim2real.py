@@ -24,11 +24,14 @@ from payloadid.sim.replay import trajectory_from
 
 
 def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Recording, masses, repetitions: int = 2,
-             train: TrainConfig | None = None, gains=None, workers: int | None = None, progress=None,
+             train: TrainConfig | None = None, gains=None, braking=None, workers: int | None = None, progress=None,
              folder=None, pair_unloaded: Recording | None = None,
              com_spread: float = SIM2REAL_COM_SPREAD) -> dict:
     """progress(stage, done, total). gains: torque per ampere to give the twin (a calibration's),
-    else the twin file's. pair_unloaded: the part of the real unloaded run that matches the
+    else the twin file's; braking: the drive's braking ratios to give it (the calibration's,
+    where it fitted them: its gains are then the driving torque per ampere, and the real
+    UR10e's ratios, 1.04-1.25, are not the fitted twin's own 1.0; with the twin's, the real
+    2.805 kg read 2.55 kg; docs/BENCHMARKS.md). pair_unloaded: the part of the real unloaded run that matches the
     loaded run (default: all of it); a model that takes the torque difference is given the
     real pair, not the twin's unloaded run. com_spread: the training runs' centres of mass drawn
     in a ball of this radius (m) around the default one (simulate_replay). Returns the
@@ -39,6 +42,8 @@ def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Rec
         raise PayloadIDError("sim2real needs at least two distinct training masses.")
     if gains is not None:
         twin = twin.with_(gain_scales=tuple(np.asarray(gains, float) / spec.torque_per_amp()))
+    if braking is not None:
+        twin = twin.with_(braking_ratios=tuple(float(x) for x in braking))
     have = [k for k in (9, 6, 3) if all(s in loaded.signals for s in SIGNAL_SETS[k])]
     if not have:
         raise PayloadIDError(f"{loaded.meta.get('source', 'the loaded run')} lacks q, qd or current.")

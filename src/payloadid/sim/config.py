@@ -108,6 +108,9 @@ class TwinConfig:
     ripple_orders: tuple = (1.0, 2.0)  # torque ripple at these multiples of the gear ratio (cycles per joint rev)
     ripple_nm: tuple | None = None  # per joint: (sin, cos) N.m for each order, at phase gear ratio x order x q
     gain_scales: tuple | None = None  # true torque per ampere / nominal, per joint (instead of gain_error draws)
+    # braking / motoring torque per ampere, per joint (a calibration's braking_ratio), instead of
+    # efficiency_braking / efficiency_motoring
+    braking_ratios: tuple | None = None
     controller_gain_scales: tuple | None = None  # the controller's own torque per ampere / nominal
     target_coulomb_nm: tuple | None = None  # the controller's friction compensation in its target current
     target_viscous_nms: tuple | None = None
@@ -130,7 +133,7 @@ class TwinConfig:
             v = getattr(self, k)
             if v is not None and any(not x >= 0 for x in v):
                 raise PayloadIDError(f"twin setting {k} must hold numbers that are not negative, got {list(v)}.")
-        for k in ("gain_scales", "controller_gain_scales"):
+        for k in ("gain_scales", "controller_gain_scales", "braking_ratios"):
             v = getattr(self, k)
             if v is not None and any(not 0.2 < x < 5 for x in v):
                 raise PayloadIDError(f"twin setting {k} must hold ratios between 0.2 and 5, got {list(v)}.")
@@ -192,8 +195,8 @@ class TwinConfig:
     def per_joint(self, dof: int) -> None:
         """Check that every per-joint setting has one entry per joint."""
         for k in ("coulomb_nm", "viscous_nms", "stribeck_nm", "load_friction_joints", "noise_rest", "noise_moving",
-                  "noise_ar1_joints", "ripple_nm", "gain_scales", "controller_gain_scales", "target_coulomb_nm",
-                  "target_viscous_nms", "links", "armature"):
+                  "noise_ar1_joints", "ripple_nm", "gain_scales", "controller_gain_scales", "braking_ratios",
+                  "target_coulomb_nm", "target_viscous_nms", "links", "armature"):
             v = getattr(self, k)
             if v is not None and len(v) != dof:
                 raise PayloadIDError(f"twin setting {k} has {len(v)} entries; the robot has {dof} joints.")

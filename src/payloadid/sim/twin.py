@@ -127,6 +127,8 @@ class Twin:
         eff = np.array([j.efficiency for j in spec.joints])
         self.eta_motoring = eff if c.efficiency_motoring is None else np.full(n, c.efficiency_motoring)
         self.eta_braking = eff if c.efficiency_braking is None else np.full(n, c.efficiency_braking)
+        if c.braking_ratios is not None:  # braking torque per ampere = motoring x ratio
+            self.eta_braking = self.eta_motoring * np.asarray(c.braking_ratios, float)
         kt = np.array([j.torque_constant * j.gear_ratio for j in spec.joints])
         draw = rng.standard_normal(n).clip(-3, 3)
         if c.gain_distribution == "uniform":
