@@ -35,8 +35,8 @@ def readouts(est, rec) -> tuple[float, ...]:
         full, _ = _channels_and_change(est._dyn, est.gains_, est.unloaded_recording(), rec,
                                        float(est.reference_.rate), est.tracking_)
         whole = net.run_least_squares_mass(torch.from_numpy(np.ascontiguousarray(full.T[None])))
-        return (net.windows_least_squares_mass(x), float(pooled[-2, -1] / (pooled[-2, -2] + PIVOT_FLOOR)),
-                net.run_least_squares_mass(x), whole)
+        run, windows = net.run_least_squares(x)
+        return windows, float(pooled[-2, -1] / (pooled[-2, -2] + PIVOT_FLOOR)), run, whole
 
 
 def folder(est, path: Path) -> tuple[np.ndarray, np.ndarray]:

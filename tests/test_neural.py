@@ -221,10 +221,10 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
 
 
 def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows():
-    """A run's least squares (run_least_squares_mass) is numpy's fit of every window's rows
+    """A run's least squares (run_least_squares) is numpy's fit of every window's rows
     stacked, each joint's weighted, with one offset and one Coulomb term a joint for the whole
-    run, where each window's own (least_squares_mass, their mean windows_least_squares_mass)
-    has its own: on windows whose offsets differ the two differ, and the run's is exact."""
+    run, where each window's own (least_squares_mass; their mean, run_least_squares' second
+    value) has its own: on windows whose offsets differ the two differ, and the run's is exact."""
     from payloadid.neural.physics import PhysicsFNO
 
     rng = np.random.default_rng(1)
@@ -248,10 +248,11 @@ def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows(
         rows.append(np.sqrt(w[j]) * np.hstack([cols, nuisance]))
         rhs.append(np.sqrt(w[j]) * np.concatenate([xd[b, 10 * n + j] for b in range(k)]))
     want = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
-    assert net.run_least_squares_mass(x, chunk=2) == pytest.approx(want, abs=1e-5)  # chunks summed alike
+    run, windows = net.run_least_squares(x, chunk=2)  # chunks summed alike
+    assert run == pytest.approx(want, abs=1e-5) and net.run_least_squares_mass(x) == pytest.approx(run, abs=1e-6)
     per_window = net.least_squares_mass(x).double()
-    assert net.windows_least_squares_mass(x) == pytest.approx(float(per_window.mean()), abs=1e-6)
-    assert abs(net.windows_least_squares_mass(x) - want) > 1e-4  # each window's own offsets: another fit
+    assert windows == pytest.approx(float(per_window.mean()), abs=1e-6)
+    assert abs(windows - want) > 1e-4  # each window's own offsets: another fit
 
 
 def test_physics_operator_weighs_each_joint_by_its_residual_variance():

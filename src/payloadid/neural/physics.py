@@ -164,19 +164,25 @@ class PhysicsFNO(nn.Module):
         # never reverses: its sign is its offset) drops out instead of dividing by zero
         return self._mass(self.joint_normal_equations(x) * (self.ridge * self.joint_w[:, None, None]), own=2)
 
-    def run_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
-        """The least-squares mass of one run from all its windows x at once: their normal
+    def run_least_squares(self, x: torch.Tensor, chunk: int = 256) -> tuple[float, float]:  # (windows, channels, time)
+        """(The least-squares mass of one run from all its windows x at once, the mean of the
+        windows' own masses), from one pass over the windows. The run's: their normal
         equations summed before any unknown is eliminated, so the run has one offset and one
         Coulomb term a joint, as TS fits a run; each window's own least squares (what forward
-        reads) has its own, and the mean of the windows' masses is the noisier (docs/NEURAL.md).
-        Overlapping windows count a sample as often as it is in one: a weighted least squares."""
-        g = sum(self.joint_normal_equations(self.rows(x[c:c + chunk])).sum(0) for c in range(0, x.shape[0], chunk))
-        return float(self._mass((g * (self.ridge * self.joint_w[:, None, None]))[None], own=2)[0])
+        reads, least_squares_mass) has its own, and the mean of the windows' masses is the
+        noisier (docs/NEURAL.md). Overlapping windows count a sample as often as it is in
+        one: a weighted least squares."""
+        w = self.ridge * self.joint_w[:, None, None]
+        total, own = 0.0, []
+        for c in range(0, x.shape[0], chunk):
+            g = self.joint_normal_equations(self.rows(x[c:c + chunk])) * w  # (batch, dof, 7, 7)
+            total = total + g.sum(0)
+            own.append(self._mass(g, own=2))
+        return float(self._mass(total[None], own=2)[0]), float(torch.cat(own).double().mean())
 
-    def windows_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
-        """The mean of the windows' own least-squares masses (least_squares_mass)."""
-        return float(torch.cat([self.least_squares_mass(self.rows(x[c:c + chunk]))
-                                for c in range(0, x.shape[0], chunk)]).double().mean())
+    def run_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
+        """The run's least-squares mass of run_least_squares."""
+        return self.run_least_squares(x, chunk)[0]
 
     def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
         """least_squares_mass with each joint's offset eliminated by centring its columns on
@@ -484,13 +490,14 @@ class PhysicsFNOEstimator(NeuralEstimator):
 
     def _run_shift(self, net, x: torch.Tensor) -> float:
         """A run's mass from its least squares over all its windows at once
-        (run_least_squares_mass), not the mean of the windows' own, through the network's line;
+        (run_least_squares), not the mean of the windows' own, through the network's line;
         the windows' corrections and spread as they are. A checkpoint from before reads the
         mean of its windows, as it was trained."""
         if not (isinstance(net, PhysicsFNO) and getattr(self, "run_least_squares_", False)):
             return 0.0
         with torch.no_grad():
-            moved = net.run_least_squares_mass(x) - net.windows_least_squares_mass(x)
+            run, windows = net.run_least_squares(x)
+        moved = run - windows
         return float(net.ls_scale.detach()) * moved / float(net.y[1])
 
     def _extra_state(self) -> dict:
