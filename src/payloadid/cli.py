@@ -1117,7 +1117,8 @@ def sim2real(
             bar.update(tasks[stage], completed=done)
 
         res = run(spec, cfg, u, lo_part, ms, repetitions, train_cfg, gains=None if cal is None else cal.gains,
-                  braking=None if cal is None else cal.braking, workers=workers or None, progress=progress, pair_unloaded=u_part, com_spread=com_spread)
+                  braking=None if cal is None else cal.braking, workers=workers or None, progress=progress,
+                  pair_unloaded=u_part, com_spread=com_spread)
     est = res.pop("estimator")
     if out is not None:
         est.save(out)
