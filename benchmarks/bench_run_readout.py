@@ -34,7 +34,7 @@ def readouts(est, rec) -> tuple[float, ...]:
         pooled = eliminate(eliminate(g, range(2)).sum(1).sum(0)[None], range(2, 5))[0]  # each window's own out first
         full, _ = _channels_and_change(est._dyn, est.gains_, est.unloaded_recording(), rec,
                                        float(est.reference_.rate), est.tracking_)
-        whole = net.run_least_squares_mass(torch.from_numpy(np.ascontiguousarray(full.T[None])))
+        whole = net.run_least_squares(torch.from_numpy(np.ascontiguousarray(full.T[None])))[0]
         run, windows = net.run_least_squares(x)
         return windows, float(pooled[-2, -1] / (pooled[-2, -2] + PIVOT_FLOOR)), run, whole
 
@@ -50,6 +50,8 @@ def main() -> None:
     ap.add_argument("folders", nargs="+", help="folders bench_train.py --keep wrote")
     a = ap.parse_args()
     for root in map(Path, a.folders):
+        if not all((root / p).exists() for p in ("model.pt", "train", "test")):
+            raise SystemExit(f"{root}: not a folder bench_train.py --keep wrote (model.pt, train/, test/).")
         est = NeuralEstimator.load(root / "model.pt")
         if not isinstance(getattr(est, "net_", None), PhysicsFNO):
             raise SystemExit(f"{root / 'model.pt'} is not a physics_fno model: it has no least squares inside.")

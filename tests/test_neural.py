@@ -249,7 +249,7 @@ def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows(
         rhs.append(np.sqrt(w[j]) * np.concatenate([xd[b, 10 * n + j] for b in range(k)]))
     want = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
     run, windows = net.run_least_squares(x, chunk=2)  # chunks summed alike
-    assert run == pytest.approx(want, abs=1e-5) and net.run_least_squares_mass(x) == pytest.approx(run, abs=1e-6)
+    assert run == pytest.approx(want, abs=1e-5)
     per_window = net.least_squares_mass(x).double()
     assert windows == pytest.approx(float(per_window.mean()), abs=1e-6)
     assert abs(windows - want) > 1e-4  # each window's own offsets: another fit
@@ -1194,9 +1194,9 @@ def test_the_held_out_score_of_a_network_that_starts_as_an_estimate_is_the_runs_
     est, ynorm = NeuralEstimator(), Normaliser(np.float32(1.0), np.float32(2.0))
     scatter = torch.tensor([[-1.0], [1.0], [-1.0], [1.0]])  # normalised: the mean 0 is the 1 kg run's truth
     steady = torch.full((4, 1), 0.1)
-    runs = [scatter, steady]  # the runs' windows (what a run's own readout reads: nothing here)
-    assert est._val_errors(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, runs) == pytest.approx([0.0, 0.01])
-    assert est._val_errors(Windows(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, runs) == pytest.approx([1.0, 0.01])
+    moved = [0.0, 0.0]  # what a run's own readout adds (_run_moved: nothing here)
+    assert est._val_errors(Estimate(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, moved) == pytest.approx([0.0, 0.01])
+    assert est._val_errors(Windows(), [(scatter,), (steady,)], [1.0, 1.0], ynorm, moved) == pytest.approx([1.0, 0.01])
 
 
 def test_an_epoch_replaces_a_start_that_is_an_estimate_only_when_clearly_better():
@@ -1224,7 +1224,7 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     run = recs[4]  # a 1 kg run
     net = est.net_
     with torch.no_grad():  # the run's least squares over all the windows predict reads
-        ls = net.run_least_squares_mass(torch.from_numpy(est._run_windows(run)))
+        ls = net.run_least_squares(torch.from_numpy(est._run_windows(run)))[0]
     start = net.ls_offset.item() + net.ls_scale.item() * ls  # through the start's line (start_line)
     a, b = est.output_fit_  # the output's line on its example runs, on top of what the network kept
     assert est.predict([run])[0]["mass_kg"] == pytest.approx(a + b * start, abs=1e-5)
@@ -1251,7 +1251,7 @@ def test_physics_fno_starts_from_the_line_of_its_training_masses_on_its_least_sq
         scales[label] = net.ls_scale.item()
         with torch.no_grad():
             for run, m in zip(runs, masses):
-                ls = net.run_least_squares_mass(torch.from_numpy(est._run_windows(run)))
+                ls = net.run_least_squares(torch.from_numpy(est._run_windows(run)))[0]
                 if m > 0:
                     assert abs(net.ls_offset.item() + scales[label] * ls - m) < 0.05 * m, (label, m)
                     if label == "weak":  # the least squares alone: 8 % low

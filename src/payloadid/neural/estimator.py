@@ -382,11 +382,12 @@ class NeuralEstimator(PayloadEstimator):
         yt = torch.from_numpy(((y_tr - ynorm.mean) / ynorm.std).astype(np.float32))
         xv = [torch.from_numpy(norm_x(xs[k]).astype(np.float32)) for k in va]
         pt, pv = prepared(net, xt, self.batch), [prepared(net, x, self.batch) for x in xv]
+        moved = [self._run_moved(net, x) for x in xv]  # weightless, like prepare: once, not every epoch
         opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         gen = torch.Generator().manual_seed(self.seed)
         history, best, best_state, stale, best_epoch, start = [], np.inf, None, 0, 0, None
         if len(va) and getattr(net, "start_is_an_estimate", False):  # physics_fno: its least squares
-            start = self._val_errors(net, pv, [masses[k] for k in va], ynorm, xv)
+            start = self._val_errors(net, pv, [masses[k] for k in va], ynorm, moved)
             best = float(start.mean())
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for epoch in range(int(self.epochs)):
@@ -406,7 +407,7 @@ class NeuralEstimator(PayloadEstimator):
                 opt.step()
                 total += float(mse.detach()) * idx.shape[0]
             train_mse = total / xt.shape[0]
-            errs = self._val_errors(net, pv, [masses[k] for k in va], ynorm, xv) if len(va) else None
+            errs = self._val_errors(net, pv, [masses[k] for k in va], ynorm, moved) if len(va) else None
             val = float(errs.mean()) if len(va) else train_mse
             history.append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
             if progress:
@@ -525,11 +526,11 @@ class NeuralEstimator(PayloadEstimator):
     def _load_extra(self, ck: dict) -> None:
         pass
 
-    def _val_errors(self, net, pv, ys, ynorm, xv) -> np.ndarray:
+    def _val_errors(self, net, pv, ys, ynorm, moved) -> np.ndarray:
         """(held-out runs,) each run's held-out loss (normalised mass). pv: each held-out run's
-        inputs as prepared(); xv: the same runs' windows. A network whose start is an estimate
+        inputs as prepared(); moved: the same runs' _run_moved. A network whose start is an estimate
         (physics_fno: its least squares) is scored by each run's mass as predict reads a run
-        (the mean of its windows, moved by _run_shift): on the windows one by one, a
+        (the mean of its windows, plus _run_shift): on the windows one by one, a
         correction that steadied each window while it moved the run's mean scored better than
         the start and read the runs worse. A network from random weights is scored on its
         windows one by one: the runs' score, six numbers,
@@ -539,15 +540,20 @@ class NeuralEstimator(PayloadEstimator):
         net.eval()
         with torch.no_grad():
             errs = []
-            for p, x, y in zip(pv, xv, ys):
+            for p, m, y in zip(pv, moved, ys):
                 e = run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std  # (windows,)
-                errs.append(float((e.mean() + self._run_shift(net, x)) ** 2 if whole else torch.mean(e ** 2)))
+                errs.append(float((e.mean() + self._run_shift(net, m)) ** 2 if whole else torch.mean(e ** 2)))
         return np.asarray(errs)
 
-    def _run_shift(self, net, x: torch.Tensor) -> float:
-        """What a run's mass adds to the mean of its windows' outputs (normalised mass units;
-        x: the run's windows (windows, channels, time) as the network reads them): nothing
-        here; physics_fno reads its least squares over the whole run."""
+    def _run_moved(self, net, x: torch.Tensor) -> float:
+        """The part of a run's reading that its windows one by one do not give, from its windows
+        x (windows, channels, time) as the network reads them, before any weight: nothing here;
+        physics_fno reads its least squares over the whole run."""
+        return 0.0
+
+    def _run_shift(self, net, moved: float) -> float:
+        """What a run's mass adds to the mean of its windows' outputs (normalised mass units),
+        from its _run_moved and the network's weights: nothing here."""
         return 0.0
 
     def _predict_windows(self, x: np.ndarray) -> tuple[float, float]:
@@ -567,7 +573,7 @@ class NeuralEstimator(PayloadEstimator):
         a, b = self.output_fit_
         sizes = [len(v) for v in xs]
         for part, xr in zip(np.split(out, np.cumsum(sizes)[:-1]), torch.split(xt, sizes)):
-            shift = self._run_shift(self.net_, xr)
+            shift = self._run_shift(self.net_, self._run_moved(self.net_, xr))
             mean = a + b * ((part[:, 0] + shift) * self.y_norm_.std + self.y_norm_.mean)
             var = np.exp(np.clip(part[:, 1], -12, 8)) * (b * self.y_norm_.std) ** 2
             # windows of one run share its noise and drift: their spread is not divided down

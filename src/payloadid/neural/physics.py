@@ -180,10 +180,6 @@ class PhysicsFNO(nn.Module):
             own.append(self._mass(g, own=2))
         return float(self._mass(total[None], own=2)[0]), float(torch.cat(own).double().mean())
 
-    def run_least_squares_mass(self, x: torch.Tensor, chunk: int = 256) -> float:  # (windows, channels, time)
-        """The run's least-squares mass of run_least_squares."""
-        return self.run_least_squares(x, chunk)[0]
-
     def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
         """least_squares_mass with each joint's offset eliminated by centring its columns on
         their means instead of a row of ones: the same mass to the ridge's 1e-9 (here on the
@@ -271,14 +267,14 @@ class PhysicsFNO(nn.Module):
 
 def start_line(net: PhysicsFNO, runs: list[np.ndarray], masses: np.ndarray) -> None:
     """Set net's ls_offset and ls_scale to the line (output_fit) of the training runs' masses on
-    their least squares (run_least_squares_mass; runs: each (windows, channels, time)): where
+    their least squares (run_least_squares; runs: each (windows, channels, time)): where
     the drive's torque per ampere is off the catalog's on every joint alike, or the friction
     change between the two runs grows with the load, the least squares read every mass off by
     a few per cent (the KR 20 member of the mismatch suite: 8 % low). Left as it was, the
     correction learned that line, noisily: it read the member's unseen loads at 44 g, 27 g
     from the line (docs/NEURAL.md)."""
     with torch.no_grad():
-        m = [net.run_least_squares_mass(torch.from_numpy(r)) for r in runs]
+        m = [net.run_least_squares(torch.from_numpy(r))[0] for r in runs]
         a, b = output_fit(np.array(m), np.asarray(masses, float))
         net.ls_offset.fill_(a)
         net.ls_scale.fill_(b)
@@ -488,16 +484,21 @@ class PhysicsFNOEstimator(NeuralEstimator):
         net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
         start_line(net, runs, masses)
 
-    def _run_shift(self, net, x: torch.Tensor) -> float:
-        """A run's mass from its least squares over all its windows at once
-        (run_least_squares), not the mean of the windows' own, through the network's line;
+    def _run_moved(self, net, x: torch.Tensor) -> float:
+        """The run's least squares over all its windows at once less the mean of the windows'
+        own (run_least_squares), kg: a run is read by the first, not the mean of the second;
         the windows' corrections and spread as they are. A checkpoint from before reads the
         mean of its windows, as it was trained."""
         if not (isinstance(net, PhysicsFNO) and getattr(self, "run_least_squares_", False)):
             return 0.0
         with torch.no_grad():
             run, windows = net.run_least_squares(x)
-        moved = run - windows
+        return run - windows
+
+    def _run_shift(self, net, moved: float) -> float:
+        """moved through the network's line, in its normalised mass units."""
+        if not moved:
+            return 0.0
         return float(net.ls_scale.detach()) * moved / float(net.y[1])
 
     def _extra_state(self) -> dict:

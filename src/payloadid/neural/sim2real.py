@@ -33,9 +33,9 @@ def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Rec
     UR10e's ratios, 1.04-1.25, are not the fitted twin's own 1.0; with the twin's, the real
     2.805 kg read 2.55 kg; docs/BENCHMARKS.md). pair_unloaded: the part of the real
     unloaded run that matches the loaded run (default: all of it); a model that takes the
-    torque difference is given the real pair, not the twin's unloaded run. com_spread: the training runs' centres of mass drawn
-    in a ball of this radius (m) around the default one (simulate_replay). Returns the
-    prediction (as predict --json) with what was done."""
+    torque difference is given the real pair, not the twin's unloaded run. com_spread: the
+    training runs' centres of mass drawn in a ball of this radius (m) around the default one
+    (simulate_replay). Returns the prediction (as predict --json) with what was done."""
     train = train or TrainConfig()
     masses = [float(m) for m in masses]
     if len(set(masses)) < 2:
