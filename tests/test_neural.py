@@ -509,7 +509,7 @@ def test_the_output_line_is_fitted_on_the_windows_predict_reads_and_travels_with
     from payloadid.neural.estimator import _Deployed
 
     recs, masses = runs
-    _, _, xs, _ = trained._training_windows(recs, np.asarray(masses), trained.window_, "ur5")
+    _, _, xs, _ = trained._training_windows(recs, np.asarray(masses), trained.window_, "ur5", None)
     step = trained.predict_hop // trained.hop
     for k in (0, 3):
         np.testing.assert_array_equal(xs[k][::step], trained._run_windows(recs[k]))
@@ -1375,3 +1375,22 @@ def test_a_calibration_with_braking_ratios_is_read_against_the_training_runs_dri
     old = [o["mass_kg"] for o in net.use_calibration(cal).predict(other[3:])]
     net.summary_ = before  # against the one-scale fit's scales: 21 g off at 1 kg
     assert np.max(np.abs(np.array(old) - plain)) > 10 * np.max(np.abs(np.array(got) - plain))
+
+
+def test_physics_fno_reads_against_the_unloaded_run_it_is_given_to_train_on(twin_runs):
+    """Two 0 kg runs in the training set: fit(unloaded=) names the one the torque difference
+    compares with and predict reads against by default (the other is an example at 0 kg);
+    without it, the first. A run that is not among the recordings, or not at 0 kg, is refused
+    in one sentence."""
+    recs, masses = twin_runs  # 0, 1, 2, 0, 1, 2 kg
+    settings = dict(robot="ur5", **{**FAST, "epochs": 1})
+    first = ESTIMATORS["physics_fno"](**settings).fit(recs, masses)
+    second = ESTIMATORS["physics_fno"](**settings).fit(recs, masses, unloaded=recs[3])
+    for est, k in ((first, 0), (second, 3)):
+        assert np.array_equal(est.unloaded_recording().signals["current"], recs[k].signals["current"])
+        assert np.array_equal(est._reference_unloaded().signals["current"], recs[k].signals["current"])
+    assert not np.array_equal(recs[0].signals["current"], recs[3].signals["current"])
+    with pytest.raises(PayloadIDError, match="not one of the training recordings"):
+        ESTIMATORS["physics_fno"](**settings).fit(recs[:3], masses[:3], unloaded=recs[3])
+    with pytest.raises(PayloadIDError, match="labelled 1 kg, not 0 kg"):
+        ESTIMATORS["physics_fno"](**settings).fit(recs, masses, unloaded=recs[1])

@@ -106,8 +106,10 @@ def evaluate(name: str, train: Split, tests: list[Split], settings: dict | None 
         return out
     if name not in ESTIMATORS:
         raise PayloadIDError(f"method {name!r} is not built; built: {', '.join(CLASSICAL + tuple(ESTIMATORS))}.")
+    # the split's unloaded run is the network's too, as it is the classical methods' (another 0 kg
+    # run of the split would read every load with the two runs' difference)
     net = ESTIMATORS[name](**(settings or {})).fit(train.runs + [train.unloaded],
-                                                   np.r_[train.masses, 0.0])
+                                                   np.r_[train.masses, 0.0], unloaded=train.unloaded)
     out["train_s"] = time.perf_counter() - t0
     out["history"] = net.history_
     out["epochs_run"] = len(net.history_)

@@ -193,6 +193,22 @@ def example_scale(z: np.ndarray, loads: np.ndarray) -> float:
     return float(np.sqrt(np.mean([np.mean(z[loads == k] ** 2) for k in np.unique(loads)])))
 
 
+def unloaded_index(recordings: list[Recording], masses: np.ndarray, unloaded: Recording | None) -> int | None:
+    """The index of the training set's unloaded run: unloaded (one of recordings, at 0 kg), or
+    by default the first 0 kg run (None: there is none). A model that reads the torque
+    difference against it reads every run against another unloaded run with a bias of its
+    own, the two runs' difference (the seed-2 suite: -1.8 g on every load)."""
+    zero = np.asarray(masses, float) <= 1e-9
+    if unloaded is None:
+        return int(np.argmax(zero)) if zero.any() else None
+    k = next((k for k, r in enumerate(recordings) if r is unloaded), None)
+    if k is None:
+        raise PayloadIDError("the unloaded run given to train on is not one of the training recordings.")
+    if not zero[k]:
+        raise PayloadIDError(f"the unloaded run given to train on is labelled {masses[k]:g} kg, not 0 kg.")
+    return k
+
+
 def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(a, b): the trained network's mass read as a + b x its output. Its run means on its
     example runs against their masses, as a calibration line pred = c + d truth inverted
@@ -345,16 +361,20 @@ class NeuralEstimator(PayloadEstimator):
 
     # ---- training -----------------------------------------------------------------------
     def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int = 1,
-            coms=None) -> "NeuralEstimator":
+            coms=None, unloaded: Recording | None = None) -> "NeuralEstimator":
         """recordings: runs of one trajectory with known payload masses (kg). held_loads: loads the
         validation split holds out at least, where there are enough (variable K sets its ranges
         on them). coms: each run's payload centre of mass (m, flange frame) or None (default:
-        the recordings' own, a twin's); only said, never trained on (payload_com_warning)."""
+        the recordings' own, a twin's); only said, never trained on (payload_com_warning).
+        unloaded: which of the recordings (a 0 kg one) is the training set's unloaded run, the
+        one a model that reads the torque difference compares with and predict reads against
+        by default (default: the first 0 kg run)."""
         self._check()
         t0 = time.perf_counter()
         masses = all_masses = np.asarray(masses, float)
         if len(recordings) != masses.shape[0] or len(recordings) < 2:
             raise PayloadIDError("training needs at least two recordings, each with its mass.")
+        k0 = unloaded_index(recordings, masses, unloaded)
         if np.unique(np.round(masses, 9)).size < 2:  # a network would learn a constant
             raise PayloadIDError(f"training needs runs of at least two different masses; all {len(masses)} are "
                                  f"{masses[0]:g} kg, from which no network learns how the signals change with the mass.")
@@ -365,7 +385,7 @@ class NeuralEstimator(PayloadEstimator):
         if self.threads:
             torch.set_num_threads(int(self.threads))
         win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
-        sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot)
+        sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot, k0)
         tr, va = self._split(masses, held_loads)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
@@ -463,7 +483,7 @@ class NeuralEstimator(PayloadEstimator):
          self.summary_["drive_braking_ratios"]) = training_drive_scales(recordings, all_masses, robot, braking=True)
         self.summary_["payload_com_m"], self.summary_["payload_com_spread_m"] = training_coms(
             recordings, all_masses, coms)
-        self.drive_reference_ = self._drive_reference(recordings, all_masses)
+        self.drive_reference_ = self._drive_reference(recordings, k0)
         self.current_scale_ = self.current_braking_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
@@ -482,8 +502,10 @@ class NeuralEstimator(PayloadEstimator):
         """What _split holds out for these masses: loads, or recordings at random."""
         return "loads" if self.validation == "loads" and np.unique(np.round(masses, 9)).size >= 3 else "recordings"
 
-    def _training_windows(self, recordings, masses, win, robot):
-        """(signals, reference, windows of each run, their masses): runs aligned to the first."""
+    def _training_windows(self, recordings, masses, win, robot, unloaded: int | None):
+        """(signals, reference, windows of each run, their masses): runs aligned to the first.
+        unloaded: the index of the training set's unloaded run (unloaded_index), which only a
+        model that reads the torque difference against it uses."""
         sig = signal_set(recordings, self.signals)
         ref = make_reference(recordings[0], win)
         return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses
@@ -873,13 +895,13 @@ class NeuralEstimator(PayloadEstimator):
         currents (needs_unloaded) have it."""
         raise NotImplementedError(f"{type(self).__name__} does not read an unloaded run's currents.")
 
-    def _drive_reference(self, recordings, masses) -> dict | None:
-        """The first 0 kg training run's positions, velocities and current, kept to compare the
-        drive of an unloaded run given to predict with (None: no such run)."""
-        zero = np.flatnonzero(np.asarray(masses, float) <= 1e-9)
-        if not zero.size or not all(s in recordings[zero[0]].signals for s in UNLOADED_SIGNALS):
+    def _drive_reference(self, recordings, unloaded: int | None) -> dict | None:
+        """The training set's unloaded run's (unloaded: its index) positions, velocities and
+        current, kept to compare the drive of an unloaded run given to predict with (None: no
+        such run)."""
+        if unloaded is None or not all(s in recordings[unloaded].signals for s in UNLOADED_SIGNALS):
             return None
-        return unloaded_signals(recordings[zero[0]])
+        return unloaded_signals(recordings[unloaded])
 
     def _reference_unloaded(self) -> Recording | None:
         """The training set's unloaded run (its drive), where training had one."""

@@ -375,10 +375,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
             raise PayloadIDError("physics_fno needs the robot (its payload regressor): give robot=... or record it.")
         return get_robot(name)
 
-    def _training_windows(self, recordings, masses, win, robot):
+    def _training_windows(self, recordings, masses, win, robot, k0):
         masses = np.asarray(masses, float)
-        k0 = int(np.argmin(masses))
-        if masses[k0] > 1e-9:
+        if k0 is None:
             raise PayloadIDError("physics_fno needs an unloaded (0 kg) run among the training recordings.")
         spec = self._spec(robot)
         self._dyn = Dynamics(spec)
@@ -444,7 +443,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
             out.append(xb)
         return out
 
-    def _drive_reference(self, recordings, masses) -> None:
+    def _drive_reference(self, recordings, unloaded) -> None:
         return None  # unloaded_ is the reference, kept with the model
 
     def _reference_unloaded(self) -> Recording:

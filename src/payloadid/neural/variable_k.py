@@ -60,13 +60,13 @@ class VariableKEstimator(NeuralEstimator):
         return ks
 
     def fit(self, recordings: list[Recording], masses, progress=None, held_loads: int | None = None,
-            coms=None) -> "VariableKEstimator":
+            coms=None, unloaded: Recording | None = None) -> "VariableKEstimator":
         """held_loads: at least one held-out load in each range (default: ranges), where there are enough."""
         ks = self._ks()
         masses = np.asarray(masses, float)
         held = int(self.ranges) if held_loads is None else int(held_loads)
         members = {k: ESTIMATORS[self.model_name](**self._member_settings(k)).fit(
-            recordings, masses, progress, held, coms) for k in ks}
+            recordings, masses, progress, held, coms, unloaded) for k in ks}
         _, va = self._split(masses, held)  # the networks' own split
         edges = np.unique(np.quantile(masses, np.arange(1, int(self.ranges)) / int(self.ranges)))
         part = np.searchsorted(edges, masses[va], side="right")
