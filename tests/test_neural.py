@@ -250,6 +250,12 @@ def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows(
     want = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
     run, windows = net.run_least_squares(x, chunk=2)  # chunks summed alike
     assert run == pytest.approx(want, abs=1e-5)
+    # each joint left out in turn: the same fit on the other joints' rows
+    dropped = net.run_least_squares_without_each_joint(x, chunk=2)
+    for j in range(n):
+        a = np.vstack([r for i, r in enumerate(rows) if i != j])
+        b = np.concatenate([r for i, r in enumerate(rhs) if i != j])
+        assert dropped[j] == pytest.approx(np.linalg.lstsq(a, b, rcond=None)[0][0], abs=1e-5)
     per_window = net.least_squares_mass(x).double()
     assert windows == pytest.approx(float(per_window.mean()), abs=1e-6)
     assert abs(windows - want) > 1e-4  # each window's own offsets: another fit
@@ -1394,3 +1400,34 @@ def test_physics_fno_reads_against_the_unloaded_run_it_is_given_to_train_on(twin
         ESTIMATORS["physics_fno"](**settings).fit(recs[:3], masses[:3], unloaded=recs[3])
     with pytest.raises(PayloadIDError, match="labelled 1 kg, not 0 kg"):
         ESTIMATORS["physics_fno"](**settings).fit(recs, masses, unloaded=recs[1])
+
+
+def test_physics_fno_on_another_robot_carries_how_far_its_joints_disagree(twin_runs):
+    """On another robot (use_robot), where the correction is off, predict reads the run with each
+    joint left out of its least squares in turn, and their jackknife is a part of the std
+    (joints); with a known run, the joints' readings of both are divided first, so a part the
+    joints share cancels. On the training robot there is no such part."""
+    from payloadid.identification.choice import jackknife_cov
+    from payloadid.neural.estimator import joint_spread
+
+    recs, masses = twin_runs
+    est = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 1}).fit(recs, masses)
+    own = est.predict([recs[4]])[0]
+    assert "joint_readings_kg" not in own and "joints" not in own.get("mass_std_parts_kg", {})
+    est.use_robot("ur10e")  # the UR5 runs read through the UR10e's regressor: the joints disagree
+    recs = [Recording(r.t, r.signals, {**r.meta, "robot": "ur10e"}, []) for r in recs]
+    row = est.predict([recs[4]], unloaded=recs[0])[0]
+    j = np.asarray(row["joint_readings_kg"])
+    assert j.shape == (6,) and np.ptp(j) > 0
+    want = np.sqrt(5 / 6 * np.sum((j - j.mean()) ** 2))
+    assert row["mass_std_parts_kg"]["joints"] == pytest.approx(want, rel=1e-9)
+    assert joint_spread(j) == pytest.approx(float(np.sqrt(jackknife_cov(j[:, None])[0, 0])), rel=1e-12)
+    assert row["mass_std_kg"] >= row["mass_std_parts_kg"]["joints"]
+    assert any("joints disagree" in w for w in row["warnings"])
+    est.read_known(recs[5], 2.0, unloaded=recs[0])
+    k = est.known_["joint_readings_kg"]
+    known = est.predict([recs[4]], unloaded=recs[0])[0]
+    assert known["mass_std_parts_kg"]["joints"] == pytest.approx(joint_spread(2.0 * j / np.asarray(k)), rel=1e-6)
+    est.use_robot("ur5")
+    est.read_known(None)
+    assert "joint_readings_kg" not in est.predict([twin_runs[0][4]])[0]

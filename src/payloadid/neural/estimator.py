@@ -29,6 +29,7 @@ from payloadid.identification.base import (
     UNCERTAIN_TEXT, NotFittedError, PayloadEstimator, register, uncertain_mass_warning,
 )
 from payloadid.identification.calibration import DRIVE_FACTOR, drive_prior
+from payloadid.identification.choice import jackknife_cov
 from payloadid.identification.classical import load_calibration
 from payloadid.identification.reference import calibrate
 from payloadid.identification.solve import one_blas_thread
@@ -149,6 +150,12 @@ def with_current_scale(rec: Recording, scale: np.ndarray, braking: np.ndarray | 
         return v * np.where(brakes(v, qd), np.asarray(scale) * braking, scale)
     sig = {k: (scaled(v) if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
     return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
+
+
+def joint_spread(readings) -> float:
+    """The std of a reading from its readings with each joint left out in turn (kg): the
+    jackknife over joints (identification.choice.jackknife_cov, as TS's over time blocks)."""
+    return float(np.sqrt(jackknife_cov(np.asarray(readings, float)[:, None])[0, 0]))
 
 
 def in_quadrature(parts: dict) -> float:
@@ -573,6 +580,16 @@ class NeuralEstimator(PayloadEstimator):
         physics_fno reads its least squares over the whole run."""
         return 0.0
 
+    def _joint_readings_apply(self) -> bool:
+        """Whether predict reads each joint left out (_joint_readings)."""
+        return False
+
+    def _joint_readings(self, x: np.ndarray) -> np.ndarray | None:
+        """A run's reading with each joint left out in turn, from its windows x, where the model
+        reads so (physics_fno on another robot); their spread (joint_spread) is then a part of
+        the std. None here."""
+        return None
+
     def _run_shift(self, net, moved: float) -> float:
         """What a run's mass adds to the mean of its windows' outputs (normalised mass units),
         from its _run_moved and the network's weights: nothing here."""
@@ -697,7 +714,8 @@ class NeuralEstimator(PayloadEstimator):
         own = row.get("mass_std_parts_kg", {}).get("network", row["mass_std_kg"])
         self.known_ = {"file": src, "mass_kg": float(mass), "reading_kg": reading, "gain": float(mass) / reading,
                        "relative_std": float(own) / reading, "unloaded": unloaded_key(unloaded),
-                       "drive_slope": None if drive is None else drive["slope_kg"]}
+                       "drive_slope": None if drive is None else drive["slope_kg"],
+                       "joint_readings_kg": row.get("joint_readings_kg")}
         return self
 
     def _with_known(self, row: dict, unloaded: str | None = None) -> dict:
@@ -717,6 +735,10 @@ class NeuralEstimator(PayloadEstimator):
             left = np.asarray(drive["slope_kg"]) - row["mass_kg"] / k["reading_kg"] * np.asarray(k["drive_slope"])
             parts["drive"] = drive["mass_std_kg"] = abs(g) * self._drive_std(left, np.asarray(drive["seen_error"]))
             drive["method"] += "; less its part common with the known run's reading"
+        if row.get("joint_readings_kg") is not None and k.get("joint_readings_kg") is not None:
+            # each joint left out of both readings: the gain takes out what the joints share
+            parts["joints"] = joint_spread(k["mass_kg"] * np.asarray(row["joint_readings_kg"])
+                                           / np.asarray(k["joint_readings_kg"]))
         mass = row["mass_kg"] * g
         parts["known_run"] = abs(mass) * k["relative_std"]
         row.update(mass_kg=float(mass), mass_std_kg=in_quadrature(parts),
@@ -761,7 +783,9 @@ class NeuralEstimator(PayloadEstimator):
                 how = ("its least squares alone (the correction it learned there is left out)"
                        if getattr(getattr(self, "net_", None), "correct", True) is False else "its payload regressor")
                 warn.append(f"the model was trained on {self.robot_} and reads {other} through {how}: its std "
-                            "was validated on the training robot only.")
+                            "was validated on the training robot only"
+                            + ("; it carries how far the joints disagree on the mass (joints in "
+                               "mass_std_parts_kg)." if self._joint_readings_apply() else "."))
             std = s * self.std_scale_
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
@@ -775,6 +799,12 @@ class NeuralEstimator(PayloadEstimator):
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
+            joints = self._joint_readings(x)
+            if joints is not None:
+                parts = dict(row.get("mass_std_parts_kg") or {"network": std})
+                parts["joints"] = joint_spread(joints)
+                row.update(mass_std_kg=in_quadrature(parts), mass_std_parts_kg=parts,
+                           joint_readings_kg=[float(v) for v in joints])
             out.append(with_uncertain_warning(self._with_known(row, key)))
         self.last_ = out
         self.mass_, self.mass_std_ = out[-1]["mass_kg"], out[-1]["mass_std_kg"]

@@ -172,13 +172,26 @@ class PhysicsFNO(nn.Module):
         reads, least_squares_mass) has its own, and the mean of the windows' masses is the
         noisier (docs/NEURAL.md). Overlapping windows count a sample as often as it is in
         one: a weighted least squares."""
+        total, own = self._run_normal_equations(x, chunk)
+        return float(self._mass(total[None], own=2)[0]), float(own.double().mean())
+
+    def run_least_squares_without_each_joint(self, x: torch.Tensor, chunk: int = 256) -> np.ndarray:
+        """(dof,) run_least_squares' run mass with joint j's rows left out, for each j: how far
+        the joints agree on the mass (physics_fno's jackknife over joints on another robot)."""
+        total, _ = self._run_normal_equations(x, chunk)
+        keep = 1.0 - torch.eye(self.dof, dtype=total.dtype)  # (dof, dof): row j leaves joint j out
+        return self._mass(total[None] * keep[:, :, None, None], own=2).double().numpy()
+
+    def _run_normal_equations(self, x: torch.Tensor, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(dof, 7, 7) the weighted normal equations of all the windows x summed, (windows,) each
+        window's own mass, in chunks of windows."""
         w = self.ridge * self.joint_w[:, None, None]
         total, own = 0.0, []
         for c in range(0, x.shape[0], chunk):
             g = self.joint_normal_equations(self.rows(x[c:c + chunk])) * w  # (batch, dof, 7, 7)
             total = total + g.sum(0)
             own.append(self._mass(g, own=2))
-        return float(self._mass(total[None], own=2)[0]), float(torch.cat(own).double().mean())
+        return total, torch.cat(own)
 
     def least_squares_mass_centred(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
         """least_squares_mass with each joint's offset eliminated by centring its columns on
@@ -493,6 +506,25 @@ class PhysicsFNOEstimator(NeuralEstimator):
         with torch.no_grad():
             run, windows = net.run_least_squares(x)
         return run - windows
+
+    def _joint_readings_apply(self) -> bool:
+        net = getattr(self, "net_", None)
+        return isinstance(net, PhysicsFNO) and not net.correct and getattr(self, "run_least_squares_", False)
+
+    def _joint_readings(self, x: np.ndarray) -> np.ndarray | None:
+        """On another robot, where the correction is off: the run's reading with each joint left
+        out of its least squares in turn (run_least_squares_without_each_joint, through the
+        network's lines). Where the least squares misses that robot's effects (the mismatch
+        suite's GP7: asymmetric friction and lag) its joints disagree on the mass, and the
+        reading moved by 2x its std with the weights of the joints."""
+        if not self._joint_readings_apply():
+            return None
+        net = self.net_
+        xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]  # as _predict_many reads x
+        with torch.no_grad():
+            m = net.run_least_squares_without_each_joint(torch.from_numpy(xn.astype(np.float32)))
+        a, b = self.output_fit_
+        return a + b * (float(net.ls_scale.detach()) * m + float(net.ls_offset.detach()))
 
     def _run_shift(self, net, moved: float) -> float:
         """moved through the network's line, in its normalised mass units."""
