@@ -331,12 +331,14 @@ def test_simulate_replay_draws_each_runs_centre_of_mass_within_the_spread(tmp_pa
 
 
 @pytest.mark.slow
-def test_sim2real_pipeline_at_a_small_size(ur10e_data):
+def test_sim2real_pipeline_at_a_small_size(ur10e_data, tmp_path):
     """Fit the twin on real unloaded runs, run the shared pair's motion on it with known masses,
-    train a network on that alone and predict the real loaded run's second half."""
+    train a network on that alone and predict the real loaded run's second half. The twin
+    it simulates brakes with the braking ratios it is given (a calibration's)."""
     from payloadid.neural import TrainConfig
     from payloadid.neural.sim2real import sim2real
     from payloadid.recording import read_recording
+    from payloadid.recording.dataset import Dataset
     from payloadid.signal import cut
 
     runs = sorted(p for p in ur10e_data.glob("ur-*.csv") if "Load" not in p.name and "02_19" not in p.name)[:2]
@@ -344,6 +346,9 @@ def test_sim2real_pipeline_at_a_small_size(ur10e_data):
     u = read_recording(ur10e_data / "ur-20_02_19_14harm50sec.csv")
     lo = cut(read_recording(ur10e_data / "ur-20_02_19_14harm50secLoad.csv"), 28.0, None)
     small = TrainConfig(model="ffnn", epochs=3, window=256, hop=64)
-    res = sim2real(SPEC, cfg, u, lo, [0.0, 2.5, 5.0], 1, small, workers=1)
+    ratios = (1.04, 1.25, 1.1, 1.0, 1.2, 1.05)
+    res = sim2real(SPEC, cfg, u, lo, [0.0, 2.5, 5.0], 1, small, workers=1, braking=ratios, folder=tmp_path / "replay")
+    sim = Dataset(tmp_path / "replay")
+    assert sim.load(sim.index["file"].iloc[0]).meta["twin"]["braking_ratios"] == pytest.approx(list(ratios))
     assert np.isfinite(res["mass_kg"]) and res["mass_std_kg"] > 0
     assert res["signals"] == ["q", "qd", "current"] and res["simulated_runs"] == 3
