@@ -204,7 +204,8 @@ def unloaded_index(recordings: list[Recording], masses: np.ndarray, unloaded: Re
     """The index of the training set's unloaded run: unloaded (one of recordings, at 0 kg), or
     by default the first 0 kg run (None: there is none). A model that reads the torque
     difference against it reads every run against another unloaded run with a bias of its
-    own, the two runs' difference (the seed-2 suite: -1.8 g on every load)."""
+    own, the two runs' difference (the seed-2 suite, docs/BENCHMARKS.md: 2.4 g RMSE, 0.9 g against
+    the training run)."""
     zero = np.asarray(masses, float) <= 1e-9
     if unloaded is None:
         return int(np.argmax(zero)) if zero.any() else None
