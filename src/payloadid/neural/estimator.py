@@ -40,7 +40,7 @@ from payloadid.neural.data import (
 from payloadid.neural.models import MODELS, build_model
 from payloadid.recording.record import Recording
 from payloadid.robots.catalog import get_robot
-from payloadid.signal.prepare import SignalConfig, brakes, prepare_pair
+from payloadid.signal.prepare import SignalConfig, drive_torque, prepare_pair
 
 CHECKPOINT_SCHEMA = 1
 VALIDATION_SHARE = 0.2
@@ -141,14 +141,11 @@ def unloaded_key(rec: Recording | None) -> str | None:
 
 def with_current_scale(rec: Recording, scale: np.ndarray, braking: np.ndarray | None = None) -> Recording:
     """The recording with its currents multiplied by scale (per joint), and by braking (per
-    joint) too where the current brakes its joint (signal.prepare.brakes; None: nowhere)."""
+    joint) too where the current brakes its joint (signal.prepare.drive_torque, the scale in
+    place of the torque per ampere; None: nowhere)."""
     qd = rec.signals.get("qd")
-
-    def scaled(v):
-        if braking is None or qd is None:
-            return v * scale
-        return v * np.where(brakes(v, qd), np.asarray(scale) * braking, scale)
-    sig = {k: (scaled(v) if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
+    braking = None if qd is None else braking
+    sig = {k: (drive_torque(v, qd, scale, braking) if k in CURRENT_SIGNALS else v) for k, v in rec.signals.items()}
     return Recording(rec.t, sig, dict(rec.meta), list(rec.problems))
 
 
@@ -581,10 +578,6 @@ class NeuralEstimator(PayloadEstimator):
         physics_fno reads its least squares over the whole run."""
         return 0.0
 
-    def _joint_readings_apply(self) -> bool:
-        """Whether predict reads each joint left out (_joint_readings)."""
-        return False
-
     def _joint_readings(self, x: np.ndarray) -> np.ndarray | None:
         """A run's reading with each joint left out in turn, from its windows x, where the model
         reads so (physics_fno on another robot); their spread (joint_spread) is then a part of
@@ -768,6 +761,7 @@ class NeuralEstimator(PayloadEstimator):
             self._check_robot(r)
             x, measured = self._run_windows_and_currents(r, unloaded)
             m, s = self._predict_windows(x)
+            joints = self._joint_readings(x)
             warn = []
             lo, hi = self.summary_["load_range_kg"]
             if not lo - 0.05 * (hi - lo) <= m <= hi + 0.05 * (hi - lo):
@@ -786,7 +780,7 @@ class NeuralEstimator(PayloadEstimator):
                 warn.append(f"the model was trained on {self.robot_} and reads {other} through {how}: its std "
                             "was validated on the training robot only"
                             + ("; it carries how far the joints disagree on the mass (joints in "
-                               "mass_std_parts_kg)." if self._joint_readings_apply() else "."))
+                               "mass_std_parts_kg)." if joints is not None else "."))
             std = s * self.std_scale_
             row = {"file": None if names is None else str(names[k]), "mass_kg": m, "mass_std_kg": std,
                    "model": self.model_name, "robot": self.robot_, "windows": int(x.shape[0]), "warnings": warn}
@@ -800,7 +794,6 @@ class NeuralEstimator(PayloadEstimator):
                     row["mass_std_parts_kg"] = parts
                     row["drive"] = drive
                     warn += drive.pop("warnings")
-            joints = self._joint_readings(x)
             if joints is not None:
                 parts = dict(row.get("mass_std_parts_kg") or {"network": std})
                 parts["joints"] = joint_spread(joints)

@@ -264,12 +264,16 @@ class PhysicsFNO(nn.Module):
             xs = self._average(x)
         return (xs / _spread(x)).transpose(1, 2)
 
+    def line(self, m_ls: torch.Tensor) -> torch.Tensor:
+        """The least squares' mass (kg) through the network's line, ls_offset + ls_scale x it (kg)."""
+        return self.ls_scale * m_ls + self.ls_offset
+
     def forward_prepared(self, m_ls: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:  # -> (batch, 2)
         return self._output(m_ls, self.head(self.trunk(xs)))
 
     def _output(self, m_ls: torch.Tensor, out: torch.Tensor) -> torch.Tensor:  # (batch,), (batch, 2) -> (batch, 2)
         """out: the FNO's (correction, log variance) in normalised mass units."""
-        base = (self.ls_scale * m_ls + self.ls_offset - self.y[0]) / self.y[1]
+        base = (self.line(m_ls) - self.y[0]) / self.y[1]
         if not self.correct:
             return torch.stack([base, out[:, 1]], dim=1)
         # the network corrects the least squares, it does not replace them: its part is bounded
@@ -507,24 +511,21 @@ class PhysicsFNOEstimator(NeuralEstimator):
             run, windows = net.run_least_squares(x)
         return run - windows
 
-    def _joint_readings_apply(self) -> bool:
-        net = getattr(self, "net_", None)
-        return isinstance(net, PhysicsFNO) and not net.correct and getattr(self, "run_least_squares_", False)
-
     def _joint_readings(self, x: np.ndarray) -> np.ndarray | None:
         """On another robot, where the correction is off: the run's reading with each joint left
         out of its least squares in turn (run_least_squares_without_each_joint, through the
         network's lines). Where the least squares misses that robot's effects (the mismatch
         suite's GP7: asymmetric friction and lag) its joints disagree on the mass, and the
         reading moved by 2x its std with the weights of the joints."""
-        if not self._joint_readings_apply():
+        net = getattr(self, "net_", None)
+        if not (isinstance(net, PhysicsFNO) and not net.correct and getattr(self, "run_least_squares_", False)):
             return None
-        net = self.net_
         xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]  # as _predict_many reads x
         with torch.no_grad():
             m = net.run_least_squares_without_each_joint(torch.from_numpy(xn.astype(np.float32)))
         a, b = self.output_fit_
-        return a + b * (float(net.ls_scale.detach()) * m + float(net.ls_offset.detach()))
+        with torch.no_grad():
+            return a + b * net.line(torch.from_numpy(m)).numpy()
 
     def _run_shift(self, net, moved: float) -> float:
         """moved through the network's line, in its normalised mass units."""
