@@ -33,7 +33,7 @@ def readouts(est, rec) -> tuple[float, ...]:
         g = net.joint_normal_equations(net.rows(x)) * (net.ridge * net.joint_w[:, None, None])  # (windows, dof, 7, 7)
         pooled = eliminate(eliminate(g, range(2)).sum(1).sum(0)[None], range(2, 5))[0]  # each window's own out first
         full, _ = _channels_and_change(est._dyn, est.gains_, est.unloaded_recording(), rec,
-                                       float(est.reference_.rate), est.tracking_)
+                                       float(est.reference_.rate), est.tracking_, est.braking_)
         whole = net.run_least_squares(torch.from_numpy(np.ascontiguousarray(full.T[None])))[0]
         run, windows = net.run_least_squares(x)
         return windows, float(pooled[-2, -1] / (pooled[-2, -2] + PIVOT_FLOOR)), run, whole

@@ -972,9 +972,17 @@ def train(
     console.print(f"{model}: {s['recordings']} runs ({s['train_recordings']} training, {s['validation_recordings']} "
                   f"held out{_held(s)}), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
-                  f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.2f}"
+                  f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.3g}"
                   + ("" if "output_fit" not in s else
                      f"; mass read as {s['output_fit'][0] * 1e3:+.1f} g + {s['output_fit'][1]:.4f} x the output"))
+    if "least_squares" in s:  # physics_fno: what its least squares chose on the training runs
+        ls, press = s["least_squares"], s["least_squares"]["press_kg"]
+        console.print(f"least squares: {'an offset a joint' if ls['offset'] else 'no offset'} (the training runs "
+                      f"left out one at a time: {press['with offset'] * 1e3:.1f} g RMS with an offset, "
+                      f"{press['without'] * 1e3:.1f} g without)")
+    if "braking_ratios_read" in s:
+        console.print("torque per ampere where the current brakes, x the driving one (the training runs' own): "
+                      + ", ".join(f"{b:.3f}" for b in s["braking_ratios_read"]))
     if "best_k" in s:  # variable K: the sweep's choice
         parts = [f"{lo}-{hi} kg: K {k}" for lo, hi, k in zip(["min", *s["edges_kg"]], [*s["edges_kg"], "max"],
                                                                s["best_k"])]

@@ -82,9 +82,11 @@ def one_torch_thread(predict):
     return wrapped
 
 
-def training_drive_scales(recordings, masses, robot, braking: bool = False) -> tuple[list | None, ...]:
+def training_drive_scales(recordings, masses, robot, braking: bool = False,
+                          unloaded: int | None = None) -> tuple[list | None, ...]:
     """The training runs' torque per ampere against the robot's catalog, from their own
-    labels: `calibrate` on the first 0 kg run and the heaviest run (one trajectory), per
+    labels: `calibrate` on the unloaded run (index `unloaded`, a 0 kg run; None: the first)
+    and the heaviest run (one trajectory), per
     joint, each scale's std, and (braking) each joint's braking ratio; None on a joint whose
     scale that pair does not determine (a wrist the payload hardly loads). All None without
     a robot, a 0 kg run and a loaded one, where the pair determines no joint's scale, or
@@ -95,7 +97,8 @@ def training_drive_scales(recordings, masses, robot, braking: bool = False) -> t
     masses = np.asarray(masses, float)
     if robot is None or not np.any(masses <= 1e-9) or not np.any(masses > 0):
         return None, None, None
-    u, lo = int(np.flatnonzero(masses <= 1e-9)[0]), int(np.argmax(masses))
+    u = int(np.flatnonzero(masses <= 1e-9)[0]) if unloaded is None else int(unloaded)
+    lo = int(np.argmax(masses))
     try:
         # scales as use_calibration compares a calibration's with them (a network reads no braking
         # ratio): one a joint, or with braking the driving ones of a fit with braking ratios
@@ -390,7 +393,11 @@ class NeuralEstimator(PayloadEstimator):
         if self.threads:
             torch.set_num_threads(int(self.threads))
         win = WindowConfig(length=self.window, hop=self.hop, predict_hop=self.predict_hop, rate=self.rate)
-        sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot, k0)
+        # the drive of the training runs, from their own labels: before the windows, which a model
+        # that reads the torque (physics_fno) takes its braking ratios from
+        drive = training_drive_scales(recordings, all_masses, robot, unloaded=k0)
+        drive_braking = training_drive_scales(recordings, all_masses, robot, braking=True, unloaded=k0)
+        sig, ref, xs, masses = self._training_windows(recordings, masses, win, robot, k0, drive_braking[2])
         tr, va = self._split(masses, held_loads)
         x_tr = np.concatenate([xs[k] for k in tr])
         y_tr = np.concatenate([np.full(xs[k].shape[0], masses[k]) for k in tr])
@@ -482,16 +489,20 @@ class NeuralEstimator(PayloadEstimator):
             "output_fit": list(self.output_fit_),
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
         }
-        self.summary_["drive_scales"], self.summary_["drive_scale_std"], _ = training_drive_scales(
-            recordings, all_masses, robot)
+        self.summary_["drive_scales"], self.summary_["drive_scale_std"], _ = drive
         (self.summary_["drive_scales_braking"], self.summary_["drive_scale_std_braking"],
-         self.summary_["drive_braking_ratios"]) = training_drive_scales(recordings, all_masses, robot, braking=True)
+         self.summary_["drive_braking_ratios"]) = drive_braking
+        self.summary_.update(self._summary_extra())
         self.summary_["payload_com_m"], self.summary_["payload_com_spread_m"] = training_coms(
             recordings, all_masses, coms)
         self.drive_reference_ = self._drive_reference(recordings, k0)
         self.current_scale_ = self.current_braking_scale_ = None
         self.train_time_s_ = self.summary_["train_time_s"]
         return self
+
+    def _summary_extra(self) -> dict:
+        """What a model family adds to the training summary (the choices its training made)."""
+        return {}
 
     def _start_model(self, net, x_tr: np.ndarray, runs: list[np.ndarray], masses: np.ndarray) -> None:
         """Set what a new network takes from its training windows besides its weights; saved
@@ -507,10 +518,11 @@ class NeuralEstimator(PayloadEstimator):
         """What _split holds out for these masses: loads, or recordings at random."""
         return "loads" if self.validation == "loads" and np.unique(np.round(masses, 9)).size >= 3 else "recordings"
 
-    def _training_windows(self, recordings, masses, win, robot, unloaded: int | None):
+    def _training_windows(self, recordings, masses, win, robot, unloaded: int | None, braking=None):
         """(signals, reference, windows of each run, their masses): runs aligned to the first.
-        unloaded: the index of the training set's unloaded run (unloaded_index), which only a
-        model that reads the torque difference against it uses."""
+        unloaded: the index of the training set's unloaded run (unloaded_index), and braking the
+        training runs' braking ratios (training_drive_scales), which only a model that reads
+        the torque difference against it uses."""
         sig = signal_set(recordings, self.signals)
         ref = make_reference(recordings[0], win)
         return sig, ref, [windows(ref, r, sig, win.length) for r in recordings], masses

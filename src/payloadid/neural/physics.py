@@ -86,10 +86,11 @@ def _ls_columns(dof: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return index, keep, ones
 
 
-def _joint_columns(x: torch.Tensor, index, keep, ones, dof: int) -> torch.Tensor:
+def _joint_columns(x: torch.Tensor, index, keep, ones, dof: int, offset=1.0) -> torch.Tensor:
     """(batch, dof, 7, time) each joint's least-squares columns and torque difference from
-    channels x (batch, channels, time), in float64 (_ls_columns' gather)."""
-    return (x[:, index].double() * keep + ones).reshape(-1, dof, 7, int(x.shape[-1]))
+    channels x (batch, channels, time), in float64 (_ls_columns' gather). offset 0: the offset
+    columns are zeros, so each joint's offset drops out of the fit (PIVOT_FLOOR)."""
+    return (x[:, index].double() * keep + ones * offset).reshape(-1, dof, 7, int(x.shape[-1]))
 
 
 @register_model("physics_fno")
@@ -143,6 +144,11 @@ class PhysicsFNO(nn.Module):
         # each joint's weight in the least squares: 1 / its residual variance over the training
         # windows (the estimator sets it; WLS, as TS weighs its joints); ones: plain least squares
         self.register_buffer("joint_w", torch.ones(self.dof, dtype=torch.float64))
+        # 1: the least squares fits an offset a joint (a current offset that differs between the
+        # runs), 0: it does not (the offset can also absorb the payload's gravity torque where that
+        # is nearly constant along the trajectory). Chosen at training on the training runs
+        # (choose_offset), as TS chooses its nuisance terms from the data
+        self.register_buffer("offset", torch.ones(1, dtype=torch.float64))
         # False: the least squares alone, without the learned correction (another robot than the
         # training one, PhysicsFNOEstimator.use_robot); not state, a checkpoint loads with it on
         self.correct = True
@@ -151,12 +157,13 @@ class PhysicsFNO(nn.Module):
         # a checkpoint from before the joint weights: its least squares weighed the joints alike
         state_dict.setdefault(prefix + "joint_w", torch.ones(self.dof, dtype=torch.float64))
         state_dict.setdefault(prefix + "ls_offset", torch.zeros(1))  # from before the start line: none
+        state_dict.setdefault(prefix + "offset", torch.ones(1, dtype=torch.float64))  # from before: always an offset
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def joint_normal_equations(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
         """(batch, dof, 7, 7): each joint's normal equations of its columns [offset, Coulomb,
         3 first moments, mass | torque difference], unweighted."""
-        cols = _joint_columns(x, self.index, self.keep, self.ones, self.dof)  # (batch, dof, 7, time)
+        cols = _joint_columns(x, self.index, self.keep, self.ones, self.dof, self.offset)  # (batch, dof, 7, time)
         return cols @ cols.transpose(-1, -2)
 
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
@@ -197,10 +204,11 @@ class PhysicsFNO(nn.Module):
         """least_squares_mass with each joint's offset eliminated by centring its columns on
         their means instead of a row of ones: the same mass to the ridge's 1e-9 (here on the
         centred diagonal), with a seventh fewer columns, one pivot fewer and no pass over the
-        samples in float64 but the centring and the product: faster in an exported graph."""
+        samples in float64 but the centring and the product: faster in an exported graph.
+        Without the offset (self.offset 0) the columns are not centred."""
         n, t = self.dof, int(x.shape[-1])
         cols = x[:, self.index_centred].double()  # (batch, 6 dof, time): [Coulomb, 3 first moments, mass | dtau]
-        cols = (cols - cols.mean(-1, keepdim=True)).reshape(-1, n, 6, t)
+        cols = (cols - self.offset * cols.mean(-1, keepdim=True)).reshape(-1, n, 6, t)
         # ridge and joint weights are constants: one product in a graph
         g = (cols @ cols.transpose(-1, -2)) * (self.ridge[1:, 1:] * self.joint_w[:, None, None])
         return self._mass(g, own=1)
@@ -282,6 +290,39 @@ class PhysicsFNO(nn.Module):
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
 
 
+def line_press(pred: np.ndarray, truth: np.ndarray) -> float:
+    """RMS (in truth's units) of each run's leave-one-out error when its mass is read through
+    the line pred = c + d truth fitted on the other runs: how well a reading predicts a run
+    it was not fitted on (the PRESS residuals of the line, r / (1 - h))."""
+    pred, truth = np.asarray(pred, float), np.asarray(truth, float)
+    d, c = np.polyfit(truth, pred, 1)
+    a = np.column_stack([np.ones_like(truth), truth])
+    h = np.einsum("ij,jk,ik->i", a, np.linalg.pinv(a.T @ a), a)  # (runs,) the line's leverages
+    return float(np.sqrt(np.mean(((pred - c - d * truth) / (1.0 - np.minimum(h, 0.999)) / d) ** 2)))
+
+
+def choose_offset(net: PhysicsFNO, x_tr: torch.Tensor, runs: list[np.ndarray], masses: np.ndarray) -> dict:
+    """Set net's offset term (and its joint weights for it) to whichever of with and without an
+    offset a joint reads the training runs' masses better through their line, by leave-one-out
+    (line_press on run_least_squares): a current offset that differs between runs needs it
+    (the mismatch suite's ur5-offsets: 0.6 g with, 3.9 g without, on its own runs); where the
+    payload's gravity torque is nearly constant along the trajectory the offset absorbs it
+    (gp7-asymmetric-lag: 12.8 g with, 2.1 g without; docs/NEURAL.md). Returns what it
+    compared (kg) and chose."""
+    press, weights = {}, {}
+    with torch.no_grad():
+        for on in (1.0, 0.0):
+            net.offset.fill_(on)
+            weights[on] = joint_weights(joint_residual_variance(net, x_tr))
+            net.joint_w.copy_(weights[on])
+            m = [net.run_least_squares(torch.from_numpy(r))[0] for r in runs]
+            press[on] = line_press(np.array(m), np.asarray(masses, float))
+        on = min(press, key=press.get)
+        net.offset.fill_(on)
+        net.joint_w.copy_(weights[on])
+    return {"offset": bool(on), "press_kg": {"with offset": press[1.0], "without": press[0.0]}}
+
+
 def start_line(net: PhysicsFNO, runs: list[np.ndarray], masses: np.ndarray) -> None:
     """Set net's ls_offset and ls_scale to the line (output_fit) of the training runs' masses on
     their least squares (run_least_squares; runs: each (windows, channels, time)): where
@@ -332,38 +373,41 @@ def joint_residual_variance(net: PhysicsFNO, x: torch.Tensor, chunk: int = 256) 
         xr = net.rows(x[c:c + chunk])
         rows += xr.shape[0] * xr.shape[-1]
         g = net.joint_normal_equations(xr)  # (batch, dof, 7, 7)
-        v = joint_solutions(g)
+        v = joint_solutions(g)  # an offset column of zeros (net.offset 0): its coefficient 0
         total += torch.einsum("bji,bjik,bjk->j", v, g, v)  # the residual sums of squares
     return total / rows
 
 
-def least_squares_residual(x: torch.Tensor) -> np.ndarray:
+def least_squares_residual(x: torch.Tensor, offset=1.0) -> np.ndarray:
     """(batch, dof, time) the torque difference less its unweighted least-squares fit
-    (joint_solutions) over each of x's (batch, channels, time) every sample: physics_fno's
-    channels, whichever network reads them."""
+    (joint_solutions; offset 0: without the offsets) over each of x's (batch, channels, time)
+    every sample: physics_fno's channels, whichever network reads them."""
     n = int(x.shape[1]) // 12
-    cols = _joint_columns(x, *_ls_columns(n), n)  # (batch, dof, 7, time)
+    cols = _joint_columns(x, *_ls_columns(n), n, offset)  # (batch, dof, 7, time)
     v = joint_solutions(cols @ cols.transpose(-1, -2))  # (batch, dof, 7)
     return (-(v[..., None] * cols).sum(2)).numpy()
 
 
 def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording,
-                     rate: float | None = None, tracking: bool = True) -> np.ndarray:
+                     rate: float | None = None, tracking: bool = True, braking=None) -> np.ndarray:
     """(N, channels) of the pair: Y rows (nv x 10), torque difference (nv), sign(qd) (nv), on a
     uniform clock of `rate` (None: the unloaded run's). tracking: the nominal arm's own torque
     change between the two motions taken out of the torque difference, as TS does
     (motion_torques); False in a checkpoint from before it. Without it the least squares read
-    the UR10e twin's masses along a curve, +-11 g about their line (docs/NEURAL.md)."""
-    return _channels_and_change(dyn, gains, unloaded, loaded, rate, tracking)[0]
+    the UR10e twin's masses along a curve, +-11 g about their line (docs/NEURAL.md). braking:
+    the drive's braking ratio per joint (signal.prepare.drive_torque; None: 1, as a
+    checkpoint from before read): one torque per ampere read the KR 20 twin's masses 6 %
+    low and off its line by 14.7 g RMSE, the training runs' own ratios by 6.6 g (docs/NEURAL.md)."""
+    return _channels_and_change(dyn, gains, unloaded, loaded, rate, tracking, braking)[0]
 
 
 def _channels_and_change(dyn: Dynamics, gains, unloaded: Recording, loaded: Recording, rate: float | None,
-                         tracking: bool) -> tuple[np.ndarray, np.ndarray]:
+                         tracking: bool, braking=None) -> tuple[np.ndarray, np.ndarray]:
     """physics_channels, and the arm's own torque change (N, nv) taken out of their torque
     difference (zeros without tracking): the torque difference's measured part is the sum."""
     u, lo, _ = prepare_pair(unloaded, loaded, PAIR_SIGNAL if rate is None else replace(PAIR_SIGNAL, rate=rate))
     tau_u, tau_l, y = motion_torques(dyn, u, lo)  # (N, nv), (N, nv), (N, nv, 10)
-    dtau = (lo.current - u.current) * np.asarray(gains, float)  # (N, nv)
+    dtau = lo.torque(gains, braking) - u.torque(gains, braking)  # (N, nv)
     change = tau_l - tau_u if tracking else np.zeros_like(dtau)
     x = np.hstack([y.reshape(y.shape[0], -1), dtau - change, np.tanh(lo.qd / 0.01)]).astype(np.float32)
     return x, change.astype(np.float32)
@@ -392,7 +436,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
             raise PayloadIDError("physics_fno needs the robot (its payload regressor): give robot=... or record it.")
         return get_robot(name)
 
-    def _training_windows(self, recordings, masses, win, robot, k0):
+    def _training_windows(self, recordings, masses, win, robot, k0, braking=None):
         masses = np.asarray(masses, float)
         if k0 is None:
             raise PayloadIDError("physics_fno needs an unloaded (0 kg) run among the training recordings.")
@@ -403,8 +447,10 @@ class PhysicsFNOEstimator(NeuralEstimator):
         keep = [k for k in range(len(recordings)) if k != k0]  # the reference itself is no example
         self.tracking_ = True
         self.run_least_squares_ = True
-        xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k]), win.length, win.hop,
-                           recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
+        # the training drive's braking ratios, 1 on a joint its runs do not determine
+        self.braking_ = np.array([1.0 if r is None else r for r in (braking or [None] * spec.dof)], float)
+        xs = [pair_windows(physics_channels(self._dyn, gains, u, recordings[k], braking=self.braking_), win.length,
+                           win.hop, recordings[k].meta.get("source", f"run {k + 1}")) for k in keep]
         self.unloaded_ = unloaded_signals(u)
         self.gains_ = gains
         ref = Reference(u.t - u.t[0], u.signals["q"], float(u.rate), np.zeros(0, int), np.zeros(0, int))
@@ -430,7 +476,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
             self._dyn = Dynamics(self._spec(self.robot_))
         u = unloaded if unloaded is not None else self.unloaded_recording()
         # on the training clock: a window is as many samples as the network was trained on
-        x, change = _channels_and_change(self._dyn, self.gains_, u, rec, float(self.reference_.rate), self.tracking_)
+        x, change = _channels_and_change(self._dyn, self.gains_, u, rec, float(self.reference_.rate), self.tracking_,
+                                         self.braking_)
         src = rec.meta.get("source", "the run")
         measured = x.copy()
         measured[:, 10 * self.dof_:11 * self.dof_] += change
@@ -450,7 +497,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
         run = np.zeros((x.shape[1], samples), x.dtype)  # the run's channels, sample by sample
         for w in range(x.shape[0]):
             run[:, at[w]] = x[w]
-        r = least_squares_residual(torch.from_numpy(run[None]))[0]  # (dof, samples)
+        net = getattr(self, "net_", None)
+        offset = net.offset if isinstance(net, PhysicsFNO) else 1.0
+        r = least_squares_residual(torch.from_numpy(run[None]), offset)[0]  # (dof, samples)
         block = time_blocks(samples, 1, N_BLOCKS)
         dtau = slice(10 * n, 11 * n)
         out = []
@@ -497,8 +546,16 @@ class PhysicsFNOEstimator(NeuralEstimator):
                 "pool": trunk_pool(self.window, self.size()["modes"]), "pool_all": True}
 
     def _start_model(self, net, x_tr: np.ndarray, runs: list[np.ndarray], masses: np.ndarray) -> None:
-        net.joint_w.copy_(joint_weights(joint_residual_variance(net, torch.from_numpy(x_tr))))
+        self.least_squares_terms_ = choose_offset(net, torch.from_numpy(x_tr), runs, masses)
         start_line(net, runs, masses)
+
+    def _summary_extra(self) -> dict:
+        """The braking ratios its torque difference reads, and the least squares' offset choice
+        (choose_offset; physics_fno, not the PINN)."""
+        out = {"braking_ratios_read": np.asarray(self.braking_).tolist()}
+        if getattr(self, "least_squares_terms_", None):
+            out["least_squares"] = self.least_squares_terms_
+        return out
 
     def _run_moved(self, net, x: torch.Tensor) -> float:
         """The run's least squares over all its windows at once less the mean of the windows'
@@ -536,13 +593,15 @@ class PhysicsFNOEstimator(NeuralEstimator):
     def _extra_state(self) -> dict:
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
                 "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_),
-                "run_least_squares": bool(getattr(self, "run_least_squares_", False))}
+                "run_least_squares": bool(getattr(self, "run_least_squares_", False)),
+                "braking": np.asarray(self.braking_).tolist()}
 
     def _load_extra(self, ck: dict) -> None:
         self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
         self.gains_ = np.asarray(ck["gains"])
         self.tracking_ = bool(ck.get("tracking_correction", False))  # a checkpoint from before: trained without
         self.run_least_squares_ = bool(ck.get("run_least_squares", False))  # from before: the windows' mean
+        self.braking_ = np.ones(len(self.gains_)) if ck.get("braking") is None else np.asarray(ck["braking"], float)
 
 
 ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
