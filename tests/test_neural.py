@@ -220,6 +220,112 @@ def test_physics_operator_least_squares_recovers_a_known_mass():
             assert abs(float(mw[k]) - want) < 1e-5, (k, float(mw[k]), want)
 
 
+def test_physics_operator_without_its_offset_is_numpys_fit_without_the_offset_columns():
+    """With its offset term off (net.offset 0, what choose_offset may pick), each window's least
+    squares, the run's and the centred form an exported graph reads are numpy's fit of the
+    same rows with a Coulomb term a joint and no offset column; a checkpoint from before the
+    choice loads with the offset on."""
+    from payloadid.neural.physics import PhysicsFNO
+
+    rng = np.random.default_rng(2)
+    n, t, k = 6, 96, 3
+    y = rng.standard_normal((k, n, 10, t)) + 0.5  # columns with a mean, which an offset would take
+    sg = np.tanh(np.cumsum(rng.standard_normal((k, n, t)), axis=-1) / 3)
+    theta = np.array([1.7, 0.05, -0.02, 0.1])
+    dtau = np.einsum("bjct,c->bjt", y[:, :, :4], theta) + 0.3 * sg + 0.5 * rng.standard_normal((k, n, t))
+    x = torch.from_numpy(np.concatenate([y.reshape(k, 10 * n, t), dtau, sg], axis=1)).float()
+    xd = x.double().numpy()
+    w = np.array([0.5, 2.0, 1.0, 4.0, 0.25, 1.5])
+    net = PhysicsFNO(channels=12 * n, length=t)
+    net.joint_w.copy_(torch.from_numpy(w))
+    net.offset.fill_(0.0)
+
+    def rows_of(windows):
+        rows, rhs = [], []
+        for j in range(n):
+            cols = np.concatenate([xd[b, 10 * j:10 * j + 4].T for b in windows])
+            coulomb = np.zeros((cols.shape[0], n))
+            coulomb[:, j] = np.concatenate([xd[b, 11 * n + j] for b in windows])
+            rows.append(np.sqrt(w[j]) * np.hstack([cols, coulomb]))
+            rhs.append(np.sqrt(w[j]) * np.concatenate([xd[b, 10 * n + j] for b in windows]))
+        return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0][0]
+
+    with torch.no_grad():
+        own = net.least_squares_mass(x).double().numpy()
+        np.testing.assert_allclose(own, [rows_of([b]) for b in range(k)], atol=1e-5)
+        assert net.run_least_squares(x)[0] == pytest.approx(rows_of(range(k)), abs=1e-5)
+        torch.testing.assert_close(net.least_squares_mass_centred(x), net.least_squares_mass(x), rtol=1e-6, atol=1e-6)
+        net.offset.fill_(1.0)
+        assert np.max(np.abs(net.least_squares_mass(x).double().numpy() - own)) > 1e-3  # the offset takes a part
+    state = {key: v for key, v in net.state_dict().items() if key != "offset"}  # a checkpoint from before
+    old = PhysicsFNO(channels=12 * n, length=t)
+    old.offset.fill_(0.0)
+    old.load_state_dict(state)
+    assert float(old.offset) == 1.0
+
+
+def test_physics_fno_chooses_its_offset_on_the_training_runs(twin_runs):
+    """Runs whose currents carry an offset of their own (a sensor offset that differs from run to
+    run, added here by hand): read without an offset a joint, the training runs left out one at
+    a time miss their masses by far more than with one, so training keeps the offset, and says
+    so in its summary; on the twin's own runs it says what it compared."""
+    recs, masses = twin_runs
+    rng = np.random.default_rng(0)
+
+    def offset(rec, a):  # every current signal moved by a (A, per joint) for the whole run
+        currents = ("current", "control_current", "current_target")
+        return Recording(rec.t, {s: v + a if s in currents else v for s, v in rec.signals.items()}, dict(rec.meta), [])
+
+    shifted = [offset(r, rng.uniform(-0.05, 0.05, r.dof)) if k else r for k, r in enumerate(recs)]
+    settings = dict(robot="ur5", **{**FAST, "epochs": 1})
+    est = ESTIMATORS["physics_fno"](**settings).fit(shifted, masses)
+    ls = est.summary_["least_squares"]
+    assert ls["offset"] is True and est.net_.offset.item() == 1.0
+    assert ls["press_kg"]["without"] > 3 * ls["press_kg"]["with offset"]
+    plain = ESTIMATORS["physics_fno"](**settings).fit(recs, masses).summary_["least_squares"]
+    assert plain["offset"] == (plain["press_kg"]["with offset"] <= plain["press_kg"]["without"])
+
+
+def test_physics_fno_reads_the_torque_with_its_training_runs_braking_ratios(twin_runs):
+    """A drive whose torque per ampere is b x larger where the current brakes (built here): trained
+    on its runs, physics_fno finds b (against the same training on the twin's runs) and reads
+    the torque with it, so its least squares reads a run as the twin's own network does; with
+    one torque per ampere (a checkpoint from before) the least squares reads it otherwise."""
+    recs, masses = twin_runs
+    settings = dict(robot="ur5", **{**FAST, "epochs": 1})
+    plain = ESTIMATORS["physics_fno"](**settings).fit(recs, masses)
+    b = np.array([1.15, 1.1, 1.2, 1.05, 1.0, 1.0])
+    currents = ("current", "control_current", "current_target")
+
+    def braking_stronger(rec):  # where current x velocity < 0, b x the torque per ampere: 1 / b x the current
+        qd = rec.signals["qd"]
+        sig = {s: np.where(v * qd < 0, v / b, v) if s in currents else v for s, v in rec.signals.items()}
+        return Recording(rec.t, sig, dict(rec.meta), [])
+
+    other = [braking_stronger(r) for r in recs]
+    est = ESTIMATORS["physics_fno"](**settings).fit(other, masses)
+    found = np.array([np.nan if r is None else r for r in plain.summary_["drive_braking_ratios"]], float)
+    known = np.isfinite(found)
+    assert known[:2].all()  # the joints the payload loads most; the wrists' ratios the 2 kg run hardly tells
+    np.testing.assert_allclose(est.braking_[:2] / found[:2], b[:2], rtol=0.05)
+    np.testing.assert_allclose(est.summary_["braking_ratios_read"], est.braking_)
+
+    def run_ls(e, rec):
+        with torch.no_grad():
+            return e.net_.run_least_squares(torch.from_numpy(e._run_windows(rec)))[0]
+
+    est.net_.joint_w.copy_(plain.net_.joint_w)  # the same fit on both
+    est.net_.offset.copy_(plain.net_.offset)
+    want = run_ls(plain, recs[5])
+    got = run_ls(est, other[5])
+    est.braking_ = np.ones(6)
+    old = run_ls(est, other[5])
+    # 45 g off at 2 kg where the braking drive's wrists leave their ratios at 1 (the twin's runs find
+    # 1.07 and 1.13 there), 184 g with one torque per ampere
+    assert abs(got - want) < 0.03 * want
+    assert abs(old - want) > 3 * abs(got - want)
+
+
 def test_physics_operator_reads_a_run_by_one_least_squares_over_all_its_windows():
     """A run's least squares (run_least_squares) is numpy's fit of every window's rows
     stacked, each joint's weighted, with one offset and one Coulomb term a joint for the whole
