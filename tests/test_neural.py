@@ -6,6 +6,7 @@ The labelled runs here are built by hand (a multi-sine motion and a current that
 on the mass), not by the twin: what is tested is the learning machinery, not physics."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -264,11 +265,11 @@ def test_physics_operator_without_its_offset_is_numpys_fit_without_the_offset_co
     assert float(old.offset) == 1.0
 
 
-def test_physics_fno_chooses_its_offset_on_the_training_runs(twin_runs):
+def test_physics_fno_chooses_its_offset_on_the_training_runs(twin_runs, tmp_path):
     """Runs whose currents carry an offset of their own (a sensor offset that differs from run to
     run, added here by hand): read without an offset a joint, the training runs left out one at
     a time miss their masses by far more than with one, so training keeps the offset, and says
-    so in its summary; on the twin's own runs it says what it compared."""
+    so in its summary; on the twin's own runs it keeps it only where it clearly helps."""
     recs, masses = twin_runs
     rng = np.random.default_rng(0)
 
@@ -283,7 +284,18 @@ def test_physics_fno_chooses_its_offset_on_the_training_runs(twin_runs):
     assert ls["offset"] is True and est.net_.offset.item() == 1.0
     assert ls["press_kg"]["without"] > 3 * ls["press_kg"]["with offset"]
     plain = ESTIMATORS["physics_fno"](**settings).fit(recs, masses).summary_["least_squares"]
-    assert plain["offset"] == (plain["press_kg"]["with offset"] <= plain["press_kg"]["without"])
+    # kept only where it lowers the runs' squared error by more than its standard error
+    assert plain["offset"] == (plain["gain_kg2"] > plain["gain_se_kg2"])
+    assert ls["gain_kg2"] > ls["gain_se_kg2"] > 0
+    # through a calibration, the offset as the calibration chose it; without one, the training's
+    scales = [1.0 if x is None else x for x in est.summary_["drive_scales"]]
+    for nuisance, want in (("none", 0.0), ("offset", 1.0)):
+        est.use_calibration(replace(ur5_calibration(scales), nuisance=nuisance))
+        assert est.net_.offset.item() == want
+    est.use_calibration(replace(ur5_calibration(scales), nuisance="none"))
+    back = NeuralEstimator.load(est.save(tmp_path / "m.pt") or tmp_path / "m.pt")
+    assert back.net_.offset.item() == 1.0 and back.least_squares_terms_["offset"] is True
+    assert est.use_calibration(None).net_.offset.item() == 1.0
 
 
 def test_physics_fno_reads_the_torque_with_its_training_runs_braking_ratios(twin_runs):

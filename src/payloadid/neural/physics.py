@@ -21,6 +21,7 @@ from torch import nn
 from payloadid.dynamics.model import Dynamics
 from payloadid.errors import PayloadIDError
 from payloadid.identification.base import register
+from payloadid.identification.classical import load_calibration
 from payloadid.identification.design import motion_torques
 from payloadid.identification.solve import N_BLOCKS, time_blocks
 from payloadid.neural.data import Reference
@@ -290,37 +291,43 @@ class PhysicsFNO(nn.Module):
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
 
 
-def line_press(pred: np.ndarray, truth: np.ndarray) -> float:
-    """RMS (in truth's units) of each run's leave-one-out error when its mass is read through
-    the line pred = c + d truth fitted on the other runs: how well a reading predicts a run
-    it was not fitted on (the PRESS residuals of the line, r / (1 - h))."""
+def line_loo_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(runs,) each run's error (in truth's units) when its mass is read through the line
+    pred = c + d truth fitted on the other runs: how well a reading predicts a run it was not
+    fitted on (the PRESS residuals of the line, r / (1 - h))."""
     pred, truth = np.asarray(pred, float), np.asarray(truth, float)
     d, c = np.polyfit(truth, pred, 1)
     a = np.column_stack([np.ones_like(truth), truth])
     h = np.einsum("ij,jk,ik->i", a, np.linalg.pinv(a.T @ a), a)  # (runs,) the line's leverages
-    return float(np.sqrt(np.mean(((pred - c - d * truth) / (1.0 - np.minimum(h, 0.999)) / d) ** 2)))
+    return (pred - c - d * truth) / (1.0 - np.minimum(h, 0.999)) / d
 
 
 def choose_offset(net: PhysicsFNO, x_tr: torch.Tensor, runs: list[np.ndarray], masses: np.ndarray) -> dict:
-    """Set net's offset term (and its joint weights for it) to whichever of with and without an
-    offset a joint reads the training runs' masses better through their line, by leave-one-out
-    (line_press on run_least_squares): a current offset that differs between runs needs it
-    (the mismatch suite's ur5-offsets: 0.6 g with, 3.9 g without, on its own runs); where the
-    payload's gravity torque is nearly constant along the trajectory the offset absorbs it
-    (gp7-asymmetric-lag: 12.8 g with, 2.1 g without; docs/NEURAL.md). Returns what it
-    compared (kg) and chose."""
-    press, weights = {}, {}
+    """Set net's offset term (and its joint weights for it) from the training runs, each read
+    through the line of the others (line_loo_errors on run_least_squares): the offset a
+    joint is kept only where it lowers their mean squared error by more than its standard
+    error, the simpler fit otherwise (the one-standard-error rule TS's nuisance choice uses).
+    A current offset that differs between runs needs it (the mismatch suite's ur5-offsets on
+    its own runs: 0.6 g with, 3.9 g without); where the payload's gravity torque is nearly
+    constant along the trajectory the offset absorbs it (gp7-asymmetric-lag: 21.0 g with,
+    2.3 g without; docs/NEURAL.md). Returns what it compared (kg, kg^2) and chose."""
+    errors, weights = {}, {}
+    masses = np.asarray(masses, float)
     with torch.no_grad():
         for on in (1.0, 0.0):
             net.offset.fill_(on)
             weights[on] = joint_weights(joint_residual_variance(net, x_tr))
             net.joint_w.copy_(weights[on])
-            m = [net.run_least_squares(torch.from_numpy(r))[0] for r in runs]
-            press[on] = line_press(np.array(m), np.asarray(masses, float))
-        on = min(press, key=press.get)
+            errors[on] = line_loo_errors(np.array([net.run_least_squares(torch.from_numpy(r))[0] for r in runs]),
+                                         masses)
+        gain = errors[0.0] ** 2 - errors[1.0] ** 2  # (runs,) what the offset takes off each run's squared error
+        se = float(gain.std(ddof=1) / np.sqrt(len(gain))) if len(gain) > 1 else np.inf
+        on = 1.0 if float(gain.mean()) > se else 0.0
         net.offset.fill_(on)
         net.joint_w.copy_(weights[on])
-    return {"offset": bool(on), "press_kg": {"with offset": press[1.0], "without": press[0.0]}}
+    rms = {k: float(np.sqrt(np.mean(v ** 2))) for k, v in errors.items()}
+    return {"offset": bool(on), "press_kg": {"with offset": rms[1.0], "without": rms[0.0]},
+            "gain_kg2": float(gain.mean()), "gain_se_kg2": se}
 
 
 def start_line(net: PhysicsFNO, runs: list[np.ndarray], masses: np.ndarray) -> None:
@@ -535,6 +542,19 @@ class PhysicsFNOEstimator(NeuralEstimator):
             self.net_.correct = robot == self.robot_
         return self
 
+    def use_calibration(self, calibration) -> "PhysicsFNOEstimator":
+        """NeuralEstimator.use_calibration, and the least squares' offset a joint as the
+        calibration chose it where the mass was known (Calibration.candidate: TS reads a pair
+        through a calibration with its offset setting, since in a pair of unknown mass the
+        offset trades with the payload's gravity torque); without one, the training runs'
+        choice (choose_offset)."""
+        cal = load_calibration(calibration)
+        super().use_calibration(cal)
+        if isinstance(getattr(self, "net_", None), PhysicsFNO):
+            trained = (getattr(self, "least_squares_terms_", None) or {}).get("offset", True)
+            self.net_.offset.fill_(float(trained if cal is None else cal.candidate[0]))
+        return self
+
     def _check_robot(self, r: Recording) -> None:
         mine = getattr(self, "_feature_robot", self.robot_)
         if r.meta.get("robot") and mine and r.meta["robot"] != mine:
@@ -594,7 +614,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
                 "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_),
                 "run_least_squares": bool(getattr(self, "run_least_squares_", False)),
-                "braking": np.asarray(self.braking_).tolist()}
+                "braking": np.asarray(self.braking_).tolist(),
+                "least_squares_terms": getattr(self, "least_squares_terms_", None)}
 
     def _load_extra(self, ck: dict) -> None:
         self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
@@ -602,6 +623,9 @@ class PhysicsFNOEstimator(NeuralEstimator):
         self.tracking_ = bool(ck.get("tracking_correction", False))  # a checkpoint from before: trained without
         self.run_least_squares_ = bool(ck.get("run_least_squares", False))  # from before: the windows' mean
         self.braking_ = np.ones(len(self.gains_)) if ck.get("braking") is None else np.asarray(ck["braking"], float)
+        self.least_squares_terms_ = ck.get("least_squares_terms")  # from before the choice: the offset always
+        if self.least_squares_terms_ and isinstance(getattr(self, "net_", None), PhysicsFNO):
+            self.net_.offset.fill_(float(self.least_squares_terms_["offset"]))  # the trained choice, not a calibration's
 
 
 ESTIMATORS["physics_fno"] = register("physics_fno", "neural")(PhysicsFNOEstimator)
