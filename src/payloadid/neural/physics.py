@@ -307,10 +307,10 @@ def choose_offset(net: PhysicsFNO, x_tr: torch.Tensor, runs: list[np.ndarray], m
     through the line of the others (line_loo_errors on run_least_squares): the offset a
     joint is kept only where it lowers their mean squared error by more than its standard
     error, the simpler fit otherwise (the one-standard-error rule TS's nuisance choice uses).
-    A current offset that differs between runs needs it (the mismatch suite's ur5-offsets on
-    its own runs: 0.6 g with, 3.9 g without); where the payload's gravity torque is nearly
-    constant along the trajectory the offset absorbs it (gp7-asymmetric-lag: 21.0 g with,
-    2.3 g without; docs/NEURAL.md). Returns what it compared (kg, kg^2) and chose."""
+    A current offset that differs between runs needs it (the mismatch suite's ur5-offsets,
+    its training runs: 0.4 g RMS with, 5.3 g without); where the payload's gravity torque is
+    nearly constant along the trajectory the offset absorbs it (gp7-asymmetric-lag: 21.0 g
+    with, 2.3 g without; docs/NEURAL.md). Returns what it compared (kg, kg^2) and chose."""
     errors, weights = {}, {}
     masses = np.asarray(masses, float)
     with torch.no_grad():
@@ -403,8 +403,9 @@ def physics_channels(dyn: Dynamics, gains, unloaded: Recording, loaded: Recordin
     (motion_torques); False in a checkpoint from before it. Without it the least squares read
     the UR10e twin's masses along a curve, +-11 g about their line (docs/NEURAL.md). braking:
     the drive's braking ratio per joint (signal.prepare.drive_torque; None: 1, as a
-    checkpoint from before read): one torque per ampere read the KR 20 twin's masses 6 %
-    low and off its line by 14.7 g RMSE, the training runs' own ratios by 6.6 g (docs/NEURAL.md)."""
+    checkpoint from before read): with one torque per ampere the mismatch suite's KR 20,
+    trained on its own runs, read its test loads at 13.2 g RMSE; with the training runs' own
+    ratios and the offset choice (choose_offset) 6.1 g, calibrated TS's (docs/NEURAL.md)."""
     return _channels_and_change(dyn, gains, unloaded, loaded, rate, tracking, braking)[0]
 
 
