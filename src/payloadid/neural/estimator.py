@@ -100,8 +100,8 @@ def training_drive_scales(recordings, masses, robot, braking: bool = False,
     u = int(np.flatnonzero(masses <= 1e-9)[0]) if unloaded is None else int(unloaded)
     lo = int(np.argmax(masses))
     try:
-        # scales as use_calibration compares a calibration's with them (a network reads no braking
-        # ratio): one a joint, or with braking the driving ones of a fit with braking ratios
+        # scales as use_calibration compares a calibration's with them: one a joint, or with braking
+        # the driving ones of a fit with braking ratios (whose ratios physics_fno's torque reads)
         cal = calibrate(robot, recordings[u], recordings[lo], float(masses[lo]), leave_one_out=False, braking=braking)
     except PayloadIDError:
         return None, None, None
