@@ -615,8 +615,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         return {"unloaded": {k: np.asarray(v).tolist() for k, v in self.unloaded_.items()},
                 "gains": np.asarray(self.gains_).tolist(), "tracking_correction": bool(self.tracking_),
                 "run_least_squares": bool(getattr(self, "run_least_squares_", False)),
-                "braking": np.asarray(self.braking_).tolist(),
-                "least_squares_terms": getattr(self, "least_squares_terms_", None)}
+                "braking": np.asarray(self.braking_).tolist()}
 
     def _load_extra(self, ck: dict) -> None:
         self.unloaded_ = {k: np.asarray(v) for k, v in ck["unloaded"].items()}
@@ -624,7 +623,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
         self.tracking_ = bool(ck.get("tracking_correction", False))  # a checkpoint from before: trained without
         self.run_least_squares_ = bool(ck.get("run_least_squares", False))  # from before: the windows' mean
         self.braking_ = np.ones(len(self.gains_)) if ck.get("braking") is None else np.asarray(ck["braking"], float)
-        self.least_squares_terms_ = ck.get("least_squares_terms")  # from before the choice: the offset always
+        # the training summary keeps the choice (from before it: the offset always)
+        self.least_squares_terms_ = self.summary_.get("least_squares")
         if self.least_squares_terms_ and isinstance(getattr(self, "net_", None), PhysicsFNO):
             self.net_.offset.fill_(float(self.least_squares_terms_["offset"]))  # the trained choice, not a calibration's
 
