@@ -12,6 +12,7 @@ checkpoint from before `pool_all` builds it (its least squares on every sample).
     .venv/bin/python benchmarks/bench_onnx.py --parts   # physics_fno's exported graph part by part
     .venv/bin/python benchmarks/bench_onnx.py --models physics_fno --sizes 32x16x4,16x16x4   # width x modes x layers
     .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt,b.pt --run RUN   # trained models, in turns
+    .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt --run RUN --run-outputs   # the graph's run outputs
 """
 
 from __future__ import annotations
@@ -191,6 +192,43 @@ def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list
              "ts_ms": ts_ms} for p, m, a, b in zip(paths, nodes, one_t, two_t)]
 
 
+def run_outputs(paths: list[str], run: str, rounds: int = 7) -> list[dict]:
+    """Each trained model exported as `payloadid export` writes it and with --run-outputs, timed
+    in turns (a fresh session each round, one thread): one window in each graph (in the
+    second also asked for mass and mass_std alone), and the run's windows (graph_input) in
+    one batch in the second; run_mass against predict's mass
+    of the run, and the windows' mean against it."""
+    import importlib
+
+    from payloadid.neural.estimator import NeuralEstimator
+    from payloadid.recording import read_recording
+
+    importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
+    rec = read_recording(run)
+    out = []
+    with tempfile.TemporaryDirectory() as d:
+        for k, p in enumerate(paths):
+            est = NeuralEstimator.load(p)
+            plain, full = Path(d) / f"w{k}.onnx", Path(d) / f"r{k}.onnx"
+            est.export_onnx(plain)
+            est.export_onnx(full, run_outputs=True)
+            x = est.graph_input(rec)
+            mass, _, run_mass, _ = session(full, 1).run(None, {"x": x})
+            want = est.predict([rec])[0]["mass_kg"]
+            t = {"window": [], "window, run outputs": [], "asked": [], "batch": []}
+            for _ in range(rounds):
+                a, b = session(plain, 1), session(full, 1)
+                t["window"].append(per_call(lambda: a.run(None, {"x": x[:1]}), 200))
+                t["window, run outputs"].append(per_call(lambda: b.run(None, {"x": x[:1]}), 200))
+                # the run graph asked for the windows' outputs alone: whether ONNX Runtime skips the rest
+                t["asked"].append(per_call(lambda: b.run(["mass", "mass_std"], {"x": x[:1]}), 200))
+                t["batch"].append(per_call(lambda: b.run(None, {"x": x}), 20))
+            out.append({"file": p, "windows": int(x.shape[0]), "run_vs_predict_kg": abs(float(run_mass[0]) - want),
+                        "mean_vs_predict_kg": abs(float(mass.mean()) - want),
+                        **{k: float(np.median(v)) * 1e3 for k, v in t.items()}})
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", default="physics_fno,fno,fno_ffnn,ffnn,fcn")
@@ -199,6 +237,8 @@ def main(argv=None):
     ap.add_argument("--parts", action="store_true", help="only physics_fno's exported form, part by part")
     ap.add_argument("--checkpoints", default="", help="trained models to time in turns (comma-separated)")
     ap.add_argument("--run", default=None, help="with --checkpoints: a recording of their trajectory")
+    ap.add_argument("--run-outputs", action="store_true",
+                    help="with --checkpoints: their graphs with and without the run outputs (export --run-outputs)")
     ap.add_argument("--sizes", default="", help="sizes to time in turns, as width x modes x layers: 32x16x4,16x16x4")
     a = ap.parse_args(argv)
     if a.parts:
@@ -208,6 +248,15 @@ def main(argv=None):
     if a.checkpoints:
         if not a.run:
             raise SystemExit("--checkpoints needs --run, a recording of the models' trajectory")
+        if a.run_outputs:
+            for r in run_outputs([p for p in a.checkpoints.split(",") if p], a.run):
+                print(f"{r['file']}: one window {r['window']:.3f} ms, with the run outputs "
+                      f"{r['window, run outputs']:.3f} ms ({r['window, run outputs'] / r['window']:.2f}x, in turns in "
+                      f"this run; asked for mass and mass_std alone {r['asked']:.3f} ms); the run's {r['windows']} "
+                      f"windows in one batch {r['batch']:.3f} "
+                      f"ms; |run_mass - predict| {r['run_vs_predict_kg'] * 1e3:.4f} g, |windows' mean - predict| "
+                      f"{r['mean_vs_predict_kg'] * 1e3:.4f} g")
+            return
         rows = checkpoints([p for p in a.checkpoints.split(",") if p], a.run, a.batch)
         print(f"{'checkpoint':40s} {'nodes':>6s} {'onnx ms':>8s} {'onnx/s 2 cores':>15s} {'TS ms':>7s} {'TS/onnx':>8s}")
         for r in rows:

@@ -670,6 +670,42 @@ def test_checkpoint_round_trip_and_onnx_parity(trained, tmp_path):
     assert diff < 1e-4
 
 
+def test_the_exported_graph_reads_one_runs_windows_as_predict_reads_the_run(trained, twin_runs, tmp_path):
+    """Given one run's windows (graph_input) as a batch, the graph exported with run_outputs
+    gives as run_mass and run_mass_std predict's mass and std of that run: for physics_fno its least squares over all the
+    windows at once (with the offset a joint and without), which the mean of the windows'
+    masses is not; for a raw-signal network the windows' mean."""
+    import onnxruntime as ort
+
+    from payloadid.neural.estimator import GRAPH_OUTPUTS
+
+    recs, masses = twin_runs
+    pf = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 1}).fit(recs, masses)
+    cases = [(pf, recs[4], 1.0), (pf, recs[4], 0.0), (trained, labelled_run(0.7, seed=42), None)]
+    for k, (est, run, offset) in enumerate(cases):
+        if offset is not None:
+            est.net_.offset.fill_(offset)
+        assert est.export_onnx(tmp_path / f"g{k}.onnx", run_outputs=True) < 1e-4
+        sess = ort.InferenceSession(str(tmp_path / f"g{k}.onnx"), providers=["CPUExecutionProvider"])
+        assert [o.name for o in sess.get_outputs()] == list(GRAPH_OUTPUTS)
+        x = est.graph_input(run)
+        mass, std, run_mass, run_std = sess.run(None, {"x": x})
+        row = est.predict([run])[0]
+        assert mass.shape == std.shape == (x.shape[0],) and run_mass.shape == run_std.shape == (1,)
+        assert run_mass[0] == pytest.approx(row["mass_kg"], abs=2e-5)
+        assert run_std[0] == pytest.approx(row["mass_std_kg"], rel=1e-4)
+        if est is pf:  # the run's least squares is not its windows' mean
+            assert abs(mass.mean() - row["mass_kg"]) > 1e-4
+        else:
+            assert run_mass[0] == pytest.approx(mass.mean(), abs=1e-6)
+        # without run_outputs (the default), the window's graph alone, with the same windows' outputs
+        est.export_onnx(tmp_path / f"w{k}.onnx")
+        plain = ort.InferenceSession(str(tmp_path / f"w{k}.onnx"), providers=["CPUExecutionProvider"])
+        assert [o.name for o in plain.get_outputs()] == list(GRAPH_OUTPUTS[:2])
+        for got, want in zip(plain.run(None, {"x": x}), (mass, std)):
+            np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+
+
 def test_export_leaves_a_batchnorm_network_in_eval_mode(runs, tmp_path):
     """torch.onnx.export puts back the training mode it found: the FCN's BatchNorm must not be
     left training (its parity would compare against batch statistics, and later predictions
@@ -785,7 +821,9 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     code, out, err = call("predict", "--model", str(ck), "--robot", "ur10e", str(test))
     assert code == 2 and "trained on robot 'ur5'" in err
     code, out, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "m.onnx"))
-    assert code == 0 and "largest difference" in " ".join(out.split())
+    assert code == 0 and "largest difference" in " ".join(out.split()) and "run_mass" not in out
+    code, out, err = call("export", "--model", str(ck), "--onnx", str(tmp_path / "r.onnx"), "--run-outputs")
+    assert code == 0 and "run_mass and run_mass_std" in " ".join(out.split())
     for labels, needle in (("file,mass_kg\nmissing.parquet,1.0\n", "missing.parquet"),
                            ("file,mass_kg\nrun0.parquet,heavy\n", "must be numbers"),
                            ("file,mass_kg\nrun0.parquet,0\nrun0.parquet,1.5\n",

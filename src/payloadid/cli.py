@@ -1049,17 +1049,23 @@ def predict(
 
 @app.command()
 def export(model: Path = typer.Option(..., "--model", help="checkpoint from payloadid train"),
-           onnx: Path = typer.Option(..., "--onnx", help="ONNX file to write")):
+           onnx: Path = typer.Option(..., "--onnx", help="ONNX file to write"),
+           run_outputs: bool = typer.Option(False, "--run-outputs",
+                                            help="also run_mass and run_mass_std: the batch read as one run's "
+                                                 "windows, as predict reads a run (one window costs more)")):
     """Export a trained network to ONNX: input x (batch, channels, time), outputs mass and
-    mass_std in kg; checks ONNX Runtime against PyTorch."""
+    mass_std in kg a window (with --run-outputs also run_mass and run_mass_std of the batch
+    read as one run's windows, as predict reads a run); checks ONNX Runtime against PyTorch."""
     from payloadid.neural import NeuralEstimator
 
     writable(onnx, "--onnx")
     est = NeuralEstimator.load(model)
-    diff = est.export_onnx(onnx)
+    diff = est.export_onnx(onnx, run_outputs=run_outputs)
+    run = (f", run_mass and run_mass_std (kg) of the batch as one run's windows every {est.window_.predict_hop} "
+           "samples" if run_outputs else "")
     console.print(f"wrote {onnx}: input x (batch, {est.channels_}, {est.window_.length}), channels "
                   f"{', '.join(est._channel_names()[:3])}, ... in the units of the recordings; outputs mass and "
-                  f"mass_std (kg); ONNX Runtime vs PyTorch: largest difference {diff:.2g} kg")
+                  f"mass_std (kg) a window{run}; ONNX Runtime vs PyTorch: largest difference {diff:.2g} kg")
 
 
 @app.command()

@@ -537,6 +537,15 @@ class NeuralEstimator(PayloadEstimator):
     def _run_windows(self, rec: Recording, unloaded=None) -> np.ndarray:
         return windows(self.reference_, rec, self.signals_, self.window_.length, self.reference_.predict_offsets)
 
+    def graph_input(self, rec: Recording, unloaded: Recording | None = None) -> np.ndarray:
+        """The exported graph's input x for one run (windows, channels, time), float32, in the
+        recordings' units: its windows every predict_hop samples, as predict cuts them (against
+        `unloaded`, default the training set's, for a model that reads the torque difference;
+        no calibration). Given them as one batch, the graph's run_mass and run_mass_std
+        (export_onnx with run_outputs) are predict's mass and std of the run."""
+        self._check_fitted()
+        return np.ascontiguousarray(self._run_windows(rec, unloaded), dtype=np.float32)
+
     def _run_windows_and_currents(self, rec: Recording, unloaded=None) -> tuple[np.ndarray, np.ndarray]:
         """The run's windows and what of them a drive's torque per ampere multiplies (the
         current channels' measured part, _scaled_windows): here the windows themselves."""
@@ -583,6 +592,11 @@ class NeuralEstimator(PayloadEstimator):
                 e = run(net, p)[:, 0] - (y - ynorm.mean) / ynorm.std  # (windows,)
                 errs.append(float((e.mean() + self._run_shift(net, m)) ** 2 if whole else torch.mean(e ** 2)))
         return np.asarray(errs)
+
+    def _reads_run_least_squares(self, net) -> bool:
+        """Whether a run's reading adds its _run_shift to the mean of its windows (physics_fno's
+        least squares over the whole run): not here."""
+        return False
 
     def _run_moved(self, net, x: torch.Tensor) -> float:
         """The part of a run's reading that its windows one by one do not give, from its windows
@@ -1040,20 +1054,25 @@ class NeuralEstimator(PayloadEstimator):
     # ---- export -------------------------------------------------------------------------
     exports_onnx = True  # one network, one graph
 
-    def export_onnx(self, path) -> float:
+    def export_onnx(self, path, run_outputs: bool = False) -> float:
         """ONNX with input x (batch, channels, time), normalised inside, outputs mass and
-        mass_std (kg, calibrated); returns the largest |ONNX Runtime - PyTorch| on test input."""
+        mass_std (kg, calibrated) a window; run_outputs: also run_mass and run_mass_std (1,),
+        the batch read as one run's windows, as predict reads a run (_Deployed; not by default:
+        ONNX Runtime runs every node of a graph whichever outputs are asked for, and one
+        window then costs 1.4x as long, docs/BENCHMARKS.md). Returns the largest |ONNX
+        Runtime - PyTorch| on test input."""
         import warnings
 
         import onnxruntime as ort
 
         self._check_fitted()
-        wrapped = _Deployed(self).eval()  # eval: export puts back the mode it found (BatchNorm would then train)
+        wrapped = _Deployed(self, run_outputs).eval()  # eval: export puts back the mode it found (BatchNorm would then train)
         x = torch.randn(3, self.channels_, self.window_.length) * torch.from_numpy(self.x_norm_.std)[None, :, None] \
             + torch.from_numpy(self.x_norm_.mean)[None, :, None]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            torch.onnx.export(wrapped, (x,), str(path), input_names=["x"], output_names=["mass", "mass_std"],
+            torch.onnx.export(wrapped, (x,), str(path), input_names=["x"],
+                              output_names=list(GRAPH_OUTPUTS[:4 if run_outputs else 2]),
                               dynamic_axes={"x": {0: "batch"}, "mass": {0: "batch"}, "mass_std": {0: "batch"}},
                               dynamo=False)
         sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -1080,13 +1099,23 @@ class ExportedNetwork(torch.nn.Module):
         return deployed_forward(self.net, x)
 
 
-class _Deployed(torch.nn.Module):
-    """The network with its normalisers and std calibration, for one window a row."""
+GRAPH_OUTPUTS = ("mass", "mass_std", "run_mass", "run_mass_std")  # the exported graph's, in order
 
-    def __init__(self, est: NeuralEstimator):
+
+class _Deployed(torch.nn.Module):
+    """The network with its normalisers and std calibration: mass and mass_std of each window
+    (a row); with run_outputs also run_mass and run_mass_std of the batch read as one run's
+    windows (every predict_hop samples, graph_input), as _predict_many reads a run: the
+    windows' mean (for physics_fno plus what its least squares over the whole run adds), the
+    std from the windows' variances and their spread. A batch of windows from several runs
+    has no run_mass of its own; mass and mass_std are what it reads."""
+
+    def __init__(self, est: NeuralEstimator, run_outputs: bool = False):
         super().__init__()
         self.net = est.net_
         self.normalise = est.normalise_inputs  # physics_fno takes its channels in their units
+        self.run_outputs = bool(run_outputs)
+        self.run_ls = self.run_outputs and est._reads_run_least_squares(est.net_)
         self.register_buffer("x_mean", torch.from_numpy(est.x_norm_.mean)[None, :, None])
         self.register_buffer("x_std", torch.from_numpy(est.x_norm_.std)[None, :, None])
         a, b = est.output_fit_
@@ -1094,11 +1123,20 @@ class _Deployed(torch.nn.Module):
         self.y_mean, self.y_std = a + b * float(est.y_norm_.mean), b * float(est.y_norm_.std)
         self.scale = float(est.std_scale_)
 
-    def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,)
-        out = deployed_forward(self.net, (x - self.x_mean) / self.x_std if self.normalise else x)
+    def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,) [, (1,), (1,) with run_outputs]
+        x = (x - self.x_mean) / self.x_std if self.normalise else x
+        if self.run_ls:
+            out, shift = self.net.forward_export_run(x)  # (batch, 2), ()
+        else:
+            out, shift = deployed_forward(self.net, x), 0.0
         mass = out[:, 0] * self.y_std + self.y_mean
-        std = torch.sqrt(torch.exp(out[:, 1].clamp(-12, 8))) * self.y_std * self.scale
-        return mass, std
+        var = torch.exp(out[:, 1].clamp(-12, 8)) * self.y_std ** 2  # (batch,) before the std calibration
+        if not self.run_outputs:
+            return mass, torch.sqrt(var) * self.scale
+        run = mass.mean() + shift * self.y_std
+        spread = ((mass - mass.mean()) ** 2).mean()  # windows of one run share its noise: not divided down
+        return (mass, torch.sqrt(var) * self.scale, run.reshape(1),
+                (torch.sqrt(var.mean() + spread) * self.scale).reshape(1))
 
 
 ESTIMATORS = {}

@@ -250,10 +250,25 @@ class PhysicsFNO(nn.Module):
         (FNOTrunk.forward_time_major), the offsets out of the least squares by centring
         (least_squares_mass_centred). The same outputs to float rounding (test); training
         keeps forward, so a trained network reads the same either way."""
+        return self._export_parts(x)[0]
+
+    def forward_export_run(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # (windows, channels, time)
+        """forward_export of one run's windows x (batch 1 upwards), and what the run's least
+        squares over all of them (run_least_squares: their normal equations summed, one offset
+        and one Coulomb term a joint for the run) adds to the mean of the windows' outputs,
+        through the line, in normalised mass units (a scalar): what predict reads a run by
+        (PhysicsFNOEstimator._run_moved and _run_shift), in one graph."""
+        out, m_ls, rows = self._export_parts(x)
+        g = (self.joint_normal_equations(rows) * (self.ridge * self.joint_w[:, None, None])).sum(0, keepdim=True)
+        return out, self.ls_scale[0] * (self._mass(g, own=2)[0] - m_ls.mean()) / self.y[1]
+
+    def _export_parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """forward_export's outputs (batch, 2), its windows' least-squares masses (batch,) and the
+        rows they were read from (batch, channels, rows)."""
         if self.pool_all and self.pool > 1:
             x = self._average(x)  # the one pass over every sample
-        return self._output(self.least_squares_mass_centred(x), self.head(self.trunk.forward_time_major(
-            self.export_channels(x))))
+        m_ls = self.least_squares_mass_centred(x)
+        return self._output(m_ls, self.head(self.trunk.forward_time_major(self.export_channels(x)))), m_ls, x
 
     def _average(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, time // pool)
         """avg_pool1d as an exported graph runs it fastest: a sum over a reshaped last axis
@@ -578,12 +593,17 @@ class PhysicsFNOEstimator(NeuralEstimator):
             out["least_squares"] = self.least_squares_terms_
         return out
 
+    def _reads_run_least_squares(self, net) -> bool:
+        """Whether a run is read through one least squares over all its windows (_run_moved): a
+        physics_fno network, not a checkpoint from before it (which reads the mean of its
+        windows, as it was trained)."""
+        return isinstance(net, PhysicsFNO) and getattr(self, "run_least_squares_", False)
+
     def _run_moved(self, net, x: torch.Tensor) -> float:
         """The run's least squares over all its windows at once less the mean of the windows'
         own (run_least_squares), kg: a run is read by the first, not the mean of the second;
-        the windows' corrections and spread as they are. A checkpoint from before reads the
-        mean of its windows, as it was trained."""
-        if not (isinstance(net, PhysicsFNO) and getattr(self, "run_least_squares_", False)):
+        the windows' corrections and spread as they are."""
+        if not self._reads_run_least_squares(net):
             return 0.0
         with torch.no_grad():
             run, windows = net.run_least_squares(x)
@@ -596,7 +616,7 @@ class PhysicsFNOEstimator(NeuralEstimator):
         suite's GP7: asymmetric friction and lag) its joints disagree on the mass, and the
         reading moved by 2x its std with the weights of the joints."""
         net = getattr(self, "net_", None)
-        if not (isinstance(net, PhysicsFNO) and not net.correct and getattr(self, "run_least_squares_", False)):
+        if not (self._reads_run_least_squares(net) and not net.correct):
             return None
         xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]  # as _predict_many reads x
         with torch.no_grad():
