@@ -202,6 +202,18 @@ def _finite_tables(doc):
                 assert len(row) == len(t["columns"]), (name, t["name"], row)
 
 
+def test_results_of_a_method_run_once_a_split_keep_every_split():
+    """The mismatch suite runs each classical method once a member: results.json keeps every
+    member's tests under the method's label, not the last one's."""
+    from payloadid.evaluation.suites import _raw
+
+    runs = [{"method": "ts", "label": "TS", "identify_s": k, "history": [1], "tests": {f"m{k}": {"estimate": [k]}}}
+            for k in range(3)]
+    raw = _raw(runs)
+    assert list(raw) == ["TS"] and list(raw["TS"]["tests"]) == ["m0", "m1", "m2"]
+    assert raw["TS"]["identify_s"] == 0 and "history" not in raw["TS"] and list(runs[0]["tests"]) == ["m0"]
+
+
 def _real_folder(tmp_path, ur10e_data) -> Path:
     """The real pair as a user would hand it in: the files and labels.csv (masses from the data's README)."""
     d = tmp_path / "real"

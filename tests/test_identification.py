@@ -76,6 +76,31 @@ def test_gp_against_the_nominal_model_sees_the_link_errors(ideal_seed2):
     assert given.mass_ == est.mass_ and any("does not use the unloaded run" in w for w in given.warnings_)
 
 
+def test_gp_against_a_description_carries_that_descriptions_errors(ideal_seed2, monkeypatch):
+    """GP's std holds the nominal description's own errors (reference_variance: each link's
+    parameters to LINK_PRIOR of their scale): against the nominal links (3 % off on this
+    twin) it covers the error, which the std without them does not; the estimate is the
+    same (the errors are not in the rows' weights)."""
+    from payloadid.identification import design
+
+    spec = get_robot("ur10e")  # published: each link's mass to 10 % of itself, its COM to 10 % of its size
+    var, links = design.reference_variance(spec), design.dynamics_for(spec).link_parameters().reshape(-1, 10)
+    m, l2 = links[:, 0], (links[:, 4] + links[:, 6] + links[:, 9]) / (2 * links[:, 0])
+    np.testing.assert_allclose(var[0:60:10], (0.1 * m) ** 2)
+    np.testing.assert_allclose(var[1:60:10], (0.1 * m * np.sqrt(l2)) ** 2)
+    np.testing.assert_allclose(var[9:60:10], (0.1 * m * l2) ** 2)
+    assert np.all(var[66:] == 0)  # friction is not compared
+
+    rec = pick(ideal_seed2, 2.0, 0)
+    exact = get_robot("ur5").torque_per_amp()  # the ideal twin's drive is the nominal one: no gain error
+    est = GlobalParameters("ur5", gains=exact).fit(rec)
+    assert abs(est.mass_ - 2.0) <= 2 * est.mass_std_
+    monkeypatch.setitem(design.LINK_PRIOR, "approximate", 0.0)  # the UR5's description is approximate
+    without = GlobalParameters("ur5", gains=exact).fit(rec)
+    assert without.mass_ == pytest.approx(est.mass_, abs=1e-12)
+    assert abs(without.mass_ - 2.0) > 2 * without.mass_std_ and without.mass_std_ < est.mass_std_
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_estimator_contract(name, ur5):
     spec, traj = ur5

@@ -219,7 +219,17 @@ METHOD_COLUMNS = ["method", "RMSE g", "MAE g", "max rel % (>= 0.5 kg)", "mean re
 
 
 def _raw(results: list[dict]) -> dict:
-    return {r["label"]: {k: v for k, v in r.items() if k != "history"} for r in results}
+    """Each method's results by its label; a method run once per test split (the mismatch
+    suite's classical methods, one run a member) has every split's tests under its label, its
+    other fields from its first run (each test keeps its own identify_s)."""
+    out: dict[str, dict] = {}
+    for r in results:
+        row = {k: v for k, v in r.items() if k != "history"}
+        if r["label"] in out:
+            out[r["label"]]["tests"].update(row["tests"])
+        else:
+            out[r["label"]] = dict(row, tests=dict(row["tests"]))
+    return out
 
 
 def _ts_time(results) -> float | None:

@@ -164,6 +164,31 @@ def reference_vector(spec: RobotSpec, reference: RobotSpec | None = None) -> np.
     return np.concatenate([ref.link_parameters(), ref.armature, np.zeros(3 * ref.nv)])
 
 
+# How well a description's link parameters are known (1 sd), each as a share of its own link's
+# scale of it (reference_variance): a catalog's published masses and centres of mass come
+# from CAD; an approximate description (inertias a maker does not publish, URDF estimates)
+# is known less well. The same two classes as the drive's prior (calibration.RATIO_PRIOR)
+LINK_PRIOR = {"published": 0.10, "approximate": 0.25}
+
+
+def reference_variance(spec: RobotSpec, reference: RobotSpec | None = None) -> np.ndarray:
+    """(p,) the variance of each standard parameter of reference_vector: a link of mass m whose
+    mass lies at an RMS distance l from its frame's origin (l^2 = trace(I) / 2m, I about that
+    origin) has its mass known to LINK_PRIOR of m, each first moment to LINK_PRIOR of m l (its
+    centre of mass to LINK_PRIOR of l), each inertia element to LINK_PRIOR of m l^2; each
+    armature to LINK_PRIOR of itself; friction is not compared (0). GP's payload, a change
+    from that description, carries them (a twin's links 3 % off read the seed-2 loads 50 g
+    off with a stated std that covered none, docs/IDENTIFICATION.md)."""
+    ref = reference or spec
+    dyn = dynamics_for(ref)
+    share = LINK_PRIOR["approximate" if ref.approximate else "published"]
+    links = dyn.link_parameters().reshape(dyn.nv, 10)  # m, m c (3), Ixx, Ixy, Iyy, Ixz, Iyz, Izz
+    m = links[:, 0]
+    l2 = np.divide(links[:, 4] + links[:, 6] + links[:, 9], 2.0 * m, out=np.zeros_like(m), where=m > 0)
+    sd = np.column_stack([m, np.repeat((m * np.sqrt(l2))[:, None], 3, 1), np.repeat((m * l2)[:, None], 6, 1)])
+    return np.concatenate([(share * sd.ravel()) ** 2, (share * dyn.armature) ** 2, np.zeros(3 * dyn.nv)])
+
+
 def rigid_rows(spec: RobotSpec) -> np.ndarray:
     """Base parameters that do not involve friction columns (those the payload can change)."""
     bp = base_for(spec)

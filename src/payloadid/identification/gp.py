@@ -10,7 +10,7 @@ import numpy as np
 
 from payloadid.errors import PayloadIDError
 from payloadid.identification.basefit import BaseFit, identify_base, payload_from_delta
-from payloadid.identification.design import base_for, reference_vector
+from payloadid.identification.design import base_for, reference_variance, reference_vector
 from payloadid.identification.base import register
 from payloadid.identification.classical import ClassicalEstimator
 from payloadid.identification.solve import one_blas_thread
@@ -54,9 +54,17 @@ class GlobalParameters(ClassicalEstimator):
         elif ref is None or isinstance(ref, RobotSpec):
             if isinstance(ref, RobotSpec) and ref.dof != spec.dof:
                 raise PayloadIDError(f"reference robot {ref.name} has {ref.dof} joints, {spec.name} has {spec.dof}.")
-            beta_ref = base_for(spec).from_standard(reference_vector(spec, ref))
-            beta_ref = np.concatenate([beta_ref, np.zeros(len(fit_l.beta) - len(beta_ref))])  # friction: not compared
+            bp = base_for(spec)
+            beta_ref = bp.from_standard(reference_vector(spec, ref))
+            extra = len(fit_l.beta) - len(beta_ref)  # friction: not compared
+            beta_ref = np.concatenate([beta_ref, np.zeros(extra)])
             cov_ref = cov_ref_ls = np.zeros_like(fit_l.cov)
+            # the description's own errors (reference_variance), each standard parameter's through
+            # the base parameters, as errors shared by every row: not in the rows' weights (weighed
+            # by them, the seed-2 loads read 84 g off instead of 50 g) nor raised with the fit's
+            # chi-square, which the same errors make
+            dd += [(np.concatenate([bp.K[:, k], np.zeros(extra)]), v)
+                   for k, v in enumerate(reference_variance(spec, ref)) if v > 0]
             if ref is None:
                 warnings.append("GP compares the loaded arm with the nominal description, so any error of the "
                                 "nominal link parameters shows up in the payload.")
