@@ -1393,6 +1393,28 @@ def test_training_keeps_the_untrained_network_when_no_epoch_beats_it_on_the_held
     assert abs(start - 1.0) < 0.25  # windows of 64 samples (0.5 s) are excited poorly: a rough mass
 
 
+def test_a_network_kept_at_its_start_states_the_std_of_every_run_read_through_the_line_of_the_others(twin_runs):
+    """Kept at its untrained start, physics_fno is a fixed reading of each run through a line
+    fitted on the runs: its std is calibrated on every example run read through the line
+    fitted on the others (each load once), not on the held-out loads alone, and is at least
+    the RMS of those out-of-sample errors, load by load; a network whose trained epoch won
+    keeps the held-out recordings' calibration."""
+    from payloadid.neural.estimator import line_loo_errors
+
+    recs, masses = twin_runs
+    est = ESTIMATORS["physics_fno"](robot="ur5", **{**FAST, "epochs": 3, "lr": 10.0}).fit(recs, masses)
+    assert est.summary_["best_epoch"] == 0
+    assert est.summary_["std_calibrated_on"] == "every example run through the line of the others"
+    runs = [r for k, r in enumerate(recs) if k]  # the first run is the unloaded one the others are read against
+    m = np.array(masses[1:], float)
+    rows = est.predict(runs)
+    pred, std = np.array([r["mass_kg"] for r in rows]), np.array([r["mass_std_kg"] for r in rows])
+    z = line_loo_errors(pred, m) / std
+    assert all(np.sqrt(np.mean(z[m == load] ** 2)) <= 1.0 + 1e-9 for load in np.unique(m))
+    fno = ESTIMATORS["fno"](**FAST).fit(recs, masses)  # no start that is an estimate
+    assert fno.summary_["std_calibrated_on"] == "the held-out recordings"
+
+
 def test_physics_fno_starts_from_the_line_of_its_training_masses_on_its_least_squares():
     """A drive 8 % weaker than the catalog on every joint: the least squares read every mass
     8 % low, and the network starts from their line on the training runs (ls_offset +

@@ -217,6 +217,17 @@ def unloaded_index(recordings: list[Recording], masses: np.ndarray, unloaded: Re
     return k
 
 
+def line_loo_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(runs,) each run's error (in truth's units) when its mass is read through the line
+    pred = c + d truth fitted on the other runs: how well a reading predicts a run it was not
+    fitted on (the PRESS residuals of the line, r / (1 - h))."""
+    pred, truth = np.asarray(pred, float), np.asarray(truth, float)
+    d, c = np.polyfit(truth, pred, 1)
+    a = np.column_stack([np.ones_like(truth), truth])
+    h = np.einsum("ij,jk,ik->i", a, np.linalg.pinv(a.T @ a), a)  # (runs,) the line's leverages
+    return (pred - c - d * truth) / (1.0 - np.minimum(h, 0.999)) / d
+
+
 def output_fit(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(a, b): the trained network's mass read as a + b x its output. Its run means on its
     example runs against their masses, as a calibration line pred = c + d truth inverted
@@ -471,13 +482,27 @@ class NeuralEstimator(PayloadEstimator):
         a, b = self.output_fit_
         z = (a + b * first[:, 0] - masses) / (abs(b) * first[:, 1])
         self.std_scale_ = 1.0
-        if len(va):  # calibrate the stated std on the held-out recordings
+        groups = np.round(masses, 9)
+        if start is not None and best_epoch == 0 and np.unique(groups).size >= 3:
+            # kept at its untrained start (physics_fno's least squares), the network is a fixed
+            # reading of each run through a line fitted on the runs: every example run read
+            # through the line fitted on the others is out of sample (line_loo_errors), each
+            # load counted once. The held-out loads alone are two on the seed-2 protocol, whose
+            # upper confidence bound is 4.4x their RMS: the stated std was 3.2 g a run for
+            # errors of 0.8 g RMS (docs/NEURAL.md)
+            loo = line_loo_errors(first[:, 0], masses) / (abs(b) * first[:, 1])
+            self.std_scale_ = std_scale(loo, groups)
+            self.std_calibration_ = "every example run through the line of the others"
+        elif len(va):  # calibrate the stated std on the held-out recordings
             loads = self._split_kind(masses) == "loads"
-            self.std_scale_ = std_scale(z[va], np.round(masses[va], 9) if loads else None)
+            self.std_scale_ = std_scale(z[va], groups[va] if loads else None)
+            self.std_calibration_ = "the held-out recordings"
+        else:
+            self.std_calibration_ = "none"
         # and never below what the example runs themselves show (held-out and trained on alike): a
         # network that has not learned the mass reads about the training mean, which a held-out
         # load in the middle of the range fits (the seed-1 dynamic scenarios' FNO: 25 % coverage without it)
-        self.std_scale_ = max(self.std_scale_, example_scale(z, np.round(masses, 9)))
+        self.std_scale_ = max(self.std_scale_, example_scale(z, groups))
         self.summary_ = {
             "robot": robot, "model": self.model_name, "signals": list(sig), "channels": self.channels_,
             "rate_hz": ref.rate, "window": win.to_dict(), "load_range_kg": [float(masses.min()), float(masses.max())],
@@ -486,6 +511,7 @@ class NeuralEstimator(PayloadEstimator):
             "validation_masses_kg": sorted({float(masses[k]) for k in va}),
             "windows_per_recording": int(xs[0].shape[0]), "trajectory": ref.fingerprint(),
             "epochs_run": len(history), "best_epoch": best_epoch, "best_val_mse": float(best), "std_scale": self.std_scale_,
+            "std_calibrated_on": self.std_calibration_,
             "output_fit": list(self.output_fit_),
             "train_time_s": time.perf_counter() - t0, "parameters": int(sum(p.numel() for p in net.parameters())),
         }

@@ -26,7 +26,8 @@ from payloadid.identification.design import motion_torques
 from payloadid.identification.solve import N_BLOCKS, time_blocks
 from payloadid.neural.data import Reference
 from payloadid.neural.estimator import (
-    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, output_fit, unloaded_recording_of, unloaded_signals,
+    ESTIMATORS, UNLOADED_SIGNALS, NeuralEstimator, line_loo_errors, output_fit, unloaded_recording_of,
+    unloaded_signals,
 )
 from payloadid.neural.models import register_model
 from payloadid.neural.models.fno import FNOTrunk, Head
@@ -304,17 +305,6 @@ class PhysicsFNO(nn.Module):
         # (a quarter of the training masses' std), so an input unlike the training set cannot
         # move the mass further than that
         return torch.stack([base + CORRECTION * torch.tanh(out[:, 0] / CORRECTION), out[:, 1]], dim=1)
-
-
-def line_loo_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """(runs,) each run's error (in truth's units) when its mass is read through the line
-    pred = c + d truth fitted on the other runs: how well a reading predicts a run it was not
-    fitted on (the PRESS residuals of the line, r / (1 - h))."""
-    pred, truth = np.asarray(pred, float), np.asarray(truth, float)
-    d, c = np.polyfit(truth, pred, 1)
-    a = np.column_stack([np.ones_like(truth), truth])
-    h = np.einsum("ij,jk,ik->i", a, np.linalg.pinv(a.T @ a), a)  # (runs,) the line's leverages
-    return (pred - c - d * truth) / (1.0 - np.minimum(h, 0.999)) / d
 
 
 def choose_offset(net: PhysicsFNO, x_tr: torch.Tensor, runs: list[np.ndarray], masses: np.ndarray) -> dict:
