@@ -488,8 +488,8 @@ class NeuralEstimator(PayloadEstimator):
             # reading of each run through a line fitted on the runs: every example run read
             # through the line fitted on the others is out of sample (line_loo_errors), each
             # load counted once. The held-out loads alone are two on the seed-2 protocol, whose
-            # upper confidence bound is 4.4x their RMS: the stated std was 3.2 g a run for
-            # errors of 0.8 g RMS (docs/NEURAL.md)
+            # upper confidence bound is 3.1x their RMS: on the mismatch suite's ur5-default the
+            # stated std was 3.2 g a run for errors of 0.8 g RMS (docs/NEURAL.md)
             loo = line_loo_errors(first[:, 0], masses) / (abs(b) * first[:, 1])
             self.std_scale_ = std_scale(loo, groups)
             self.std_calibration_ = "every example run through the line of the others"
