@@ -16,7 +16,8 @@ runs: the "train and test on the same member" case.
     .venv/bin/python benchmarks/bench_train.py --member ur10e-temp-between [--seed S] [--keep DIR]
 
 Prints the wall time of `train` (the target: <= 10 min on 2 cores) and, for the network and
-TS, RMSE, MAE, largest relative error (loads >= 0.5 kg) and the coverage of the stated 2 std.
+TS, RMSE, MAE, largest relative error (loads >= 0.5 kg), the coverage of the stated 2 std, the
+median stated std and the RMS of the errors in stated std.
 """
 
 from __future__ import annotations
@@ -154,10 +155,14 @@ def main(argv=None):
             ts_std.append(0.0)
     ts = load_metrics(np.array(ts_est), np.array(ts_std), truth)
     print(f"predict of {len(files)} runs: {predict_s:.0f} s wall (one process, start-up included)")
-    print(f"{'method':28s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'cover':>6s}")
+    print(f"{'method':28s} {'RMSE g':>7s} {'MAE g':>7s} {'max rel %':>9s} {'cover':>6s} {'std g':>7s} {'RMS z':>6s}")
     how = " ".join(a.train_arg) or "train defaults"
-    for label, m in ((f"{rows[0]['model']} ({how})", net), ("TS (calibrated)", ts)):
-        print(f"{label:28s} {m['rmse_g']:7.1f} {m['mae_g']:7.1f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%}")
+    for label, m, e, s in ((f"{rows[0]['model']} ({how})", net, est, std),
+                           ("TS (calibrated)", ts, np.array(ts_est), np.array(ts_std))):
+        ok = s > 0  # a refused run states no std
+        z = (e[ok] - truth[ok]) / s[ok]  # the error in the stated std: about 1 RMS where the std is sized
+        print(f"{label:28s} {m['rmse_g']:7.1f} {m['mae_g']:7.1f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%} "
+              f"{np.median(s[ok]) * 1e3:7.1f} {np.sqrt(np.mean(z ** 2)):6.2f}")
 
 
 if __name__ == "__main__":
