@@ -60,9 +60,9 @@ class GlobalParameters(ClassicalEstimator):
             beta_ref = np.concatenate([beta_ref, np.zeros(extra)])
             cov_ref = cov_ref_ls = np.zeros_like(fit_l.cov)
             # the description's own errors (reference_variance), each standard parameter's through
-            # the base parameters, as errors shared by every row: not in the rows' weights (weighed
-            # by them, the seed-2 loads read 84 g off instead of 50 g) nor raised with the fit's
-            # chi-square, which the same errors make
+            # the base parameters, as errors shared by every row: not in the rows' weights (the
+            # estimate stays the fit's own) nor raised with the fit's chi-square, which the same
+            # errors make
             dd += [(np.concatenate([bp.K[:, k], np.zeros(extra)]), v)
                    for k, v in enumerate(reference_variance(spec, ref)) if v > 0]
             if ref is None:
