@@ -806,6 +806,7 @@ def test_cli_train_predict_export_on_a_labelled_folder(tmp_path, runs):
     assert best >= 1 and f"(normalised) at epoch {best}," in " ".join(out.split())  # a random start is no candidate
     a, b = NeuralEstimator.load(ck).output_fit_  # the output's line, said
     assert f"mass read as {a * 1e3:+.1f} g + {b:.4f} x the output" in " ".join(out.split())
+    assert "(calibrated on the held-out recordings)" in " ".join(out.split())  # a trained epoch won
     assert ck.is_file() and ck.with_suffix(".loss.png").stat().st_size > 1000
     assert "centre" not in out  # physics_fno (the default) reads the moment apart
     code, out, err = call(*[str(tmp_path / "ffnn.pt") if a == str(ck) else a for a in args], "--model", "ffnn")

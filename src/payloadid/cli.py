@@ -973,6 +973,7 @@ def train(
                   f"held out{_held(s)}), {s['channels']} channels ({len(s['signals'])} signals), {s['windows_per_recording']} "
                   f"windows a run, {s['epochs_run']} epochs in {s['train_time_s']:.0f} s; best validation MSE "
                   f"{s['best_val_mse']:.3g} (normalised){_best_epoch(s)}, std scale {s['std_scale']:.3g}"
+                  + (f" (calibrated on {s['std_calibrated_on']})" if s.get("std_calibrated_on") else "")
                   + ("" if "output_fit" not in s else
                      f"; mass read as {s['output_fit'][0] * 1e3:+.1f} g + {s['output_fit'][1]:.4f} x the output"))
     if "least_squares" in s:  # physics_fno: what its least squares chose on the training runs

@@ -153,7 +153,7 @@ class VariableKEstimator(NeuralEstimator):
 
     exports_onnx = False  # the routing between networks is not one graph
 
-    def export_onnx(self, path) -> float:
+    def export_onnx(self, path, run_outputs: bool = False) -> float:
         raise PayloadIDError("fno_ffnn_vk picks one of its networks per run from a coarse estimate, which one ONNX "
                              "graph does not hold; export a single-K network (--model fno_ffnn --modes K).")
 
