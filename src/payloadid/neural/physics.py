@@ -168,10 +168,14 @@ class PhysicsFNO(nn.Module):
         cols = _joint_columns(x, self.index, self.keep, self.ones, self.dof, self.offset)  # (batch, dof, 7, time)
         return cols @ cols.transpose(-1, -2)
 
+    def weighted_normal_equations(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
+        """(batch, dof, 7, 7) joint_normal_equations with each joint's weight and the ridge: a
+        ridge of 1e-9 of each diagonal, so an unknown the rows do not determine (a joint that
+        never reverses: its sign is its offset) drops out instead of dividing by zero."""
+        return self.joint_normal_equations(x) * (self.ridge * self.joint_w[:, None, None])
+
     def least_squares_mass(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch,)
-        # a ridge of 1e-9 of each diagonal: an unknown the rows do not determine (a joint that
-        # never reverses: its sign is its offset) drops out instead of dividing by zero
-        return self._mass(self.joint_normal_equations(x) * (self.ridge * self.joint_w[:, None, None]), own=2)
+        return self._mass(self.weighted_normal_equations(x), own=2)
 
     def run_least_squares(self, x: torch.Tensor, chunk: int = 256) -> tuple[float, float]:  # (windows, channels, time)
         """(The least-squares mass of one run from all its windows x at once, the mean of the
@@ -194,10 +198,9 @@ class PhysicsFNO(nn.Module):
     def _run_normal_equations(self, x: torch.Tensor, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(dof, 7, 7) the weighted normal equations of all the windows x summed, (windows,) each
         window's own mass, in chunks of windows."""
-        w = self.ridge * self.joint_w[:, None, None]
         total, own = 0.0, []
         for c in range(0, x.shape[0], chunk):
-            g = self.joint_normal_equations(self.rows(x[c:c + chunk])) * w  # (batch, dof, 7, 7)
+            g = self.weighted_normal_equations(self.rows(x[c:c + chunk]))  # (batch, dof, 7, 7)
             total = total + g.sum(0)
             own.append(self._mass(g, own=2))
         return total, torch.cat(own)
@@ -260,7 +263,7 @@ class PhysicsFNO(nn.Module):
         through the line, in normalised mass units (a scalar): what predict reads a run by
         (PhysicsFNOEstimator._run_moved and _run_shift), in one graph."""
         out, m_ls, rows = self._export_parts(x)
-        g = (self.joint_normal_equations(rows) * (self.ridge * self.joint_w[:, None, None])).sum(0, keepdim=True)
+        g = self.weighted_normal_equations(rows).sum(0, keepdim=True)
         return out, self.ls_scale[0] * (self._mass(g, own=2)[0] - m_ls.mean()) / self.y[1]
 
     def _export_parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
