@@ -11,7 +11,8 @@ checkpoint from before `pool_all` builds it (its least squares on every sample).
     .venv/bin/python benchmarks/bench_onnx.py [--models physics_fno,fno,fno_ffnn,ffnn,fcn] [--window 512] [--batch 256]
     .venv/bin/python benchmarks/bench_onnx.py --parts   # physics_fno's exported graph part by part
     .venv/bin/python benchmarks/bench_onnx.py --models physics_fno --sizes 32x16x4,16x16x4   # width x modes x layers
-    .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt,b.pt --run RUN   # trained models, in turns
+    .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt,b.pt --run RUN [--rounds 7]   # trained models, in turns
+    .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt,before.onnx --run RUN   # a.pt exported now, against a graph exported before
     .venv/bin/python benchmarks/bench_onnx.py --checkpoints a.pt --run RUN --run-outputs   # the graph's run outputs
 """
 
@@ -159,7 +160,9 @@ def parts(window: int, rounds: int = 11) -> list[tuple[str, float]]:
 def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list[dict]:
     """Trained models (payloadid train), each exported as `payloadid export` writes it and
     timed on the first window of `run` (a recording of their trajectory), in turns, a fresh
-    session each round: one window on one thread and windows a second on two."""
+    session each round: one window on one thread and windows a second on two. A path ending in
+    .onnx is a graph already exported (by another version of the code, say), timed as it is on
+    the window of the checkpoint before it in the list."""
     import importlib
 
     from payloadid.neural.estimator import NeuralEstimator
@@ -167,11 +170,16 @@ def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list
 
     importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
     rec = read_recording(run)
-    ests = [NeuralEstimator.load(p) for p in paths]
+    if paths[0].endswith(".onnx"):
+        raise SystemExit("--checkpoints: the first must be a checkpoint (.pt), whose windows the graphs read")
+    ests = []
+    for p in paths:
+        ests.append(ests[-1] if p.endswith(".onnx") else NeuralEstimator.load(p))
     with tempfile.TemporaryDirectory() as d:
-        onnx_paths = [Path(d) / f"m{k}.onnx" for k in range(len(paths))]
-        for est, o in zip(ests, onnx_paths):
-            est.export_onnx(o)
+        onnx_paths = [Path(p) if p.endswith(".onnx") else Path(d) / f"m{k}.onnx" for k, p in enumerate(paths)]
+        for p, est, o in zip(paths, ests, onnx_paths):
+            if not p.endswith(".onnx"):
+                est.export_onnx(o)
         xs = [np.ascontiguousarray(est._run_windows(rec)[:1], dtype=np.float32) for est in ests]
         nodes = [sum(n.op_type != "Constant" for n in onnx.load(str(o)).graph.node) for o in onnx_paths]
         # TS (nominal gains) on the same recording against the first model's unloaded run (the
@@ -188,8 +196,9 @@ def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list
             if ts is not None:
                 ts_t.append(per_call(ts, 3))
     ts_ms = float(np.median(ts_t)) * 1e3 if ts_t else float("nan")
-    return [{"file": p, "nodes": m, "onnx_ms": float(np.median(a)) * 1e3, "onnx_per_s_2": batch / float(np.median(b)),
-             "ts_ms": ts_ms} for p, m, a, b in zip(paths, nodes, one_t, two_t)]
+    return [{"file": p, "nodes": m, "onnx_ms": float(np.median(a)) * 1e3, "best_ms": float(np.min(a)) * 1e3,
+             "onnx_per_s_2": batch / float(np.median(b)), "ts_ms": ts_ms}
+            for p, m, a, b in zip(paths, nodes, one_t, two_t)]
 
 
 def run_outputs(paths: list[str], run: str, rounds: int = 7) -> list[dict]:
@@ -240,6 +249,7 @@ def main(argv=None):
     ap.add_argument("--run-outputs", action="store_true",
                     help="with --checkpoints: their graphs with and without the run outputs (export --run-outputs)")
     ap.add_argument("--sizes", default="", help="sizes to time in turns, as width x modes x layers: 32x16x4,16x16x4")
+    ap.add_argument("--rounds", type=int, default=7, help="with --checkpoints: rounds in turns (each a fresh session)")
     a = ap.parse_args(argv)
     if a.parts:
         for label, t in parts(a.window):
@@ -257,15 +267,17 @@ def main(argv=None):
                       f"ms; |run_mass - predict| {r['run_vs_predict_kg'] * 1e3:.4f} g, |windows' mean - predict| "
                       f"{r['mean_vs_predict_kg'] * 1e3:.4f} g")
             return
-        rows = checkpoints([p for p in a.checkpoints.split(",") if p], a.run, a.batch)
-        print(f"{'checkpoint':40s} {'nodes':>6s} {'onnx ms':>8s} {'onnx/s 2 cores':>15s} {'TS ms':>7s} {'TS/onnx':>8s}")
+        rows = checkpoints([p for p in a.checkpoints.split(",") if p], a.run, a.batch, a.rounds)
+        print(f"{'checkpoint or graph':40s} {'nodes':>6s} {'onnx ms':>8s} {'best ms':>8s} {'onnx/s 2 cores':>15s} "
+              f"{'TS ms':>7s} {'TS/onnx':>8s}")
         for r in rows:
-            print(f"{r['file']:40s} {r['nodes']:6d} {r['onnx_ms']:8.3f} {r['onnx_per_s_2']:15.0f} {r['ts_ms']:7.1f} "
-                  f"{r['ts_ms'] / r['onnx_ms']:8.0f}")
+            print(f"{r['file']:40s} {r['nodes']:6d} {r['onnx_ms']:8.3f} {r['best_ms']:8.3f} {r['onnx_per_s_2']:15.0f} "
+                  f"{r['ts_ms']:7.1f} {r['ts_ms'] / r['onnx_ms']:8.0f}")
         for r in rows[1:]:
-            print(f"{r['file']} against {rows[0]['file']}, in turns in this run: one window "
-                  f"{rows[0]['onnx_ms'] / r['onnx_ms']:.2f}x faster, windows a second "
-                  f"{r['onnx_per_s_2'] / rows[0]['onnx_per_s_2']:.2f}x")
+            print(f"{r['file']} against {rows[0]['file']}, in turns in this run: one window takes "
+                  f"{r['onnx_ms'] / rows[0]['onnx_ms']:.2f}x the time (fastest rounds "
+                  f"{r['best_ms'] / rows[0]['best_ms']:.2f}x), windows a second "
+                  f"{r['onnx_per_s_2'] / rows[0]['onnx_per_s_2']:.2f}x as many")
         return
     names = [m for m in a.models.split(",") if m]
     unknown = [m for m in names if m not in MODELS]

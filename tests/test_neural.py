@@ -524,6 +524,14 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
                                        rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(net.forward_export(x), want, rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(deployed_forward(net, x), want, rtol=1e-5, atol=1e-6)
+            # the deployed graph's mass and log variance, the line and normalisation folded in
+            for correct in (True, False):
+                net.correct = correct
+                mass, log_var = net.export_mass(x, 1.3, 0.7)
+                out = net(x)
+                torch.testing.assert_close(mass, out[:, 0] * 0.7 + 1.3, rtol=1e-5, atol=1e-6)
+                torch.testing.assert_close(log_var, out[:, 1], rtol=1e-5, atol=1e-6)
+            net.correct = True
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -1151,18 +1151,29 @@ class _Deployed(torch.nn.Module):
 
     def forward(self, x):  # (batch, channels, time) -> (batch,), (batch,) [, (1,), (1,) with run_outputs]
         x = (x - self.x_mean) / self.x_std if self.normalise else x
+        if self.run_outputs:
+            return self._with_run(x)
+        if hasattr(self.net, "export_mass"):  # its own line folded in (physics_fno)
+            mass, log_var = self.net.export_mass(x, self.y_mean, self.y_std)
+        else:
+            out = deployed_forward(self.net, x)  # (batch, 2)
+            mass, log_var = out[:, 0] * self.y_std + self.y_mean, out[:, 1]
+        return mass, self._std(log_var)
+
+    def _std(self, log_var: torch.Tensor) -> torch.Tensor:  # (batch,) -> (batch,)
+        """The calibrated std of the normalised log variance: sqrt(exp(v) y_std^2) x scale, as one
+        exponential of v / 2 (two operations fewer than the square root)."""
+        return torch.exp(log_var.clamp(-12, 8) * 0.5) * (abs(self.y_std) * self.scale)
+
+    def _with_run(self, x: torch.Tensor):  # (windows, channels, time) -> (batch,), (batch,), (1,), (1,)
         if self.run_ls:
             out, shift = self.net.forward_export_run(x)  # (batch, 2), ()
         else:
             out, shift = deployed_forward(self.net, x), 0.0
-        mass = out[:, 0] * self.y_std + self.y_mean
-        var = torch.exp(out[:, 1].clamp(-12, 8)) * self.y_std ** 2  # (batch,) before the std calibration
-        if not self.run_outputs:
-            return mass, torch.sqrt(var) * self.scale
+        mass, std = out[:, 0] * self.y_std + self.y_mean, self._std(out[:, 1])
         run = mass.mean() + shift * self.y_std
         spread = ((mass - mass.mean()) ** 2).mean()  # windows of one run share its noise: not divided down
-        return (mass, torch.sqrt(var) * self.scale, run.reshape(1),
-                (torch.sqrt(var.mean() + spread) * self.scale).reshape(1))
+        return mass, std, run.reshape(1), torch.sqrt((std * std).mean() + spread * self.scale ** 2).reshape(1)
 
 
 ESTIMATORS = {}

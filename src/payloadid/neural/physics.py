@@ -42,8 +42,9 @@ CORRECTION = 0.25  # largest correction of the least-squares mass, in std of the
 # down to this many samples per kept mode: its spectral layers keep K modes, and 4 K samples hold
 # twice those; more only costs (docs/NEURAL.md)
 SAMPLES_PER_MODE = 4
-# added to each pivot of the least squares: a column of zeros (a joint at rest all window) has a
-# zero row too, which then drops out. Not smaller: ONNX Runtime removes an Add of a constant
+# added to the diagonal of the least squares' normal equations before any unknown is eliminated (the
+# pivots then stay at least this): a column of zeros (a joint at rest all window) has a zero row too,
+# which then drops out. Not smaller: ONNX Runtime removes an Add of a constant
 # that is 0 in float32 (1e-300 was), and its graph gave NaN for such a window
 PIVOT_FLOOR = 1e-30
 
@@ -65,9 +66,11 @@ def eliminate(g: torch.Tensor, pivots) -> torch.Tensor:
     """Gaussian elimination of the unknowns `pivots` from the normal equations g (..., n, n) of
     a least-squares fit (its last row and column the right-hand side): what remains is the fit
     of the other unknowns with these projected out (Frisch-Waugh). A fixed handful of matrix
-    operations: it exports to ONNX, and at a window's size an ONNX run costs by its operations."""
+    operations: it exports to ONNX, and at a window's size an ONNX run costs by its operations.
+    No pivot may be zero: _mass adds PIVOT_FLOOR to the diagonal first (once, not a pivot at a time)."""
     for p in pivots:
-        g = g - g[..., :, p:p + 1] * (g[..., p:p + 1, :] / (g[..., p:p + 1, p:p + 1] + PIVOT_FLOOR))
+        row = g[..., p:p + 1, :]
+        g = g - g[..., :, p:p + 1] * (row / row[..., p:p + 1])
     return g
 
 
@@ -222,9 +225,10 @@ class PhysicsFNO(nn.Module):
         """The mass from each joint's weighted normal equations whose first `own` unknowns are
         its own (offset and Coulomb, or Coulomb alone once the offset is out), then 3 first
         moments, the mass, the torque difference."""
+        g = g + PIVOT_FLOOR * torch.eye(int(g.shape[-1]), dtype=g.dtype)  # every pivot nonzero (eliminate)
         g = eliminate(g, range(own)).sum(1)  # (batch, m, m): each joint's own unknowns out
         g = eliminate(g, range(own, own + 3))  # the first moments out
-        return (g[:, -2, -1] / (g[:, -2, -2] + PIVOT_FLOOR)).float()  # the mass
+        return (g[:, -2, -1] / g[:, -2, -2]).float()  # the mass
 
     def rows(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, rows)
         """The rows the least squares reads: the window averaged over `pool` samples with
@@ -266,22 +270,41 @@ class PhysicsFNO(nn.Module):
         g = self.weighted_normal_equations(rows).sum(0, keepdim=True)
         return out, self.ls_scale[0] * (self._mass(g, own=2)[0] - m_ls.mean()) / self.y[1]
 
+    def export_mass(self, x: torch.Tensor, y_mean: float, y_std: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """forward_export's outputs as a deployed graph reads them, mass out[:, 0] y_std + y_mean
+        (batch,) and log variance out[:, 1] (batch,), with the line, the mass normalisation and
+        y_std folded into one scale and one offset of the least squares' mass: ONNX Runtime folds
+        products of constants, not a chain of operations on the window's mass (eleven operations
+        fewer; the same outputs to float rounding)."""
+        m_ls, out, _ = self._export_reads(x)
+        per = y_std / self.y[1]  # kg of mass a normalised unit
+        mass = m_ls * (self.ls_scale * per) + ((self.ls_offset - self.y[0]) * per + y_mean)
+        if self.correct:  # _output's bounded correction
+            mass = mass + torch.tanh(out[:, 0] * (1.0 / CORRECTION)) * (CORRECTION * y_std)
+        return mass, out[:, 1]
+
     def _export_parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """forward_export's outputs (batch, 2), its windows' least-squares masses (batch,) and the
         rows they were read from (batch, channels, rows)."""
+        m_ls, out, rows = self._export_reads(x)
+        return self._output(m_ls, out), m_ls, rows
+
+    def _export_reads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The windows' least-squares masses (batch,), the FNO's head (batch, 2: its correction and
+        log variance before _output) and the rows both read (batch, channels, rows), computed
+        as an exported graph runs fastest (forward_export)."""
         if self.pool_all and self.pool > 1:
             x = self._average(x)  # the one pass over every sample
-        m_ls = self.least_squares_mass_centred(x)
-        return self._output(m_ls, self.head(self.trunk.forward_time_major(self.export_channels(x)))), m_ls, x
+        return self.least_squares_mass_centred(x), self.head(self.trunk.forward_time_major(self.export_channels(x))), x
 
     def _average(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, time // pool)
         """avg_pool1d as an exported graph runs it fastest: a sum over a reshaped last axis
         (ONNX Runtime's average pools reorder the window's layout first, which costs more
         than the pool)."""
-        b, c, t = x.shape[0], x.shape[1], int(x.shape[-1]) // self.pool
+        c, t = int(x.shape[1]), int(x.shape[-1]) // self.pool  # ints, and -1 for the batch: no shape operations
         if t * self.pool != int(x.shape[-1]):  # the tail avg_pool1d drops (a slice copies the window: only then)
             x = x[..., :t * self.pool]
-        return x.reshape(b, c, t, self.pool).sum(-1) * (1.0 / self.pool)
+        return x.reshape(-1, c, t, self.pool).sum(-1) * (1.0 / self.pool)
 
     def export_channels(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time)
         """prepare's scaled, averaged channels, time-major (batch, time // pool, channels), as

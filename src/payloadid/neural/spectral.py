@@ -75,8 +75,8 @@ class SpectralConv1d(nn.Module):
         if k == 0:
             return h[:, :, :1] * torch.zeros(co, device=h.device, dtype=h.dtype)
         fwd, inv = _time_major_transforms(n, k, self.first, str(h.device), h.dtype)
-        spec = (fwd @ h).reshape(-1, k, 2 * ci).transpose(0, 1)  # (k, batch, (Re | Im, in))
-        y = (spec @ self._mode_weights(k)).transpose(0, 1).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
+        spec = (fwd @ h).reshape(-1, k, 1, 2 * ci)  # (batch, k, 1, (Re | Im, in)): fwd's rows are each mode's Re, Im
+        y = (spec @ self._mode_weights(k)).reshape(-1, 2 * k, co)  # (batch, (k, Re | Im), out)
         return inv @ y  # (batch, time, channels_out)
 
     def _kept(self, n: int) -> int:
