@@ -1217,6 +1217,13 @@ def test_an_unloaded_run_of_another_drive_widens_the_std(twin_runs, name, tmp_pa
     assert warned == (parts["drive"] > 0.01 * other["mass_kg"])
     assert warned or name != "physics_fno"
     assert all("joint 2" in w for w in other["warnings"] if "another drive" in w)  # the largest ratio's joint
+    if warned:  # trained on a twin that ran with a calibration's drive (sim2real): no advice to calibrate
+        net.summary_["twin_drive"] = "calibration"
+        twin = net.predict([stronger_drive(run, k)], unloaded=stronger_drive(recs[3], k))[0]
+        del net.summary_["twin_drive"]
+        said = [w for w in twin["warnings"] if "differ from the twin's" in w]
+        assert len(said) == 1 and "joint 2" in said[0] and "--calibration" not in said[0]
+        assert twin["mass_kg"] == other["mass_kg"] and twin["mass_std_kg"] == other["mass_std_kg"]
     found = training_scales(net)
     assert np.all(np.isfinite(found[1:3]))
     cal = ur5_calibration(np.where(np.isfinite(found), found * k, 1.0), np.isfinite(found))

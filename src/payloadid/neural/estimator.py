@@ -950,9 +950,14 @@ class NeuralEstimator(PayloadEstimator):
             how = f"{how} and the calibration"
         elif std > 0.01 * max(mass, 1e-9) and np.max(np.abs(err)) > DRIVE_WARN:
             j = int(np.argmax(np.abs(err)))
-            warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
-                        f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes it "
-                        f"({std:.3g} kg); {CALIBRATE}")
+            if self.summary_.get("twin_drive") == "calibration":  # sim2real: the twin ran with a calibration's drive
+                warn.append(f"the unloaded run's currents differ from the twin's along the same trajectory by "
+                            f"{err[j]:+.1%} on joint {j + 1}; the twin ran with the calibration's torque per ampere, "
+                            f"so its friction or drive misses this robot's there. The std includes it ({std:.3g} kg).")
+            else:
+                warn.append(f"the unloaded run's currents differ from the training set's along the same trajectory by "
+                            f"{err[j]:+.1%} on joint {j + 1}: another drive than the training one? The std includes "
+                            f"it ({std:.3g} kg); {CALIBRATE}")
         return {"method": how, "current_ratio": None if rho is None else [float(x) for x in rho],
                 "scale_error": [float(x) for x in err], "mass_parts_kg": [float(x) for x in parts],
                 "slope_kg": [float(x) for x in slope], "seen_error": [float(x) for x in seen_err],

@@ -74,6 +74,8 @@ def sim2real(spec: RobotSpec, twin: TwinConfig, unloaded: Recording, loaded: Rec
     settings["signals"] = signals
     est = ESTIMATORS[train.model](robot=spec.name, **settings)
     est.fit(recs, ms, progress=(lambda e, tr, va: progress("train", e, train.epochs)) if progress else None)
+    if gains is not None:  # the twin's drive is the calibration's: predict's drive check says so, not "calibrate"
+        est.summary_["twin_drive"] = "calibration"
     res = est.predict([loaded], names=[loaded.meta.get("source")], unloaded=pair_unloaded or unloaded)[0]
     res.update(trajectory_fit_rms_rad=max(fit["position_rms_rad"]), simulated_runs=n, simulate_s=sim_s,
                train_s=est.summary_["train_time_s"], training_masses_kg=sorted(set(masses)), signals=list(est.signals_))
