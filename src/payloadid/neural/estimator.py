@@ -649,9 +649,7 @@ class NeuralEstimator(PayloadEstimator):
         """_predict_windows of several runs' windows in one pass of the network."""
         if not xs:
             return []
-        x = np.concatenate(xs)  # (sum of n, channels, time)
-        xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]
-        xt = torch.from_numpy(xn.astype(np.float32))
+        xt = self._network_input(np.concatenate(xs))  # (sum of n, channels, time)
         with torch.no_grad():
             out = self.net_(xt).numpy()
         res = []
@@ -664,6 +662,16 @@ class NeuralEstimator(PayloadEstimator):
             # windows of one run share its noise and drift: their spread is not divided down
             res.append((float(mean.mean()), float(np.sqrt(np.mean(var) + np.var(mean)))))
         return res
+
+    def _network_input(self, x: np.ndarray) -> torch.Tensor:  # (n, channels, time) -> the same, float32
+        """Windows x as the network reads them: normalised by the training set's normaliser, or
+        as they are where the network takes its channels in their units (normalise_inputs
+        False: its normaliser is (0, 1), and a pass over every sample in float64 cost a third
+        of a prediction with the drive check's ten sets of windows)."""
+        if not self.normalise_inputs:
+            return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        return torch.from_numpy(((x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None])
+                                .astype(np.float32))
 
     # ---- prediction ---------------------------------------------------------------------
     def use_calibration(self, calibration) -> "NeuralEstimator":

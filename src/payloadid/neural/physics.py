@@ -634,9 +634,8 @@ class PhysicsFNOEstimator(NeuralEstimator):
         net = getattr(self, "net_", None)
         if not (self._reads_run_least_squares(net) and not net.correct):
             return None
-        xn = (x - self.x_norm_.mean[None, :, None]) / self.x_norm_.std[None, :, None]  # as _predict_many reads x
         with torch.no_grad():
-            m = net.run_least_squares_without_each_joint(torch.from_numpy(xn.astype(np.float32)))
+            m = net.run_least_squares_without_each_joint(self._network_input(x))  # as _predict_many reads x
         a, b = self.output_fit_
         with torch.no_grad():
             return a + b * net.line(torch.from_numpy(m)).numpy()
