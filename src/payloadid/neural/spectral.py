@@ -66,9 +66,11 @@ class SpectralConv1d(nn.Module):
 
     def forward_time_major(self, h: torch.Tensor) -> torch.Tensor:  # (batch, time, channels_in)
         """forward on time-major input, (batch, time, channels_out) out: the transforms without
-        transposes, and each mode's product one matrix product over the batch (mode-major: a
-        product a window and mode was 1.15x slower in batches of 256), which ONNX Runtime runs
-        faster than forward's layout (docs/BENCHMARKS.md, physics_fno's exported form)."""
+        transposes, which ONNX Runtime runs faster than forward's layout (docs/BENCHMARKS.md,
+        physics_fno's exported form), and each mode's product on the forward transform's rows
+        as they come, without the two transposes that made it one product over the batch a
+        mode: one window 1.07-1.14x faster, batches of 256 6-16 % slower (docs/BENCHMARKS.md,
+        "Fewer operations in the deployed graph")."""
         n = int(h.shape[1])
         k = self._kept(n)
         ci, co = self.channels_in, self.channels_out
