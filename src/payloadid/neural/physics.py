@@ -274,7 +274,7 @@ class PhysicsFNO(nn.Module):
         """forward_export's outputs as a deployed graph reads them, mass out[:, 0] y_std + y_mean
         (batch,) and log variance out[:, 1] (batch,), with the line, the mass normalisation and
         y_std folded into one scale and one offset of the least squares' mass: ONNX Runtime folds
-        products of constants, not a chain of operations on the window's mass (eleven operations
+        products of constants, not a chain of operations on the window's mass (five operations
         fewer; the same outputs to float rounding)."""
         m_ls, out, _ = self._export_reads(x)
         per = y_std / self.y[1]  # kg of mass a normalised unit
