@@ -676,6 +676,8 @@ def test_checkpoint_round_trip_and_onnx_parity(trained, tmp_path):
     assert back.get_params() == trained.get_params()
     diff = back.export_onnx(tmp_path / "m.onnx")
     assert diff < 1e-4
+    # the deployed model's latency (the benchmark's "ONNX ms a window"): one window in that graph
+    assert 0 < back.graph_latency(run, reps=5) < 1.0
 
 
 def test_the_exported_graph_reads_one_runs_windows_as_predict_reads_the_run(trained, twin_runs, tmp_path):
@@ -896,6 +898,7 @@ def test_variable_k_picks_per_load_range_the_k_its_held_out_runs_favour(runs, tm
             assert k == min(errs, key=errs.get)
     run = labelled_run(1.7, seed=31)
     out = est.predict([run])[0]
+    assert np.isnan(est.graph_latency(run))  # no one graph to time
     coarse = est.members_[6].predict([run])[0]["mass_kg"]
     k = est.best_k_[int(np.searchsorted(est.edges_, coarse, side="right"))]
     assert out["k"] == k and out["coarse_kg"] == pytest.approx(coarse)

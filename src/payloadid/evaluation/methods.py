@@ -140,6 +140,11 @@ def evaluate(name: str, train: Split, tests: list[Split], settings: dict | None 
             net.predict([one], unloaded=tests[0].unloaded)
             reps.append(time.perf_counter() - t1)
     out["identify_s"] = float(np.median(reps))
+    # the deployed model: one window of the same run in its exported graph (NaN: no one graph)
+    try:
+        out["graph_window_s"] = net.graph_latency(one, unloaded=tests[0].unloaded)
+    except PayloadIDError:  # a run the exported graph cannot read (another robot's, say)
+        out["graph_window_s"] = float("nan")
     return out
 
 

@@ -210,12 +210,20 @@ def _method_rows(results: list[dict], test: str, ts_s: float | None) -> list[lis
         m = r["tests"][test]["metrics"]
         rows.append([r["label"], _f(m["rmse_g"], 1), _f(m["mae_g"], 1), _f(m["max_rel_pct"]), _f(m["mean_rel_pct"]),
                      _f(m["r_error_load"]), _f(m["coverage_2std"] * 100, 0), _f(r["identify_s"] * 1e3, 2),
-                     _ratio(ts_s, r["identify_s"]), _f(r["train_s"], 1)])
+                     _ratio(ts_s, r["identify_s"]), *_graph_cells(r, ts_s), _f(r["train_s"], 1)])
     return rows
 
 
+def _graph_cells(r: dict, ts_s: float | None) -> list:
+    """A network's exported graph: ms a window (ONNX Runtime, one thread) and TS's time on the
+    run over it; none for TS and a model that is not one graph."""
+    g = r.get("graph_window_s")
+    return [_f(g * 1e3, 3) if g is not None else None, _ratio(ts_s, g) if g is not None else None]
+
+
 METHOD_COLUMNS = ["method", "RMSE g", "MAE g", "max rel % (>= 0.5 kg)", "mean rel %", "r (error, load)",
-                  "coverage 2 std %", "identify ms", "TS time / this", "train s"]
+                  "coverage 2 std %", "identify ms", "TS time / this", "ONNX ms a window", "TS time / ONNX window",
+                  "train s"]
 
 
 def _raw(results: list[dict]) -> dict:
@@ -709,12 +717,14 @@ def demo(ctx: Context) -> SuiteResult:
     for r in results:
         mt = r["tests"][test.label]["metrics"]
         rows.append([r["label"], _f(mt["rmse_g"], 2), _f(mt["max_rel_pct"], 3), _f(mt["coverage_2std"] * 100, 0),
-                     _f(r["identify_s"] * 1e3, 2), _f(mt["rmse_g"] / (bound * 1e3), 1), _f(r["train_s"], 1)])
+                     _f(r["identify_s"] * 1e3, 2), _graph_cells(r, None)[0], _f(mt["rmse_g"] / (bound * 1e3), 1),
+                     _f(r["train_s"], 1)])
     res.tables.append(Table("demo", f"{len(test.runs)} unseen loads 0-4 kg on the UR5 twin",
                             ["method", "RMSE g", "max rel % (>= 0.5 kg)", "coverage 2 std %", "latency ms",
-                             "RMSE / CRLB", "train s"], rows,
+                             "ONNX ms a window", "RMSE / CRLB", "train s"], rows,
                             f"Cramer-Rao bound on the mass: {bound * 1e3:.2f} g (median over loads). Latency: one "
-                            "identification of one run."))
+                            "identification of one run (predict, with its drive check and std); ONNX: one window "
+                            "of it in the graph payloadid export writes, ONNX Runtime on one thread."))
     res.figures["demo"] = ("Predicted against true load", figures.predicted_vs_true(results, test.label,
                                                                                     "demo: unseen loads, UR5 twin"))
     if any(r.get("history") for r in results):

@@ -1120,6 +1120,32 @@ class NeuralEstimator(PayloadEstimator):
             want = wrapped(x)
         return float(max(np.abs(g - w.numpy()).max() for g, w in zip(got, want)))
 
+    def graph_latency(self, rec: Recording, unloaded: Recording | None = None, reps: int = 200) -> float:
+        """Seconds one window of rec takes in the graph export_onnx writes, on ONNX Runtime with
+        one thread: the median of reps runs after 5 to warm up (the deployed model's latency;
+        benchmarks/bench_onnx.py times it in turns against other graphs). NaN for a model that
+        is not one graph (exports_onnx False)."""
+        import tempfile
+
+        import onnxruntime as ort
+
+        if not self.exports_onnx:
+            return float("nan")
+        x = self.graph_input(rec, unloaded)[:1]  # (1, channels, time)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads, so.inter_op_num_threads = 1, 1
+        with tempfile.TemporaryDirectory() as d:
+            self.export_onnx(Path(d) / "model.onnx")
+            sess = ort.InferenceSession(str(Path(d) / "model.onnx"), so, providers=["CPUExecutionProvider"])
+        for _ in range(5):
+            sess.run(None, {"x": x})
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            sess.run(None, {"x": x})
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times))
+
 
 def deployed_forward(net: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
     """net(x) as a deployed (exported) network computes it: its forward_export where it has
