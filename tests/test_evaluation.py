@@ -338,6 +338,9 @@ def test_the_headline_of_the_benchmarks_page_is_the_stored_full_run():
             if key not in cols or h == "theirs":
                 continue
             want = stored[name][cols.index(key)]
+            if want is None:  # a cell the report leaves empty (TS has no exported graph)
+                assert not cell, (name, h)
+                continue
             got = float(cell.replace("%", "").strip()) if cell else 0.0
             assert got == pytest.approx(want, abs=0.51 if key == "identify ms" else 1e-9), (name, h)
     assert res["date"][:10] in doc.split("Headline figures")[0]  # the run the section names
