@@ -170,15 +170,16 @@ def checkpoints(paths: list[str], run: str, batch: int, rounds: int = 7) -> list
 
     importlib.import_module("payloadid.neural.physics")  # physics_fno registers itself
     rec = read_recording(run)
-    if paths[0].endswith(".onnx"):
+    given = [p.endswith(".onnx") for p in paths]  # graphs exported before, timed as they are
+    if given[0]:
         raise SystemExit("--checkpoints: the first must be a checkpoint (.pt), whose windows the graphs read")
     ests = []
-    for p in paths:
-        ests.append(ests[-1] if p.endswith(".onnx") else NeuralEstimator.load(p))
+    for p, g in zip(paths, given):
+        ests.append(ests[-1] if g else NeuralEstimator.load(p))
     with tempfile.TemporaryDirectory() as d:
-        onnx_paths = [Path(p) if p.endswith(".onnx") else Path(d) / f"m{k}.onnx" for k, p in enumerate(paths)]
-        for p, est, o in zip(paths, ests, onnx_paths):
-            if not p.endswith(".onnx"):
+        onnx_paths = [Path(p) if g else Path(d) / f"m{k}.onnx" for k, (p, g) in enumerate(zip(paths, given))]
+        for g, est, o in zip(given, ests, onnx_paths):
+            if not g:
                 est.export_onnx(o)
         xs = [np.ascontiguousarray(est._run_windows(rec)[:1], dtype=np.float32) for est in ests]
         nodes = [sum(n.op_type != "Constant" for n in onnx.load(str(o)).graph.node) for o in onnx_paths]
