@@ -489,7 +489,8 @@ def test_physics_fno_corrects_from_the_window_averaged_down_to_four_samples_a_mo
 def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
     """forward_export (the graph export_onnx writes: channels averaged before they are scaled,
     the FNO time-major, the offsets out of the least squares by the columns' sums) gives
-    forward's outputs, also for a joint that never reverses and one at rest all window, and
+    forward's outputs, also for a joint that never reverses and one at rest all window (and the
+    least squares for one whose sign(qd) is nearly constant: it drops out as in forward's), and
     for a pool that does not divide the window; ONNX Runtime on the exported graph gives the
     trained form's forward."""
     import warnings
@@ -518,6 +519,10 @@ def test_physics_fno_exports_the_same_function_in_a_faster_layout(tmp_path):
         x = torch.from_numpy(np.concatenate([y.reshape(4, 10 * n, length), dtau, sg], axis=1)).float()
         with torch.no_grad():
             torch.testing.assert_close(net.least_squares_mass_centred(x), net.least_squares_mass(x),
+                                       rtol=1e-6, atol=1e-7)
+            near = x.clone()  # joint 2 of the third window turns near zero, not through it: its sign(qd)
+            near[2, 11 * n + 1] = torch.tanh(5.0 + torch.rand(length))  # is nearly the offset's column
+            torch.testing.assert_close(net.least_squares_mass_centred(near), net.least_squares_mass(near),
                                        rtol=1e-6, atol=1e-7)
             want = net(x)
             torch.testing.assert_close(net.export_channels(net.rows(x)), net.prepare(x)[1].transpose(1, 2),

@@ -216,9 +216,17 @@ class PhysicsFNO(nn.Module):
         Without the offset (self.offset 0) the columns are not centred."""
         n, t = self.dof, int(x.shape[-1])
         cols = x[:, self.index_centred].double()  # (batch, 6 dof, time): [Coulomb, 3 first moments, mass | dtau]
-        cols = (cols - self.offset * cols.mean(-1, keepdim=True)).reshape(-1, n, 6, t)
-        # ridge and joint weights are constants: one product in a graph
-        g = (cols @ cols.transpose(-1, -2)) * (self.ridge[1:, 1:] * self.joint_w[:, None, None])
+        mean = self.offset * cols.mean(-1, keepdim=True)  # (batch, 6 dof, 1)
+        cols = (cols - mean).reshape(-1, n, 6, t)
+        mean = mean.reshape(-1, n, 6, 1)
+        # ridge and joint weights are constants: one product in a graph. The ridge of the
+        # uncentred form is 1e-9 of each column's sum of squares, t mean^2 of it its mean's; with the
+        # offset eliminated that leaves 1e-9 t (mean mean^T + diag(mean^2)) beside the centred ridge:
+        # a column nearly constant in the window (a joint that does not reverse) then drops out as
+        # it does in forward's least squares, instead of its last 1e-4 of variation being fitted
+        w = self.joint_w[:, None, None]
+        g = (cols @ cols.transpose(-1, -2)) * (self.ridge[1:, 1:] * w) \
+            + (mean @ mean.transpose(-1, -2)) * ((self.ridge[1:, 1:] - 1.0 + 1e-9) * t * w)
         return self._mass(g, own=1)
 
     def _mass(self, g: torch.Tensor, own: int) -> torch.Tensor:  # (batch, dof, m, m) -> (batch,)
@@ -258,7 +266,7 @@ class PhysicsFNO(nn.Module):
         (FNOTrunk.forward_time_major), the offsets out of the least squares by centring
         (least_squares_mass_centred). The same outputs to float rounding (test); training
         keeps forward, so a trained network reads the same either way."""
-        return self._export_parts(x)[0]
+        return self._output(*self._export_reads(x))
 
     def forward_export_run(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # (windows, channels, time)
         """forward_export of one run's windows x (batch 1 upwards), and what the run's least
@@ -266,9 +274,12 @@ class PhysicsFNO(nn.Module):
         and one Coulomb term a joint for the run) adds to the mean of the windows' outputs,
         through the line, in normalised mass units (a scalar): what predict reads a run by
         (PhysicsFNOEstimator._run_moved and _run_shift), in one graph."""
-        out, m_ls, rows = self._export_parts(x)
-        g = self.weighted_normal_equations(rows).sum(0, keepdim=True)
-        return out, self.ls_scale[0] * (self._mass(g, own=2)[0] - m_ls.mean()) / self.y[1]
+        rows = self._export_rows(x)
+        # the windows' normal equations once: each window's mass from its own, the run's from their sum
+        g = self.weighted_normal_equations(rows)  # (windows, dof, 7, 7)
+        m_ls = self._mass(g, own=2)
+        out = self._output(m_ls, self._export_head(rows))
+        return out, self.ls_scale[0] * (self._mass(g.sum(0, keepdim=True), own=2)[0] - m_ls.mean()) / self.y[1]
 
     def export_mass(self, x: torch.Tensor, y_mean: float, y_std: float) -> tuple[torch.Tensor, torch.Tensor]:
         """forward_export's outputs as a deployed graph reads them, mass out[:, 0] y_std + y_mean
@@ -276,26 +287,27 @@ class PhysicsFNO(nn.Module):
         y_std folded into one scale and one offset of the least squares' mass: ONNX Runtime folds
         products of constants, not a chain of operations on the window's mass (five operations
         fewer; the same outputs to float rounding)."""
-        m_ls, out, _ = self._export_reads(x)
+        m_ls, out = self._export_reads(x)
         per = y_std / self.y[1]  # kg of mass a normalised unit
         mass = m_ls * (self.ls_scale * per) + ((self.ls_offset - self.y[0]) * per + y_mean)
         if self.correct:  # _output's bounded correction
             mass = mass + torch.tanh(out[:, 0] * (1.0 / CORRECTION)) * (CORRECTION * y_std)
         return mass, out[:, 1]
 
-    def _export_parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """forward_export's outputs (batch, 2), its windows' least-squares masses (batch,) and the
-        rows they were read from (batch, channels, rows)."""
-        m_ls, out, rows = self._export_reads(x)
-        return self._output(m_ls, out), m_ls, rows
+    def _export_reads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The windows' least-squares masses (batch,) and the FNO's head (batch, 2: its correction
+        and log variance before _output), computed as an exported graph runs fastest
+        (forward_export)."""
+        x = self._export_rows(x)
+        return self.least_squares_mass_centred(x), self._export_head(x)
 
-    def _export_reads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The windows' least-squares masses (batch,), the FNO's head (batch, 2: its correction and
-        log variance before _output) and the rows both read (batch, channels, rows), computed
-        as an exported graph runs fastest (forward_export)."""
-        if self.pool_all and self.pool > 1:
-            x = self._average(x)  # the one pass over every sample
-        return self.least_squares_mass_centred(x), self.head(self.trunk.forward_time_major(self.export_channels(x))), x
+    def _export_rows(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, rows)
+        """rows, as an exported graph runs it fastest (_average)."""
+        return self._average(x) if self.pool_all and self.pool > 1 else x  # the one pass over every sample
+
+    def _export_head(self, rows: torch.Tensor) -> torch.Tensor:  # (batch, channels, rows) -> (batch, 2)
+        """The FNO's head (correction, log variance before _output) on the rows, time-major."""
+        return self.head(self.trunk.forward_time_major(self.export_channels(rows)))
 
     def _average(self, x: torch.Tensor) -> torch.Tensor:  # (batch, channels, time) -> (batch, channels, time // pool)
         """avg_pool1d as an exported graph runs it fastest: a sum over a reshaped last axis
