@@ -399,3 +399,23 @@ def test_a_recording_of_another_robot_with_the_same_joint_ranges_is_warned_of(ur
     wrong = TorqueSolution("ur10e", physical=False, allow_empty=True).fit(lo, u)
     hit = [w for w in wrong.warnings_ if "is it a recording of this robot" in w]
     assert len(hit) == 1 and "model of ur10e" in hit[0], wrong.warnings_
+
+
+def test_the_coulomb_rate_column_is_the_time_derivative_of_the_coulomb_column():
+    """coulomb_rate (in TS's friction block beside the Coulomb and viscous columns): joint j's
+    d/dt tanh(qd_j / width) on row j, a lagged Coulomb change to first order, zero away from a
+    reversal and finite at any speed."""
+    from payloadid.identification.design import COULOMB_WIDTH, coulomb_rate
+
+    t = np.linspace(0.0, 4.0, 40001)
+    w = np.array([1.3, 2.1, 0.7])
+    qd = np.column_stack([0.4 * np.sin(w[k] * t) + 0.05 * k for k in range(3)])  # reversals off the sine's zeros
+    qdd = np.column_stack([0.4 * w[k] * np.cos(w[k] * t) for k in range(3)])
+    col = coulomb_rate(qd, qdd)  # (N, 3, 3)
+    assert col.shape == (len(t), 3, 3)
+    np.testing.assert_array_equal(col[:, ~np.eye(3, dtype=bool)], 0.0)  # joint j's on row j alone
+    numeric = np.gradient(np.tanh(qd / COULOMB_WIDTH), t, axis=0)
+    np.testing.assert_allclose(np.diagonal(col, axis1=1, axis2=2)[1:-1], numeric[1:-1], atol=2e-3 * np.abs(numeric).max())
+    far = np.abs(qd) > 10 * COULOMB_WIDTH
+    assert np.abs(np.diagonal(col, axis1=1, axis2=2)[far]).max() < 1e-6 * np.abs(numeric).max()
+    assert np.isfinite(coulomb_rate(np.full((1, 3), 50.0), np.ones((1, 3)))).all()  # no overflow at speed

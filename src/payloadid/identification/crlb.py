@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from payloadid.identification.design import as_spec, dynamics_for, friction_columns, torque_friction
+from payloadid.identification.design import as_spec, coulomb_rate, dynamics_for, friction_columns, torque_friction
 from payloadid.identification.solve import FULL
 from payloadid.recording.record import Recording
 
@@ -24,7 +24,7 @@ def crlb_difference(robot, loaded: Recording, current_std, torque_per_amp, cols=
     q, qd, qdd = loaded["q_target"], loaded["qd_target"], loaded["qdd_target"]
     y = dyn.payload_regressor(q, qd, qdd)[:, :, cols]
     if friction:
-        y = np.concatenate([y, friction_columns(dyn, qd)], axis=-1)
+        y = np.concatenate([y, friction_columns(dyn, qd), coulomb_rate(qd, qdd)], axis=-1)  # TS's friction block
         if unloaded is not None:  # TS's torque-dependent block, from the noise-free commanded currents
             k = np.asarray(torque_per_amp, float)
             t = loaded.t

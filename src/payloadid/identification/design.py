@@ -49,7 +49,9 @@ class DifferenceDesign:
     """TS rows of one aligned pair: tau_L - tau_U = Y_payload(x_L) theta + friction difference.
 
     Nuisance blocks, each (N, nv, k), chosen per fit (see identification.choice):
-    - friction: per joint Coulomb and viscous difference (the joints warm between runs);
+    - friction: per joint Coulomb and viscous difference (the joints warm between runs), and
+      the Coulomb difference's rate (coulomb_rate: the controller meets a friction change
+      with its own lag, so it reaches the current late near each reversal);
     - offset: a constant per joint (a current-sensor offset that differs between runs). It
       can also absorb the payload's gravity torque where that is nearly constant along the
       trajectory, so it is not used unless the data asks for it;
@@ -111,7 +113,8 @@ def difference_design(dyn: Dynamics, u: Motion, lo: Motion, gains, tracking_corr
     fr = friction_columns(dyn, lo.qd)  # [Coulomb, viscous, offset] per joint
     nv = dyn.nv
     cv = np.concatenate([3 * np.arange(nv)[:, None], 3 * np.arange(nv)[:, None] + 1], axis=1).reshape(-1)
-    return DifferenceDesign(b, y_pay, fr[:, :, cv], fr[:, :, 3 * np.arange(nv) + 2],
+    friction = np.concatenate([fr[:, :, cv], coulomb_rate(lo.qd, lo.qdd)], axis=-1)
+    return DifferenceDesign(b, y_pay, friction, fr[:, :, 3 * np.arange(nv) + 2],
                             tau_u, tau_l, u.qd, lo.qd, db, meas_u, meas_l, db_br, braking_rows)
 
 
@@ -137,6 +140,21 @@ def torque_friction(tau, qd) -> np.ndarray:
 
 def friction_columns(dyn: Dynamics, qd) -> np.ndarray:
     return dyn.friction_regressor(qd, COULOMB_WIDTH)
+
+
+def coulomb_rate(qd, qdd) -> np.ndarray:
+    """(N, nv, nv): joint j's d/dt tanh(qd_j / COULOMB_WIDTH) on row j. A Coulomb change that
+    reaches the current d seconds late is c (s - d s') to first order: the current follows the
+    joint's friction through the controller, which meets a change of it with its own lag (the
+    twin's PD loop, a real arm's drive). Nonzero only near a reversal, so it does not trade
+    with the payload's torque; on the model-mismatch suite it takes the warming between runs'
+    bias at the lightest UR10e payload from -0.56 to -0.47 % (docs/BENCHMARKS.md)."""
+    qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
+    col = qdd * (1.0 - np.tanh(qd / COULOMB_WIDTH) ** 2) / COULOMB_WIDTH  # sech^2, without cosh's overflow
+    nv = col.shape[1]
+    out = np.zeros(col.shape + (nv,))
+    out[:, np.arange(nv), np.arange(nv)] = col
+    return out
 
 
 def base_design(spec: RobotSpec, m: Motion):
