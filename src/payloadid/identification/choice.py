@@ -43,8 +43,8 @@ FRICTION_CHANGE = 0.005
 
 # With a calibration, the other offset setting replaces the calibration's only where it lowers
 # the held-out error by more than two standard errors and by at least this share: a current
-# offset that changed between runs does (77 % on ur5-offsets); on every other member of the
-# mismatch suite it is at most 17 %, and where an offset only mimics a form (asymmetric
+# offset that changed between runs does (83 % on ur5-offsets); on every other member of the
+# mismatch suite it is at most 18 %, and where an offset only mimics a form (asymmetric
 # friction, drive efficiency) it trades with the payload's gravity torque
 # (benchmarks/bench_robust.py, its "offset" column).
 OFFSET_SWITCH = 0.8

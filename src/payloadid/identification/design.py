@@ -148,7 +148,8 @@ def coulomb_rate(qd, qdd) -> np.ndarray:
     joint's friction through the controller, which meets a change of it with its own lag (the
     twin's PD loop, a real arm's drive). Nonzero only near a reversal, so it does not trade
     with the payload's torque; on the model-mismatch suite it takes the warming between runs'
-    bias at the lightest UR10e payload from -0.56 to -0.47 % (docs/BENCHMARKS.md)."""
+    bias at the lightest UR10e payload from -0.56 to -0.47 % (docs/BENCHMARKS.md, "The
+    Coulomb change's rate")."""
     qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
     col = qdd * (1.0 - np.tanh(qd / COULOMB_WIDTH) ** 2) / COULOMB_WIDTH  # sech^2, without cosh's overflow
     nv = col.shape[1]
