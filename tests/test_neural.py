@@ -1537,7 +1537,9 @@ def test_a_calibrations_braking_ratios_scale_the_braking_currents_against_the_tr
     recs, masses = twin_runs
     net = ESTIMATORS["physics_fno"](robot="ur5", **FAST).fit(recs, masses)
     trained = np.array([np.nan if x is None else x for x in net.summary_["drive_braking_ratios"]], float)
-    b = np.where(np.isfinite(trained), [1.15, 1.1, 1.2, 1.05, 1.0, 1.0], 1.0)  # where training found a ratio
+    # the shoulder and elbow, which this calibration measures (the test asserts it): a joint whose
+    # scale it leaves open keeps its currents, braking ones too
+    b = np.where(np.isfinite(trained), [1.15, 1.1, 1.0, 1.0, 1.0, 1.0], 1.0)
     currents = ("current", "control_current", "current_target")
 
     def braking_stronger(rec):  # built here: where current x velocity < 0, b x the torque per ampere
@@ -1556,7 +1558,7 @@ def test_a_calibrations_braking_ratios_scale_the_braking_currents_against_the_tr
     net.current_braking_scale_ = None  # as a checkpoint from before reads it
     old = np.array([o["mass_kg"] for o in net.predict(other[3:])])
     assert np.max(np.abs(got - plain)) < 0.005  # 1.6 g at most
-    assert np.max(np.abs(old - plain)) > 10 * np.max(np.abs(got - plain))  # 185-256 g off
+    assert np.max(np.abs(old - plain)) > 10 * np.max(np.abs(got - plain))  # by the driving scales alone: far off
 
 
 def test_a_calibration_with_braking_ratios_is_read_against_the_training_runs_driving_scales(twin_runs):
