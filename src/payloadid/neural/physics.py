@@ -219,11 +219,11 @@ class PhysicsFNO(nn.Module):
         mean = self.offset * cols.mean(-1, keepdim=True)  # (batch, 6 dof, 1)
         cols = (cols - mean).reshape(-1, n, 6, t)
         mean = mean.reshape(-1, n, 6, 1)
-        # ridge and joint weights are constants: one product in a graph. The ridge of the
-        # uncentred form is 1e-9 of each column's sum of squares, t mean^2 of it its mean's; with the
-        # offset eliminated that leaves 1e-9 t (mean mean^T + diag(mean^2)) beside the centred ridge:
-        # a column nearly constant in the window (a joint that does not reverse) then drops out as
-        # it does in forward's least squares, instead of its last 1e-4 of variation being fitted
+        # ridge and joint weights are constants: one product in a graph. forward's ridge is 1e-9 of
+        # each uncentred column's sum of squares (the centred one plus t mean^2), and eliminating
+        # its offset leaves 1e-9 t mean mean^T besides: both are added here, so a column nearly
+        # constant in the window (a joint that does not reverse) drops out as it does in forward,
+        # instead of its last 1e-4 of variation being fitted
         w = self.joint_w[:, None, None]
         g = (cols @ cols.transpose(-1, -2)) * (self.ridge[1:, 1:] * w) \
             + (mean @ mean.transpose(-1, -2)) * ((self.ridge[1:, 1:] - 1.0 + 1e-9) * t * w)
