@@ -1555,6 +1555,9 @@ def test_a_calibrations_braking_ratios_scale_the_braking_currents_against_the_tr
     np.testing.assert_allclose(ratio[known], b[known], rtol=0.05)  # the calibration finds the braking drive's change
     plain = np.array([o["mass_kg"] for o in net.predict(recs[3:])])
     got = np.array([o["mass_kg"] for o in net.use_calibration(cal).predict(other[3:])])
+    open_ = ~np.array(cal.per_joint, bool)
+    assert not open_[:2].any()  # the shoulder and elbow: their scales measured, their braking read by the ratio
+    np.testing.assert_array_equal(net.current_braking_scale_[open_], 1.0)  # a joint left open keeps its currents
     net.current_braking_scale_ = None  # as a checkpoint from before reads it
     old = np.array([o["mass_kg"] for o in net.predict(other[3:])])
     assert np.max(np.abs(got - plain)) < 0.005  # 1.6 g at most
