@@ -161,7 +161,7 @@ def main(argv=None):
                            ("TS (calibrated)", ts, np.array(ts_est), np.array(ts_std))):
         ok = s > 0  # a refused run states no std
         z = (e[ok] - truth[ok]) / s[ok]  # the error in the stated std: about 1 RMS where the std is sized
-        print(f"{label:28s} {m['rmse_g']:7.1f} {m['mae_g']:7.1f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%} "
+        print(f"{label:28s} {m['rmse_g']:7.2f} {m['mae_g']:7.2f} {m['max_rel_pct']:9.2f} {m['coverage_2std']:6.0%} "
               f"{np.median(s[ok]) * 1e3:7.1f} {np.sqrt(np.mean(z ** 2)):6.2f}")
 
 
