@@ -1257,10 +1257,8 @@ def test_on_another_robot_the_drive_is_the_catalogs_or_the_calibrations(twin_run
     """physics_fno trained on the UR5 reads a UR10e run (use_robot) through its least squares
     alone, without the correction it learned on the UR5. The training run's motion is
     not this robot's, so without a calibration the drive's error is the catalog's 10 % a joint,
-    said in a warning; with a calibration of the UR10e, the joints it measured carry its own
-    error instead; a joint it left open keeps its currents, and its error is how far the
-    calibration's estimate of it is from the training scale, or the catalog's where training
-    found no scale for it."""
+    said in a warning; with a calibration of the UR10e, every joint reads the calibration's
+    estimate, one it left open too, and carries its error instead."""
     from payloadid.identification.calibration import Calibration, drive_prior
 
     recs, masses = twin_runs
@@ -1293,23 +1291,24 @@ def test_on_another_robot_the_drive_is_the_catalogs_or_the_calibrations(twin_run
     assert any("trained on ur5 and reads ur10e" in w for w in raw["warnings"])
     found = training_scales(net)
     assert np.isfinite(found[3]) and not np.isfinite(found[5])
-    per_joint = [True, True, True, False, True, False]  # joint 4 left open by the calibration
-    cal = Calibration(robot="ur10e", scales=[1.0] * 6, scale_std=[0.003] * 6, per_joint=per_joint,
+    per_joint = [True, True, True, False, True, False]  # joints 4 and 6 left open by the calibration
+    scales = np.array([1.0, 0.98, 1.02, 0.95, 1.0, 1.1])
+    cal = Calibration(robot="ur10e", scales=list(scales), scale_std=[0.003] * 6, per_joint=per_joint,
                       common_scale=1.0, common_scale_std=0.01, reference_mass=3.0,
                       nominal_torque_per_amp=list(spec.torque_per_amp()))
     got = net.use_calibration(cal).predict([run], unloaded=unloaded)[0]
-    own = np.array(per_joint) & np.isfinite(found)
+    # the UR5's joints are not the UR10e's: every joint, an open one too, reads the calibration's
+    # estimate over the training drive's common scale (its line carries that one), not over its
+    # own joint's training scale; the error of each is the calibration's
+    common = np.exp(np.mean(np.log(found[np.isfinite(found)])))
+    np.testing.assert_allclose(net.current_scale_, scales / common, rtol=1e-9)
     err = np.array(got["drive"]["scale_error"])
-    np.testing.assert_allclose(err[own], net.current_scale_std_[own], rtol=1e-9)
-    assert np.all(err[own] < 0.02)
-    assert err[3] == pytest.approx(np.hypot(1.0 / found[3] - 1.0, 0.003), rel=1e-9)
-    prior = ~own & ~np.isfinite(found)  # joint 6, and any other whose scale training left open
-    assert prior[5] and not prior[3]
-    np.testing.assert_allclose(err[prior], drive_prior(spec))
-    left = ", ".join(str(j + 1) for j in np.flatnonzero(prior))
-    assert got["drive"]["method"] == f"calibration; catalog prior on joint(s) {left}"
-    parts = np.array(got["drive"]["mass_parts_kg"])
-    assert got["drive"]["mass_std_kg"] == pytest.approx(np.sqrt(np.sum(parts**2)), rel=1e-9)
+    np.testing.assert_allclose(err, 0.003 / scales, rtol=1e-9)
+    assert got["drive"]["method"] == "calibration"
+    # its errors as they come together: each measured joint's own, the common scale's shared by the open ones
+    slope = np.array(got["drive"]["slope_kg"])
+    want = np.sqrt(sum(v * float(slope @ f) ** 2 for f, v in cal.scale_terms()))
+    assert got["drive"]["mass_std_kg"] == pytest.approx(want, rel=1e-9)
     assert got["drive"]["mass_std_kg"] < 0.5 * raw["drive"]["mass_std_kg"]
     assert not any("not of the training trajectory" in w for w in got["warnings"])
     net.use_calibration(None)

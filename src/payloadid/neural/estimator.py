@@ -683,7 +683,11 @@ class NeuralEstimator(PayloadEstimator):
         current predict is given (the runs, and an unloaded run passed to it) is multiplied
         by the ratio of their torque-per-ampere scales, joint by joint; the training set's
         own unloaded run is not. A joint whose scale either calibration leaves undetermined
-        keeps its currents (ratio 1). None: currents as recorded. Clears read_known's gain."""
+        keeps its currents (ratio 1). On another robot (use_robot) every joint takes the
+        calibration's estimate, over the training drive's common scale: on the mismatch
+        suite's KR 20s the 15 kg payloads read -36 / +61 g with the training arm's joints'
+        scales and open joints kept, -18 / +24 g so (TS -9 / +26 g; docs/BENCHMARKS.md).
+        None: currents as recorded. Clears read_known's gain."""
         self._check_fitted()
         cal = load_calibration(calibration)
         self.known_ = None  # a known run read through another calibration says nothing of this one
@@ -707,9 +711,23 @@ class NeuralEstimator(PayloadEstimator):
         if len(cal.scales) != len(train):
             raise PayloadIDError(f"the calibration has {len(cal.scales)} joints; the model was trained on "
                                  f"{len(train)}.")
-        own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
         # a checkpoint from before the training scales' std was kept: their error is taken as zero
         t_std = self.summary_.get("drive_scale_std" + kind) or [0.0] * len(train)
+        other = bool(robot) and robot != self.robot_
+        if other:
+            # another robot (use_robot): its joints are not the training drive's, so each joint's
+            # ratio is to the training drive's common scale (what the network's line carries), not
+            # to that joint's own training scale, whose pattern is the training arm's
+            known = [x for x in train if x is not None]
+            common = float(np.exp(np.mean(np.log(known)))) if known else 1.0
+            train, t_std = [common] * len(train), [0.0] * len(train)
+        own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
+        if other:
+            # and a joint the calibration leaves open takes its estimate there too (held by the
+            # ratio prior, its error in the std), as TS reads it: its currents kept would be read
+            # at the catalog's torque per ampere and the training arm's braking ratio, neither
+            # this arm's
+            own = np.ones(len(train), bool)
         t = np.array([x if k else 1.0 for x, k in zip(train, own)], float)  # 1 where the ratio is not formed
         t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
@@ -719,6 +737,8 @@ class NeuralEstimator(PayloadEstimator):
         # driving ratio alone; a test). A joint whose training ratio is not known, and a checkpoint
         # from before: its braking currents by the driving ratio
         ratios = self.summary_.get("drive_braking_ratios") if kind else None
+        if ratios is not None and other:  # the torque difference reads 1 where it is not known
+            ratios = [r if r else 1.0 for r in ratios]
         self.current_braking_scale_ = None if ratios is None else np.array(
             [cr / r if k and r else 1.0 for cr, r, k in zip(cal.braking_ratio, ratios, own)], float)
         self.current_scale_own_ = own  # the joints whose torque per ampere this calibration measured
