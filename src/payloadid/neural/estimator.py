@@ -906,7 +906,8 @@ class NeuralEstimator(PayloadEstimator):
         the catalog's figure, which is the drive's and which the calibration measured. There a
         joint it left open keeps its currents, and where the calibration still knows that
         joint's scale better than the catalog, how far it is from the training one
-        (current_scale_open_) is that joint's error. For a model that reads the torque
+        (current_scale_open_) is that joint's error; on another robot every joint takes the
+        calibration's estimate and its error (use_calibration). For a model that reads the torque
         difference (needs_unloaded), unloaded_noise_kg: the given unloaded run's own noise and
         drift through the network. Every reading against that run shares them (and so does a
         calibration made on it), and the network's std, calibrated on readings against the
