@@ -717,17 +717,16 @@ class NeuralEstimator(PayloadEstimator):
         if other:
             # another robot (use_robot): its joints are not the training drive's, so each joint's
             # ratio is to the training drive's common scale (what the network's line carries), not
-            # to that joint's own training scale, whose pattern is the training arm's
+            # to that joint's own training scale, whose pattern is the training arm's; and a joint
+            # the calibration leaves open takes its estimate too (held by the ratio prior, its error
+            # in the std), as TS reads it: its currents kept would be read at the catalog's torque
+            # per ampere and the training arm's braking ratio, neither this arm's
             known = [x for x in train if x is not None]
             common = float(np.exp(np.mean(np.log(known)))) if known else 1.0
             train, t_std = [common] * len(train), [0.0] * len(train)
-        own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
-        if other:
-            # and a joint the calibration leaves open takes its estimate there too (held by the
-            # ratio prior, its error in the std), as TS reads it: its currents kept would be read
-            # at the catalog's torque per ampere and the training arm's braking ratio, neither
-            # this arm's
             own = np.ones(len(train), bool)
+        else:
+            own = np.asarray(cal.per_joint, bool) & np.array([x is not None for x in train])
         t = np.array([x if k else 1.0 for x, k in zip(train, own)], float)  # 1 where the ratio is not formed
         t_std = np.array([x if k and x is not None else 0.0 for x, k in zip(t_std, own)], float)
         c, c_std = np.asarray(cal.scales, float), np.asarray(cal.scale_std, float)
